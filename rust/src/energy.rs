@@ -1,0 +1,189 @@
+//! Linear elastic members: energy, gradient and tangent stiffness (Hessian).
+//!
+//! Member k between nodes i and j with length l, stiffness mu and rest length rho stores
+//! `1/2 mu (l - rho)^2`. Its gradient on node i is `mu (1 - rho/l) (r_i - r_j)` and its
+//! Hessian block is `K = mu [(1 - rho/l) I + (rho/l) d d^T]` with `d = (r_i - r_j)/l`,
+//! entering `+K` on the (i,i) and (j,j) blocks and `-K` on (i,j) and (j,i).
+//! Positions are flat: node i occupies `x[3i..3i+3]`. Inputs are validated by the caller.
+
+use crate::structure::Structure;
+
+/// Member vector `r_i - r_j` and its length.
+#[inline]
+fn member_vector(x: &[f64], i: usize, j: usize) -> ([f64; 3], f64) {
+    let d = [
+        x[3 * i] - x[3 * j],
+        x[3 * i + 1] - x[3 * j + 1],
+        x[3 * i + 2] - x[3 * j + 2],
+    ];
+    let l = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+    (d, l)
+}
+
+/// Elastic energy `sum 1/2 mu (l - rho)^2`.
+pub fn energy(structure: &Structure, x: &[f64], rest: &[f64]) -> f64 {
+    structure
+        .members()
+        .iter()
+        .zip(rest)
+        .map(|(m, &rho)| {
+            let (_, l) = member_vector(x, m.nodes[0], m.nodes[1]);
+            0.5 * m.stiffness * (l - rho) * (l - rho)
+        })
+        .sum()
+}
+
+/// Energy, with its gradient written into `grad` (3n). The net node force is `-grad`.
+pub fn energy_gradient(structure: &Structure, x: &[f64], rest: &[f64], grad: &mut [f64]) -> f64 {
+    grad.fill(0.0);
+    let mut e = 0.0;
+    for (m, &rho) in structure.members().iter().zip(rest) {
+        let [i, j] = m.nodes;
+        let (d, l) = member_vector(x, i, j);
+        e += 0.5 * m.stiffness * (l - rho) * (l - rho);
+        let s = m.stiffness * (1.0 - rho / l);
+        for a in 0..3 {
+            grad[3 * i + a] += s * d[a];
+            grad[3 * j + a] -= s * d[a];
+        }
+    }
+    e
+}
+
+/// Largest net force over nodes (Euclidean norm per node) for a gradient.
+pub fn max_node_force(grad: &[f64]) -> f64 {
+    grad.chunks_exact(3)
+        .map(|f| (f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt())
+        .fold(0.0, f64::max)
+}
+
+/// The 3x3 block `K` of member `k`, with its node pair.
+#[inline]
+pub fn member_block(
+    structure: &Structure,
+    x: &[f64],
+    rest: &[f64],
+    k: usize,
+) -> ([usize; 2], [[f64; 3]; 3]) {
+    let m = &structure.members()[k];
+    let [i, j] = m.nodes;
+    let (d, l) = member_vector(x, i, j);
+    let ratio = rest[k] / l;
+    let mut block = [[0.0; 3]; 3];
+    for (a, row) in block.iter_mut().enumerate() {
+        for (b, v) in row.iter_mut().enumerate() {
+            let identity = if a == b { 1.0 - ratio } else { 0.0 };
+            // d[a] * d[b] first, so the block is bitwise symmetric.
+            *v = m.stiffness * (identity + ratio * (d[a] * d[b]) / (l * l));
+        }
+    }
+    (m.nodes, block)
+}
+
+/// Dense Hessian, column-major `3n x 3n`, overwritten.
+pub fn hessian_dense(structure: &Structure, x: &[f64], rest: &[f64], h: &mut [f64]) {
+    let dof = structure.dof();
+    h.fill(0.0);
+    for k in 0..structure.num_members() {
+        let ([i, j], block) = member_block(structure, x, rest, k);
+        for a in 0..3 {
+            for b in 0..3 {
+                let v = block[a][b];
+                // Column-major: entry (row, col) at col * dof + row.
+                h[(3 * i + b) * dof + 3 * i + a] += v;
+                h[(3 * j + b) * dof + 3 * j + a] += v;
+                h[(3 * j + b) * dof + 3 * i + a] -= v;
+                h[(3 * i + b) * dof + 3 * j + a] -= v;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::structure::six_bar;
+
+    fn perturbed(structure: &Structure) -> (Vec<f64>, Vec<f64>) {
+        let x: Vec<f64> = structure
+            .nominal_positions()
+            .iter()
+            .enumerate()
+            .map(|(k, v)| v + 0.01 * ((k as f64) * 1.7).sin())
+            .collect();
+        let rest: Vec<f64> = structure
+            .rest_lengths()
+            .iter()
+            .enumerate()
+            .map(|(k, r)| r * (1.0 + 0.1 * ((k as f64) * 0.9).cos()))
+            .collect();
+        (x, rest)
+    }
+
+    #[test]
+    fn gradient_matches_central_differences() {
+        let s = six_bar();
+        let (x, rest) = perturbed(&s);
+        let mut g = vec![0.0; s.dof()];
+        energy_gradient(&s, &x, &rest, &mut g);
+        let eps = 1e-6;
+        for k in 0..s.dof() {
+            let mut xp = x.clone();
+            let mut xm = x.clone();
+            xp[k] += eps;
+            xm[k] -= eps;
+            let fd = (energy(&s, &xp, &rest) - energy(&s, &xm, &rest)) / (2.0 * eps);
+            assert!(
+                (fd - g[k]).abs() < 1e-6 * (1.0 + g[k].abs()),
+                "dof {k}: {fd} vs {}",
+                g[k]
+            );
+        }
+    }
+
+    #[test]
+    fn hessian_matches_gradient_differences_and_is_symmetric() {
+        let s = six_bar();
+        let (x, rest) = perturbed(&s);
+        let n = s.dof();
+        let mut h = vec![0.0; n * n];
+        hessian_dense(&s, &x, &rest, &mut h);
+        let eps = 1e-6;
+        let (mut gp, mut gm) = (vec![0.0; n], vec![0.0; n]);
+        for c in 0..n {
+            let mut xp = x.clone();
+            let mut xm = x.clone();
+            xp[c] += eps;
+            xm[c] -= eps;
+            energy_gradient(&s, &xp, &rest, &mut gp);
+            energy_gradient(&s, &xm, &rest, &mut gm);
+            for r in 0..n {
+                let fd = (gp[r] - gm[r]) / (2.0 * eps);
+                assert!(
+                    (fd - h[c * n + r]).abs() < 1e-4 * (1.0 + fd.abs()),
+                    "({r},{c})"
+                );
+                assert_eq!(h[c * n + r], h[r * n + c], "symmetry at ({r},{c})");
+            }
+        }
+    }
+
+    #[test]
+    fn rigid_motions_leave_energy_unchanged() {
+        let s = six_bar();
+        let (x, rest) = perturbed(&s);
+        let (c, sn) = (0.3f64.cos(), 0.3f64.sin());
+        let moved: Vec<f64> = x
+            .chunks_exact(3)
+            .flat_map(|p| {
+                [
+                    c * p[0] - sn * p[1] + 1.0,
+                    sn * p[0] + c * p[1] - 2.0,
+                    p[2] + 0.5,
+                ]
+            })
+            .collect();
+        let (e0, e1) = (energy(&s, &x, &rest), energy(&s, &moved, &rest));
+        assert!((e0 - e1).abs() < 1e-12 * e0.abs().max(1.0));
+    }
+}

@@ -1,0 +1,363 @@
+//! Forward kinematics: the stable static equilibrium for given rest lengths.
+//!
+//! Damped Newton on the elastic energy. The six rigid-body motions leave the Hessian
+//! singular; a gauge pins six coordinates (all of one node, two of a second, one of a
+//! third) chosen from the starting geometry so that no rigid motion survives. At an
+//! equilibrium the pinned Hessian is positive definite exactly when the full Hessian is
+//! positive definite off the rigid-body modes, so the same factorisation tells stability.
+//! When the Hessian is indefinite a Levenberg shift `lambda I` makes the step a descent
+//! direction; a backtracking line search on the energy keeps every step downhill.
+
+use crate::energy::{energy, energy_gradient, max_node_force};
+use crate::geometry::to_body_frame;
+use crate::linsolve::Tangent;
+use crate::structure::Structure;
+
+/// Which frame the returned positions are expressed in.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Frame {
+    /// Centroid at the origin, rotated to best align with the nominal shape (Kabsch).
+    Body,
+    /// The raw solver output.
+    Solver,
+}
+
+/// Solver settings with the defaults users get from Python.
+#[derive(Clone, Debug)]
+pub struct SolverSettings {
+    /// Convergence: largest net node force (Euclidean norm) at most `tol`.
+    pub tol: f64,
+    /// Newton iterations before giving up.
+    pub max_iter: usize,
+    pub frame: Frame,
+    /// Structures with more nodes than this use the sparse Cholesky.
+    pub dense_max_nodes: usize,
+}
+
+impl Default for SolverSettings {
+    fn default() -> Self {
+        Self {
+            tol: 1e-9,
+            max_iter: 100,
+            frame: Frame::Body,
+            dense_max_nodes: 100,
+        }
+    }
+}
+
+/// Why a solve stopped.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Status {
+    Converged,
+    MaxIterations,
+    /// The line search found no downhill step (round-off floor reached above `tol`).
+    LineSearchFailed,
+    /// Non-finite numbers appeared (a member collapsed to zero length).
+    Diverged,
+}
+
+/// Per-solve report: failure is data, not an error.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SolveReport {
+    pub status: Status,
+    pub converged: bool,
+    /// Hessian positive definite off the rigid-body modes at the returned positions.
+    pub stable: bool,
+    pub iterations: usize,
+    /// Largest net node force at the returned positions.
+    pub residual: f64,
+    pub energy: f64,
+}
+
+/// Per-thread scratch space, so the Newton loop allocates nothing.
+pub struct Workspace {
+    grad: Vec<f64>,
+    step: Vec<f64>,
+    trial: Vec<f64>,
+    tangent: Tangent,
+}
+
+impl Workspace {
+    pub fn new(structure: &Structure) -> Self {
+        Self::with_settings(structure, &SolverSettings::default())
+    }
+
+    pub fn with_settings(structure: &Structure, settings: &SolverSettings) -> Self {
+        let dof = structure.dof();
+        Self {
+            grad: vec![0.0; dof],
+            step: vec![0.0; dof],
+            trial: vec![0.0; dof],
+            tangent: Tangent::new(structure, structure.num_nodes() > settings.dense_max_nodes),
+        }
+    }
+}
+
+/// Six coordinates whose pinning removes every rigid motion of the configuration `x`.
+pub fn gauge_pins(x: &[f64]) -> [usize; 6] {
+    let n = x.len() / 3;
+    let node = |k: usize| [x[3 * k], x[3 * k + 1], x[3 * k + 2]];
+    let sub = |p: [f64; 3], q: [f64; 3]| [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
+    let norm2 = |v: [f64; 3]| v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
+    let cross = |u: [f64; 3], v: [f64; 3]| {
+        [
+            u[1] * v[2] - u[2] * v[1],
+            u[2] * v[0] - u[0] * v[2],
+            u[0] * v[1] - u[1] * v[0],
+        ]
+    };
+    let argmax_abs = |v: [f64; 3]| {
+        (0..3).fold(
+            0,
+            |best, k| if v[k].abs() > v[best].abs() { k } else { best },
+        )
+    };
+    let a = 0;
+    let b = (0..n)
+        .max_by(|&i, &j| norm2(sub(node(i), node(a))).total_cmp(&norm2(sub(node(j), node(a)))))
+        .unwrap_or(0);
+    let e = sub(node(b), node(a));
+    let c = (0..n)
+        .max_by(|&i, &j| {
+            norm2(cross(e, sub(node(i), node(a))))
+                .total_cmp(&norm2(cross(e, sub(node(j), node(a)))))
+        })
+        .unwrap_or(0);
+    // Node b keeps its coordinate along e's dominant axis; the other two are pinned.
+    let along = argmax_abs(e);
+    let [b1, b2] = match along {
+        0 => [1, 2],
+        1 => [0, 2],
+        _ => [0, 1],
+    };
+    // Rotation about e moves c along e x (c - a): pin that coordinate.
+    let cz = argmax_abs(cross(e, sub(node(c), node(a))));
+    [
+        3 * a,
+        3 * a + 1,
+        3 * a + 2,
+        3 * b + b1,
+        3 * b + b2,
+        3 * c + cz,
+    ]
+}
+
+/// Typical diagonal entry of the Hessian: the scale for shifts and the gauge rows.
+fn stiffness_scale(structure: &Structure) -> f64 {
+    let total: f64 = structure.members().iter().map(|m| 2.0 * m.stiffness).sum();
+    total / structure.dof() as f64
+}
+
+/// Solves one equilibrium in place: `x` holds the start on entry and the answer on exit.
+///
+/// Inputs are assumed validated (see `Structure::check_rest_lengths` / `check_positions`).
+pub fn solve(
+    structure: &Structure,
+    rest: &[f64],
+    x: &mut [f64],
+    settings: &SolverSettings,
+    ws: &mut Workspace,
+) -> SolveReport {
+    let pins = gauge_pins(x);
+    let scale = stiffness_scale(structure);
+    let min_shift = 1e-10 * scale;
+    let mut shift = 0.0;
+    let mut status = Status::MaxIterations;
+    let mut iterations = 0;
+    let mut e = energy_gradient(structure, x, rest, &mut ws.grad);
+    let mut residual = max_node_force(&ws.grad);
+    while iterations < settings.max_iter {
+        if !(residual.is_finite() && e.is_finite()) {
+            status = Status::Diverged;
+            break;
+        }
+        if residual <= settings.tol {
+            status = Status::Converged;
+            break;
+        }
+        iterations += 1;
+        // Newton step on the pinned system, shifted until positive definite.
+        loop {
+            if ws.tangent.factor(structure, x, rest, &pins, shift, scale) {
+                break;
+            }
+            shift = (10.0 * shift).max(1e-6 * scale);
+            if shift > 1e12 * scale {
+                break;
+            }
+        }
+        for (s, g) in ws.step.iter_mut().zip(&ws.grad) {
+            *s = -g;
+        }
+        for &p in &pins {
+            ws.step[p] = 0.0;
+        }
+        ws.tangent.solve_in_place(&mut ws.step);
+        let slope: f64 = ws.step.iter().zip(&ws.grad).map(|(s, g)| s * g).sum();
+        // Backtracking on the energy; the slack absorbs round-off once steps are tiny.
+        let slack = 1e-13 * (1.0 + e.abs());
+        let mut alpha = 1.0;
+        let mut accepted = false;
+        while alpha > 1e-12 {
+            for ((t, xi), s) in ws.trial.iter_mut().zip(x.iter()).zip(&ws.step) {
+                *t = xi + alpha * s;
+            }
+            let e_trial = energy(structure, &ws.trial, rest);
+            if e_trial.is_finite() && e_trial <= e + 1e-4 * alpha * slope.min(0.0) + slack {
+                accepted = true;
+                break;
+            }
+            alpha *= 0.5;
+        }
+        if !accepted {
+            status = Status::LineSearchFailed;
+            break;
+        }
+        x.copy_from_slice(&ws.trial);
+        e = energy_gradient(structure, x, rest, &mut ws.grad);
+        residual = max_node_force(&ws.grad);
+        // Relax the shift after a full step so Newton regains quadratic convergence.
+        if alpha == 1.0 {
+            shift = if shift * 0.1 < min_shift {
+                0.0
+            } else {
+                shift * 0.1
+            };
+        }
+    }
+    if status == Status::MaxIterations && residual <= settings.tol {
+        status = Status::Converged;
+    }
+    let stable = residual.is_finite()
+        && ws
+            .tangent
+            .factor(structure, x, rest, &pins, -1e-9 * scale, scale);
+    if settings.frame == Frame::Body && residual.is_finite() {
+        to_body_frame(x, structure.nominal_positions());
+    }
+    SolveReport {
+        status,
+        converged: status == Status::Converged,
+        stable,
+        iterations,
+        residual,
+        energy: e,
+    }
+}
+
+/// Where each sample of a batch starts.
+#[derive(Clone, Copy, Debug)]
+pub enum Start<'a> {
+    /// The structure's nominal equilibrium.
+    Nominal,
+    /// One configuration (3n values) shared by every sample.
+    Shared(&'a [f64]),
+    /// One configuration per sample (B * 3n values).
+    PerSample(&'a [f64]),
+}
+
+/// Solves a batch on `threads` std threads. Returns positions (B * 3n) and reports (B).
+///
+/// Inputs are assumed validated. Results do not depend on `threads`.
+pub fn solve_batch(
+    structure: &Structure,
+    rest: &[f64],
+    start: Start<'_>,
+    settings: &SolverSettings,
+    threads: usize,
+) -> (Vec<f64>, Vec<SolveReport>) {
+    let m = structure.num_members();
+    let dof = structure.dof();
+    let count = rest.len() / m;
+    let results = crate::batch::map_batch(
+        count,
+        threads,
+        || Workspace::with_settings(structure, settings),
+        |ws, b| {
+            let mut x = match start {
+                Start::Nominal => structure.nominal_positions().to_vec(),
+                Start::Shared(x0) => x0.to_vec(),
+                Start::PerSample(xs) => xs[b * dof..(b + 1) * dof].to_vec(),
+            };
+            let report = solve(structure, &rest[b * m..(b + 1) * m], &mut x, settings, ws);
+            (x, report)
+        },
+    );
+    let mut positions = Vec::with_capacity(count * dof);
+    let mut reports = Vec::with_capacity(count);
+    for (x, r) in results {
+        positions.extend_from_slice(&x);
+        reports.push(r);
+    }
+    (positions, reports)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::structure::{prism, six_bar, MemberKind};
+
+    fn lengths(s: &Structure, x: &[f64]) -> Vec<f64> {
+        s.members()
+            .iter()
+            .map(|m| {
+                let [i, j] = m.nodes;
+                (0..3)
+                    .map(|a| (x[3 * i + a] - x[3 * j + a]).powi(2))
+                    .sum::<f64>()
+                    .sqrt()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn nominal_six_bar_is_the_regular_icosahedron() {
+        let s = six_bar();
+        let x = s.nominal_positions();
+        let l = lengths(&s, x);
+        for (m, len) in s.members().iter().zip(&l) {
+            let expected = if m.kind == MemberKind::Rod {
+                0.4880
+            } else {
+                0.2989
+            };
+            assert!((len - expected).abs() < 5e-4, "{:?} length {len}", m.kind);
+        }
+        let cable = l[0];
+        assert!(
+            l[..24].iter().all(|v| (v - cable).abs() < 1e-9),
+            "cables not all equal"
+        );
+        let mut g = vec![0.0; s.dof()];
+        energy_gradient(&s, x, &s.rest_lengths(), &mut g);
+        assert!(max_node_force(&g) < 1e-9);
+    }
+
+    #[test]
+    fn perturbed_rest_lengths_converge_to_stable_equilibria() {
+        let s = six_bar();
+        let settings = SolverSettings::default();
+        let mut ws = Workspace::new(&s);
+        for k in 0..50 {
+            let mut rest = s.rest_lengths();
+            for (j, r) in rest.iter_mut().take(24).enumerate() {
+                *r += 0.05 * ((k * 31 + j * 17) as f64 * 0.37).sin();
+            }
+            let mut x = s.nominal_positions().to_vec();
+            let report = solve(&s, &rest, &mut x, &settings, &mut ws);
+            assert!(report.converged && report.stable, "sample {k}: {report:?}");
+            let mut g = vec![0.0; s.dof()];
+            energy_gradient(&s, &x, &rest, &mut g);
+            assert!(max_node_force(&g) <= settings.tol);
+        }
+    }
+
+    #[test]
+    fn prisms_have_stable_nominal_equilibria() {
+        for p in [3, 4, 10, 40] {
+            let s = prism(p).expect("valid prism");
+            assert_eq!(s.num_nodes(), 2 * p);
+        }
+        assert!(prism(2).is_err());
+    }
+}

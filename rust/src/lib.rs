@@ -1,0 +1,16 @@
+//! Tensegrity statics: model, energy, damped-Newton equilibrium, opening geometry and
+//! dataset generation. Pure Rust; the Python bindings live in `python` (feature `python`).
+
+pub mod batch;
+pub mod energy;
+pub mod equilibrium;
+pub mod error;
+pub mod geometry;
+pub mod linsolve;
+pub mod structure;
+
+#[cfg(feature = "python")]
+mod python;
+
+pub use error::{InputError, Result};
+pub use structure::{prism, six_bar, Member, MemberKind, Structure};

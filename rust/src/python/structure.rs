@@ -1,0 +1,181 @@
+use super::array;
+use crate::error::InputError;
+use crate::structure::{self, Member, MemberKind, Structure};
+use numpy::{PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
+use pyo3::prelude::*;
+use std::sync::Arc;
+
+/// A validated tensegrity with its nominal equilibrium (immutable).
+#[pyclass(name = "Structure", module = "tensegrity_rs._core", frozen)]
+pub struct PyStructure {
+    pub inner: Arc<Structure>,
+}
+
+fn slice<'a, T: numpy::Element>(
+    name: &str,
+    a: &'a PyReadonlyArray1<'_, T>,
+) -> Result<&'a [T], InputError> {
+    a.as_slice()
+        .map_err(|_| InputError::new(name, "must be a contiguous 1-D array"))
+}
+
+#[pymethods]
+impl PyStructure {
+    #[new]
+    #[pyo3(signature = (members, is_rod, stiffness, rest_lengths, actuated, initial_guess))]
+    fn new(
+        members: PyReadonlyArray2<'_, i64>,
+        is_rod: PyReadonlyArray1<'_, bool>,
+        stiffness: PyReadonlyArray1<'_, f64>,
+        rest_lengths: PyReadonlyArray1<'_, f64>,
+        actuated: PyReadonlyArray1<'_, bool>,
+        initial_guess: PyReadonlyArray2<'_, f64>,
+    ) -> PyResult<Self> {
+        let pairs = members.as_array();
+        if pairs.ncols() != 2 {
+            return Err(InputError::new(
+                "members",
+                format!("must have shape (m, 2), got (m, {})", pairs.ncols()),
+            )
+            .into());
+        }
+        let m = pairs.nrows();
+        let guess = initial_guess.as_array();
+        if guess.ncols() != 3 {
+            return Err(InputError::new(
+                "initial_guess",
+                format!("must have shape (n, 3), got (n, {})", guess.ncols()),
+            )
+            .into());
+        }
+        let (is_rod, stiffness) = (slice("is_rod", &is_rod)?, slice("stiffness", &stiffness)?);
+        let (rest, actuated) = (
+            slice("rest_lengths", &rest_lengths)?,
+            slice("actuated", &actuated)?,
+        );
+        for (name, len) in [
+            ("is_rod", is_rod.len()),
+            ("stiffness", stiffness.len()),
+            ("rest_lengths", rest.len()),
+            ("actuated", actuated.len()),
+        ] {
+            if len != m {
+                return Err(
+                    InputError::new(name, format!("has {len} entries for {m} members")).into(),
+                );
+            }
+        }
+        let mut list = Vec::with_capacity(m);
+        for k in 0..m {
+            let (i, j) = (pairs[[k, 0]], pairs[[k, 1]]);
+            if i < 0 || j < 0 {
+                return Err(InputError::new(
+                    "members",
+                    format!("member {k} ({i}, {j}) has a negative node index"),
+                )
+                .into());
+            }
+            list.push(Member {
+                nodes: [i as usize, j as usize],
+                kind: if is_rod[k] {
+                    MemberKind::Rod
+                } else {
+                    MemberKind::Cable
+                },
+                stiffness: stiffness[k],
+                rest_length: rest[k],
+                actuated: actuated[k],
+            });
+        }
+        let flat: Vec<f64> = guess.iter().copied().collect();
+        Ok(Self {
+            inner: Arc::new(Structure::new(guess.nrows(), list, &flat)?),
+        })
+    }
+
+    #[getter]
+    fn num_nodes(&self) -> usize {
+        self.inner.num_nodes()
+    }
+
+    #[getter]
+    fn num_members(&self) -> usize {
+        self.inner.num_members()
+    }
+
+    #[getter]
+    fn members<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<i64>>> {
+        let rows: Vec<Vec<i64>> = self
+            .inner
+            .members()
+            .iter()
+            .map(|m| vec![m.nodes[0] as i64, m.nodes[1] as i64])
+            .collect();
+        Ok(PyArray2::from_vec2(py, &rows)
+            .map_err(|e| pyo3::exceptions::PyRuntimeError::new_err(e.to_string()))?)
+    }
+
+    #[getter]
+    fn is_rod<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<bool>> {
+        PyArray1::from_iter(
+            py,
+            self.inner
+                .members()
+                .iter()
+                .map(|m| m.kind == MemberKind::Rod),
+        )
+    }
+
+    #[getter]
+    fn actuated<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<bool>> {
+        PyArray1::from_iter(py, self.inner.members().iter().map(|m| m.actuated))
+    }
+
+    #[getter]
+    fn stiffness<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_iter(py, self.inner.members().iter().map(|m| m.stiffness))
+    }
+
+    #[getter]
+    fn rest_lengths<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_vec(py, self.inner.rest_lengths())
+    }
+
+    #[getter]
+    fn nominal_positions<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        array(
+            py,
+            self.inner.nominal_positions().to_vec(),
+            &[self.inner.num_nodes(), 3],
+        )
+    }
+
+    /// The same structure with another set of actuated members.
+    fn with_actuated(&self, actuated: PyReadonlyArray1<'_, bool>) -> PyResult<Self> {
+        let flags = slice("actuated", &actuated)?;
+        Ok(Self {
+            inner: Arc::new(self.inner.with_actuated(flags)?),
+        })
+    }
+}
+
+#[pyfunction]
+fn six_bar() -> PyStructure {
+    PyStructure {
+        inner: Arc::new(structure::six_bar()),
+    }
+}
+
+#[pyfunction]
+fn prism(p: usize) -> PyResult<PyStructure> {
+    Ok(PyStructure {
+        inner: Arc::new(structure::prism(p)?),
+    })
+}
+
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyStructure>()?;
+    m.add_function(wrap_pyfunction!(six_bar, m)?)?;
+    m.add_function(wrap_pyfunction!(prism, m)?)?;
+    Ok(())
+}

@@ -1,0 +1,38 @@
+"""tensegrity_rs: tensegrity morphing with a Rust core.
+
+Example:
+    >>> import tensegrity_rs as tr
+    >>> s = tr.six_bar()
+    >>> eq = tr.solve_equilibrium(s, s.rest_lengths)
+    >>> bool(eq.converged)
+    True
+"""
+
+from importlib.metadata import PackageNotFoundError, version
+
+from tensegrity_rs._core import TensegrityInputError
+from tensegrity_rs.equilibrium import (
+    Equilibrium,
+    energy,
+    forces,
+    solve_equilibrium,
+    stiffness_matrix,
+)
+from tensegrity_rs.structure import Structure, prism, six_bar
+
+try:
+    __version__ = version("tensegrity_rs")
+except PackageNotFoundError:  # running from a source tree without an install
+    __version__ = "0.0.0"
+
+__all__ = [
+    "Equilibrium",
+    "Structure",
+    "TensegrityInputError",
+    "energy",
+    "forces",
+    "prism",
+    "six_bar",
+    "solve_equilibrium",
+    "stiffness_matrix",
+]

@@ -1,0 +1,144 @@
+"""Forward kinematics: stable static equilibria by damped Newton in Rust (eq. 2-3)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from tensegrity_rs import _core
+from tensegrity_rs.structure import Structure
+
+
+@dataclass(frozen=True)
+class Equilibrium:
+    """Result of :func:`solve_equilibrium`; per-sample failure is data, not an exception.
+
+    Batched input gives ``positions`` (B, n, 3) and the rest (B,); unbatched input gives
+    (n, 3) and scalars. ``status`` is one of ``converged``, ``maxiterations``,
+    ``linesearchfailed`` or ``diverged``.
+    """
+
+    positions: NDArray[np.float64]
+    converged: NDArray[np.bool_]
+    stable: NDArray[np.bool_]
+    iterations: NDArray[np.int64]
+    residual: NDArray[np.float64]
+    energy: NDArray[np.float64]
+    status: NDArray[np.str_]
+
+    @property
+    def ok(self) -> NDArray[np.bool_]:
+        """Converged and stable."""
+        return self.converged & self.stable
+
+
+def solve_equilibrium(
+    structure: Structure,
+    rest_lengths: ArrayLike,
+    initial: ArrayLike | None = None,
+    *,
+    tol: float = 1e-9,
+    max_iter: int = 100,
+    threads: int | None = None,
+    frame: Literal["body", "solver"] = "body",
+    dense_max_nodes: int = 100,
+) -> Equilibrium:
+    """Stable equilibria for full rest-length vectors (m,) or (B, m), in member order.
+
+    Damped Newton on the elastic energy with a rigid-body gauge, Levenberg shifts when the
+    Hessian is indefinite and a backtracking line search; batches run on ``threads`` std
+    threads (default: all cores) with the GIL released, and the result does not depend on
+    the thread count. ``initial`` is None (the nominal shape), (n, 3) shared, or (B, n, 3).
+    ``tol`` bounds the largest net node force. Positions come back in the body frame
+    (centroid at the origin, rotated onto the nominal shape by Kabsch) unless
+    ``frame="solver"``. Structures with more than ``dense_max_nodes`` nodes use the sparse
+    Cholesky.
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> s = tr.six_bar()
+        >>> eq = tr.solve_equilibrium(s, s.rest_lengths)
+        >>> bool(eq.converged), bool(eq.stable), eq.positions.shape
+        (True, True, (12, 3))
+    """
+    rest = np.ascontiguousarray(rest_lengths, dtype=np.float64)
+    batched = rest.ndim == 2
+    if rest.ndim not in (1, 2) or rest.shape[-1] != structure.num_members:
+        raise _core.TensegrityInputError(
+            f"rest_lengths: must have shape ({structure.num_members},) or "
+            f"(B, {structure.num_members}), got {rest.shape}"
+        )
+    start = None
+    if initial is not None:
+        start = np.ascontiguousarray(initial, dtype=np.float64)
+        n = structure.num_nodes
+        if start.shape not in ((n, 3),) and not (start.ndim == 3 and start.shape[1:] == (n, 3)):
+            raise _core.TensegrityInputError(
+                f"initial: must have shape ({n}, 3) or (B, {n}, 3), got {start.shape}"
+            )
+    if threads is not None and int(threads) < 1:
+        raise _core.TensegrityInputError(f"threads: must be at least 1 (or None), got {threads}")
+    out = _core.solve_equilibrium(
+        structure._core,
+        rest.reshape(-1, structure.num_members),
+        start,
+        float(tol),
+        int(max_iter),
+        None if threads is None else int(threads),
+        frame,
+        int(dense_max_nodes),
+    )
+    out["status"] = np.array(out["status"])
+    if not batched:
+        out = {k: v[0] for k, v in out.items()}
+    return Equilibrium(**out)
+
+
+def energy(structure: Structure, positions: ArrayLike, rest_lengths: ArrayLike) -> float:
+    """Elastic energy ``sum 1/2 mu (l - rho)^2`` of one configuration (n, 3).
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> s = tr.six_bar()
+        >>> round(tr.energy(s, s.nominal_positions, s.rest_lengths), 4)
+        3.2941
+    """
+    return _core.energy(structure._core, *_single(positions, rest_lengths))
+
+
+def forces(
+    structure: Structure, positions: ArrayLike, rest_lengths: ArrayLike
+) -> NDArray[np.float64]:
+    """Net force on every node (n, 3): minus the energy gradient (eq. 2-3).
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> s = tr.six_bar()
+        >>> bool(abs(tr.forces(s, s.nominal_positions, s.rest_lengths)).max() < 1e-9)
+        True
+    """
+    return _core.forces(structure._core, *_single(positions, rest_lengths))
+
+
+def stiffness_matrix(
+    structure: Structure, positions: ArrayLike, rest_lengths: ArrayLike
+) -> NDArray[np.float64]:
+    """Tangent stiffness: the (3n, 3n) Hessian of the energy, node-major.
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> s = tr.six_bar()
+        >>> tr.stiffness_matrix(s, s.nominal_positions, s.rest_lengths).shape
+        (36, 36)
+    """
+    return _core.stiffness_matrix(structure._core, *_single(positions, rest_lengths))
+
+
+def _single(positions: ArrayLike, rest_lengths: ArrayLike) -> tuple[NDArray, NDArray]:
+    return (
+        np.ascontiguousarray(positions, dtype=np.float64),
+        np.ascontiguousarray(rest_lengths, dtype=np.float64),
+    )

@@ -1,0 +1,272 @@
+"""The tensegrity model: nodes, rods, cables, and the paper's matrices (eq. 1, 4-6)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from tensegrity_rs import _core
+
+
+class Structure:
+    """An immutable tensegrity: members, stiffness, rest lengths, actuated set, nominal shape.
+
+    Build one from arrays, or use the presets :func:`six_bar` and :func:`prism`. The nominal
+    equilibrium is solved once, from ``initial_guess``, when the structure is made.
+
+    Example:
+        >>> import numpy as np, tensegrity_rs as tr
+        >>> s = tr.six_bar()
+        >>> s.num_nodes, s.members.shape, int(s.actuated.sum())
+        (12, (30, 2), 24)
+    """
+
+    def __init__(
+        self,
+        members: ArrayLike,
+        is_rod: ArrayLike,
+        stiffness: ArrayLike,
+        rest_lengths: ArrayLike,
+        initial_guess: ArrayLike,
+        actuated: ArrayLike | None = None,
+    ) -> None:
+        members_arr = np.ascontiguousarray(members, dtype=np.int64)
+        if members_arr.ndim != 2:
+            raise _core.TensegrityInputError(
+                f"members: must have shape (m, 2), got {members_arr.shape}"
+            )
+        m = members_arr.shape[0]
+        flags = np.zeros(m, bool) if actuated is None else actuated
+        self._core = _core.Structure(
+            members_arr,
+            _vector(is_rod, bool, "is_rod"),
+            _vector(stiffness, np.float64, "stiffness"),
+            _vector(rest_lengths, np.float64, "rest_lengths"),
+            _vector(flags, bool, "actuated"),
+            _matrix(initial_guess, "initial_guess"),
+        )
+
+    @classmethod
+    def _wrap(cls, core: _core.Structure) -> Structure:
+        obj = cls.__new__(cls)
+        obj._core = core
+        return obj
+
+    # Properties -------------------------------------------------------------------------
+    @property
+    def num_nodes(self) -> int:
+        """Number of nodes n."""
+        return self._core.num_nodes
+
+    @property
+    def num_members(self) -> int:
+        """Number of members m (cables and rods)."""
+        return self._core.num_members
+
+    @property
+    def members(self) -> NDArray[np.int64]:
+        """(m, 2) node pairs, in member order."""
+        return self._core.members
+
+    @property
+    def is_rod(self) -> NDArray[np.bool_]:
+        """(m,) True for rods, False for cables."""
+        return self._core.is_rod
+
+    @property
+    def stiffness(self) -> NDArray[np.float64]:
+        """(m,) member stiffness mu."""
+        return self._core.stiffness
+
+    @property
+    def rest_lengths(self) -> NDArray[np.float64]:
+        """(m,) nominal rest lengths rho."""
+        return self._core.rest_lengths
+
+    @property
+    def actuated(self) -> NDArray[np.bool_]:
+        """(m,) True for actuated members."""
+        return self._core.actuated
+
+    @property
+    def actuated_indices(self) -> NDArray[np.int64]:
+        """Indices of the actuated members, in member order."""
+        return np.flatnonzero(self.actuated)
+
+    @property
+    def nominal_positions(self) -> NDArray[np.float64]:
+        """(n, 3) equilibrium at the nominal rest lengths, centroid at the origin."""
+        return self._core.nominal_positions
+
+    def with_actuated(self, actuated: ArrayLike) -> Structure:
+        """The same structure with another actuated set.
+
+        Example:
+            >>> s = six_bar().with_actuated(np.arange(30) < 12)
+            >>> int(s.actuated.sum())
+            12
+        """
+        return Structure._wrap(self._core.with_actuated(_vector(actuated, bool, "actuated")))
+
+    def full_rest_lengths(self, actuated_rest_lengths: ArrayLike) -> NDArray[np.float64]:
+        """Full (..., m) rest lengths from (..., k) actuated ones, the rest held nominal.
+
+        Example:
+            >>> s = six_bar()
+            >>> s.full_rest_lengths(np.full(24, 0.26))[[0, 24]].tolist()
+            [0.26, 0.5]
+        """
+        u = np.asarray(actuated_rest_lengths, dtype=np.float64)
+        k = len(self.actuated_indices)
+        if u.shape[-1:] != (k,):
+            raise _core.TensegrityInputError(
+                f"actuated_rest_lengths: last axis must have {k} entries, got shape {u.shape}"
+            )
+        full = np.broadcast_to(self.rest_lengths, u.shape[:-1] + (self.num_members,)).copy()
+        full[..., self.actuated_indices] = u
+        return full
+
+    # The paper's matrices ---------------------------------------------------------------
+    def connectivity_matrix(self) -> NDArray[np.float64]:
+        """(m, n) incidence matrix C: row k has +1 at node i and -1 at node j of member k.
+
+        Example:
+            >>> six_bar().connectivity_matrix().sum(axis=1).max()
+            0.0
+        """
+        c = np.zeros((self.num_members, self.num_nodes))
+        rows = np.arange(self.num_members)
+        c[rows, self.members[:, 0]] = 1.0
+        c[rows, self.members[:, 1]] = -1.0
+        return c
+
+    def node_matrix(self, values: ArrayLike) -> NDArray[np.float64]:
+        """(n, n) symmetric matrix with ``values[k]`` at both node pairs of member k (eq. 1).
+
+        ``node_matrix(stiffness)`` is the paper's M, ``node_matrix(rest_lengths)`` its R;
+        the diagonal and non-adjacent pairs are zero.
+
+        Example:
+            >>> s = six_bar()
+            >>> m = s.node_matrix(s.stiffness)
+            >>> bool((m == m.T).all()), m[0, 1], m[0, 4]
+            (True, 1000.0, 100.0)
+        """
+        v = _vector(values, np.float64, "values")
+        if v.shape != (self.num_members,):
+            raise _core.TensegrityInputError(f"values: must have shape ({self.num_members},)")
+        out = np.zeros((self.num_nodes, self.num_nodes))
+        i, j = self.members[:, 0], self.members[:, 1]
+        out[i, j] = v
+        out[j, i] = v
+        return out
+
+    def stiffness_node_matrix(self) -> NDArray[np.float64]:
+        """The paper's stiffness matrix M (eq. 1).
+
+        Example:
+            >>> six_bar().stiffness_node_matrix()[0, 1]
+            1000.0
+        """
+        return self.node_matrix(self.stiffness)
+
+    def rest_length_node_matrix(self, rest_lengths: ArrayLike | None = None) -> NDArray[np.float64]:
+        """The paper's rest-length matrix R (eq. 1), nominal unless ``rest_lengths`` is given.
+
+        Example:
+            >>> six_bar().rest_length_node_matrix()[0, 4]
+            0.25
+        """
+        return self.node_matrix(self.rest_lengths if rest_lengths is None else rest_lengths)
+
+    def control_matrix(self) -> NDArray[np.float64]:
+        """(k, m) selection B with ``u = B rho`` the actuated rest lengths (eq. 5).
+
+        Example:
+            >>> six_bar().control_matrix().shape
+            (24, 30)
+        """
+        b = np.zeros((len(self.actuated_indices), self.num_members))
+        b[np.arange(len(self.actuated_indices)), self.actuated_indices] = 1.0
+        return b
+
+    def null_space_basis(self) -> NDArray[np.float64]:
+        """(m - k, m) orthonormal basis N of B's null space: ``N rho`` stays fixed (eq. 6).
+
+        Example:
+            >>> s = six_bar()
+            >>> float(abs(s.control_matrix() @ s.null_space_basis().T).max())
+            0.0
+        """
+        passive = np.flatnonzero(~self.actuated)
+        n = np.zeros((len(passive), self.num_members))
+        n[np.arange(len(passive)), passive] = 1.0
+        return n
+
+    def output_matrix(
+        self, nodes: Sequence[int], axes: Sequence[int] = (0, 1, 2)
+    ) -> NDArray[np.float64]:
+        """Output matrix C_out with ``y = C_out r`` for the chosen nodes and axes (eq. 4).
+
+        ``r`` is the flat (3n,) position vector; rows run over nodes, then axes.
+
+        Example:
+            >>> c = six_bar().output_matrix([0, 1], axes=[2])
+            >>> c.shape, int(c[1, 5])
+            ((2, 36), 1)
+        """
+        rows = []
+        for node in nodes:
+            if not 0 <= int(node) < self.num_nodes:
+                raise _core.TensegrityInputError(f"nodes: {node} is outside 0..{self.num_nodes}")
+            for axis in axes:
+                if int(axis) not in (0, 1, 2):
+                    raise _core.TensegrityInputError(f"axes: {axis} is not 0, 1 or 2")
+                row = np.zeros(3 * self.num_nodes)
+                row[3 * int(node) + int(axis)] = 1.0
+                rows.append(row)
+        return np.array(rows).reshape(len(rows), 3 * self.num_nodes)
+
+    def __repr__(self) -> str:
+        rods = int(self.is_rod.sum())
+        return (
+            f"Structure(nodes={self.num_nodes}, rods={rods}, cables={self.num_members - rods}, "
+            f"actuated={len(self.actuated_indices)})"
+        )
+
+
+def six_bar() -> Structure:
+    """The six-bar SUPERball-style robot of ARCHITECTURE.md (24 actuated cables, 6 rods).
+
+    Example:
+        >>> s = six_bar()
+        >>> round(float(np.linalg.norm(s.nominal_positions[0] - s.nominal_positions[4])), 4)
+        0.2989
+    """
+    return Structure._wrap(_core.six_bar())
+
+
+def prism(p: int) -> Structure:
+    """The p-strut tensegrity prism (2p nodes; vertical cables actuated), p >= 3.
+
+    Example:
+        >>> prism(3).num_nodes
+        6
+    """
+    return Structure._wrap(_core.prism(int(p)))
+
+
+def _vector(values: ArrayLike, dtype: type, name: str) -> NDArray:
+    arr = np.ascontiguousarray(values, dtype=dtype)
+    if arr.ndim != 1:
+        raise _core.TensegrityInputError(f"{name}: must be 1-D, got shape {arr.shape}")
+    return arr
+
+
+def _matrix(values: ArrayLike, name: str) -> NDArray[np.float64]:
+    arr = np.ascontiguousarray(values, dtype=np.float64)
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise _core.TensegrityInputError(f"{name}: must have shape (n, 3), got {arr.shape}")
+    return arr
