@@ -2,6 +2,7 @@
 //! dataset generation. Pure Rust; the Python bindings live in `python` (feature `python`).
 
 pub mod batch;
+pub mod dataset;
 pub mod energy;
 pub mod equilibrium;
 pub mod error;

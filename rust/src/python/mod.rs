@@ -1,5 +1,6 @@
 //! pyo3 bindings: conversion and errors only, no logic. Compiled as `tensegrity_rs._core`.
 
+mod dataset;
 mod equilibrium;
 mod structure;
 
@@ -50,5 +51,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     )?;
     structure::register(m)?;
     equilibrium::register(m)?;
+    dataset::register(m)?;
     Ok(())
 }

@@ -1,0 +1,177 @@
+use super::equilibrium::flat;
+use super::structure::PyStructure;
+use super::{array, thread_count};
+use crate::dataset::{self, PoolData, PoolJob, Shard};
+use crate::equilibrium::SolverSettings;
+use crate::error::InputError;
+use numpy::{PyArray1, PyReadonlyArray1, PyReadonlyArrayDyn};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use std::sync::Arc;
+
+fn shard(spec: Option<&str>) -> Result<Option<Shard>, InputError> {
+    spec.map(Shard::parse).transpose()
+}
+
+fn column<'py, T: pyo3::FromPyObject<'py>>(
+    columns: &Bound<'py, PyDict>,
+    name: &str,
+) -> PyResult<T> {
+    match columns.get_item(name)? {
+        Some(v) => v.extract().map_err(|_| {
+            InputError::new(name, "has the wrong dtype or is not a contiguous array").into()
+        }),
+        None => Err(InputError::new(name, "column is missing").into()),
+    }
+}
+
+/// A pool from a dict of numpy columns (the `Pool` frame's columns, flat lists as 2-D).
+fn pool_from_columns(s: &PyStructure, columns: &Bound<'_, PyDict>) -> PyResult<PoolData> {
+    let vec1 = |name: &str| -> PyResult<Vec<f64>> {
+        let a: PyReadonlyArrayDyn<'_, f64> = column(columns, name)?;
+        Ok(flat(name, &a)?.to_vec())
+    };
+    let bools = |name: &str| -> PyResult<Vec<bool>> {
+        let a: PyReadonlyArray1<'_, bool> = column(columns, name)?;
+        Ok(a.as_array().to_vec())
+    };
+    let ids: PyReadonlyArray1<'_, u64> = column(columns, "sample_id")?;
+    let iterations: PyReadonlyArray1<'_, u32> = column(columns, "iterations")?;
+    let pool = PoolData {
+        sample_id: ids.as_array().to_vec(),
+        rest_lengths: vec1("rest_lengths")?,
+        positions: vec1("positions")?,
+        converged: bools("converged")?,
+        stable: bools("stable")?,
+        iterations: iterations.as_array().to_vec(),
+        residual: vec1("residual")?,
+        energy: vec1("energy")?,
+    };
+    pool.check(&s.inner)?;
+    Ok(pool)
+}
+
+/// A structure preset by name (`six-bar`, `prism-P`).
+#[pyfunction]
+fn structure_preset(name: &str) -> PyResult<PyStructure> {
+    Ok(PyStructure {
+        inner: Arc::new(dataset::preset(name)?),
+    })
+}
+
+/// The `(start, stop)` global indices of a job of `count` that shard `spec` covers.
+#[pyfunction]
+#[pyo3(signature = (count, spec=None))]
+fn shard_range(count: usize, spec: Option<&str>) -> PyResult<(usize, usize)> {
+    let r = dataset::job_range(count, shard(spec)?);
+    Ok((r.start, r.end))
+}
+
+/// Samples and solves global samples `start..stop`: a dict of numpy columns.
+#[pyfunction]
+#[pyo3(signature = (structure, spread, seed, start, stop, tol, max_iter, threads))]
+#[allow(clippy::too_many_arguments)]
+fn generate_pool_chunk<'py>(
+    py: Python<'py>,
+    structure: &PyStructure,
+    spread: f64,
+    seed: u64,
+    start: usize,
+    stop: usize,
+    tol: f64,
+    max_iter: usize,
+    threads: Option<usize>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let s = &structure.inner;
+    let threads = thread_count(threads)?;
+    let settings = SolverSettings {
+        tol,
+        max_iter,
+        ..SolverSettings::default()
+    };
+    let p = py.allow_threads(|| {
+        dataset::generate_pool(s, spread, seed, start..stop.max(start), &settings, threads)
+    })?;
+    let b = p.len();
+    let out = PyDict::new(py);
+    out.set_item("sample_id", PyArray1::from_vec(py, p.sample_id))?;
+    out.set_item(
+        "rest_lengths",
+        array(py, p.rest_lengths, &[b, s.num_members()])?,
+    )?;
+    out.set_item("positions", array(py, p.positions, &[b, s.dof()])?)?;
+    out.set_item("converged", PyArray1::from_vec(py, p.converged))?;
+    out.set_item("stable", PyArray1::from_vec(py, p.stable))?;
+    out.set_item("iterations", PyArray1::from_vec(py, p.iterations))?;
+    out.set_item("residual", PyArray1::from_vec(py, p.residual))?;
+    out.set_item("energy", PyArray1::from_vec(py, p.energy))?;
+    Ok(out)
+}
+
+/// The content digest of a pool given as numpy columns.
+#[pyfunction]
+fn pool_digest(structure: &PyStructure, columns: &Bound<'_, PyDict>) -> PyResult<String> {
+    Ok(pool_from_columns(structure, columns)?.digest())
+}
+
+/// The metadata JSON of a pool file (the same text the CLI writes).
+#[pyfunction]
+#[pyo3(signature = (structure, columns, spread, seed, count, shard_spec, tol, max_iter))]
+#[allow(clippy::too_many_arguments)]
+fn pool_metadata(
+    structure: &PyStructure,
+    columns: &Bound<'_, PyDict>,
+    spread: f64,
+    seed: u64,
+    count: usize,
+    shard_spec: Option<&str>,
+    tol: f64,
+    max_iter: usize,
+) -> PyResult<String> {
+    let pool = pool_from_columns(structure, columns)?;
+    let job = PoolJob {
+        spread,
+        seed,
+        count,
+        shard: shard(shard_spec)?,
+    };
+    let settings = SolverSettings {
+        tol,
+        max_iter,
+        ..SolverSettings::default()
+    };
+    Ok(dataset::pool_metadata(&structure.inner, &job, &settings, &pool).to_string())
+}
+
+/// Checks a file's metadata text (schema version, kind, structure); returns the
+/// structure: the given one, or the one rebuilt from the metadata.
+#[pyfunction]
+#[pyo3(signature = (argument, file, text, kind, structure=None))]
+fn parse_metadata(
+    argument: &str,
+    file: &str,
+    text: &str,
+    kind: &str,
+    structure: Option<&PyStructure>,
+) -> PyResult<PyStructure> {
+    let given = structure.map(|s| s.inner.as_ref());
+    let meta = dataset::parse_metadata(argument, file, text, kind, given)?;
+    Ok(match structure {
+        Some(s) => PyStructure {
+            inner: s.inner.clone(),
+        },
+        None => PyStructure {
+            inner: Arc::new(dataset::structure_from_json(&meta["structure"])?),
+        },
+    })
+}
+
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(structure_preset, m)?)?;
+    m.add_function(wrap_pyfunction!(shard_range, m)?)?;
+    m.add_function(wrap_pyfunction!(generate_pool_chunk, m)?)?;
+    m.add_function(wrap_pyfunction!(pool_digest, m)?)?;
+    m.add_function(wrap_pyfunction!(pool_metadata, m)?)?;
+    m.add_function(wrap_pyfunction!(parse_metadata, m)?)?;
+    Ok(())
+}
