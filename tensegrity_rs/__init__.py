@@ -11,6 +11,14 @@ Example:
 from importlib.metadata import PackageNotFoundError, version
 
 from tensegrity_rs._core import TensegrityInputError
+from tensegrity_rs.datasets import (
+    Openings,
+    Pool,
+    generate_pool,
+    inverse_openings,
+    label_openings,
+    training_arrays,
+)
 from tensegrity_rs.equilibrium import (
     Equilibrium,
     energy,
@@ -27,12 +35,18 @@ except PackageNotFoundError:  # running from a source tree without an install
 
 __all__ = [
     "Equilibrium",
+    "Openings",
+    "Pool",
     "Structure",
     "TensegrityInputError",
     "energy",
     "forces",
+    "generate_pool",
+    "inverse_openings",
+    "label_openings",
     "prism",
     "six_bar",
     "solve_equilibrium",
     "stiffness_matrix",
+    "training_arrays",
 ]

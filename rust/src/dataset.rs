@@ -13,7 +13,9 @@ pub mod parquet;
 
 use crate::batch::map_batch;
 use crate::equilibrium::{solve_batch, SolverSettings, Start};
-use crate::error::{check_finite, InputError, Result};
+use crate::error::{check_finite, check_len, InputError, Result};
+use crate::fitting::{best_fit, criterion_costs, narrowest_along, Criterion};
+use crate::geometry::{min_width_opening, svd_opening, unit_direction, width};
 use crate::structure::{Member, MemberKind, Structure};
 use serde_json::{json, Value};
 use std::ops::Range;
@@ -431,6 +433,221 @@ impl InverseData {
     }
 }
 
+// Openings --------------------------------------------------------------------------------
+
+/// Checks a flat pool (`N * 3n` positions, `N` usable flags, optional `N * m` rest
+/// lengths) against `structure`; returns `N`. An empty pool or one with no usable
+/// configuration is an error.
+pub fn check_pool_arrays(
+    structure: &Structure,
+    rest: Option<&[f64]>,
+    positions: &[f64],
+    usable: &[bool],
+) -> Result<usize> {
+    let n = usable.len();
+    if n == 0 {
+        return Err(InputError::new("pool", "is empty (no configurations)"));
+    }
+    if positions.len() != n * structure.dof() {
+        return Err(InputError::new(
+            "pool_positions",
+            format!(
+                "has {} values, expected {n} configurations x {} = {}",
+                positions.len(),
+                structure.dof(),
+                n * structure.dof()
+            ),
+        ));
+    }
+    if let Some(rest) = rest {
+        if rest.len() != n * structure.num_members() {
+            return Err(InputError::new(
+                "pool_rest_lengths",
+                format!(
+                    "has {} values, expected {n} configurations x {} members",
+                    rest.len(),
+                    structure.num_members()
+                ),
+            ));
+        }
+    }
+    if !usable.iter().any(|&u| u) {
+        return Err(InputError::new(
+            "pool",
+            format!("has no usable configurations ({n} samples, none converged and stable)"),
+        ));
+    }
+    // Unusable samples may hold NaN positions (diverged solves); usable ones may not.
+    for (b, x) in positions.chunks_exact(structure.dof()).enumerate() {
+        if usable[b] {
+            check_finite("pool_positions", x)?;
+        }
+    }
+    Ok(n)
+}
+
+/// Samples the global openings in `range`: directions uniform on the sphere, widths
+/// uniform between the narrowest width any usable pool configuration reaches along the
+/// direction and the nominal configuration's width along it (the nearer bound first when
+/// the nominal is the narrower). Returns `(directions (len*3), widths (len))`.
+pub fn sample_openings(
+    structure: &Structure,
+    positions: &[f64],
+    usable: &[bool],
+    seed: u64,
+    range: Range<usize>,
+    threads: usize,
+) -> Result<(Vec<f64>, Vec<f64>)> {
+    check_pool_arrays(structure, None, positions, usable)?;
+    let mut directions = Vec::with_capacity(3 * range.len());
+    let mut draws = Vec::with_capacity(range.len());
+    for i in range {
+        let mut rng = Rng::for_sample(seed, stream::OPENINGS, i as u64);
+        directions.extend(rng.unit_vector());
+        draws.push(rng.uniform());
+    }
+    let narrowest = narrowest_along(positions, usable, &directions, threads);
+    let nominal = structure.nominal_positions();
+    let widths = draws
+        .iter()
+        .zip(&narrowest)
+        .zip(directions.chunks_exact(3))
+        .map(|((&u, &lo), a)| {
+            let hi = width(nominal, &[a[0], a[1], a[2]]);
+            let (lo, hi) = (lo.min(hi), lo.max(hi));
+            lo + u * (hi - lo)
+        })
+        .collect();
+    Ok((directions, widths))
+}
+
+/// Unit directions from `K * 3` values; the zero vector or non-finite values are errors.
+pub fn normalize_directions(directions: &[f64]) -> Result<Vec<f64>> {
+    check_len("directions", directions, 3, "3 components per direction")?;
+    let mut out = Vec::with_capacity(directions.len());
+    for a in directions.chunks_exact(3) {
+        out.extend(unit_direction("directions", a)?);
+    }
+    Ok(out)
+}
+
+/// The name of a criterion as the files and the CLI spell it.
+pub fn criterion_name(criterion: Criterion) -> &'static str {
+    match criterion {
+        Criterion::RestLengths => "rest_lengths",
+        Criterion::Shape => "shape",
+    }
+}
+
+/// Checks `clearance`: finite, in [0, 1).
+pub fn check_clearance(clearance: f64) -> Result<()> {
+    if !(clearance.is_finite() && (0.0..1.0).contains(&clearance)) {
+        return Err(InputError::new(
+            "clearance",
+            format!("must be finite and in [0, 1), got {clearance}"),
+        ));
+    }
+    Ok(())
+}
+
+/// Direct fitting of openings `(directions, widths)` against a pool: for each, the usable
+/// configuration best by `criterion` with width at most `(1 - clearance) h`, as `(pool
+/// row, its width along the direction)`, or `None`. Returns the normalised directions too.
+#[allow(clippy::too_many_arguments)]
+pub fn label_openings(
+    structure: &Structure,
+    rest: &[f64],
+    positions: &[f64],
+    usable: &[bool],
+    directions: &[f64],
+    widths: &[f64],
+    criterion: Criterion,
+    clearance: f64,
+    threads: usize,
+) -> Result<(Vec<f64>, Vec<Option<(usize, f64)>>)> {
+    check_pool_arrays(structure, Some(rest), positions, usable)?;
+    check_clearance(clearance)?;
+    let directions = normalize_directions(directions)?;
+    if widths.len() * 3 != directions.len() {
+        return Err(InputError::new(
+            "widths",
+            format!(
+                "has {} values for {} directions",
+                widths.len(),
+                directions.len() / 3
+            ),
+        ));
+    }
+    check_finite("widths", widths)?;
+    if let Some(k) = widths.iter().position(|&h| h <= 0.0) {
+        return Err(InputError::new(
+            "widths",
+            format!("entry {k} is {} (must be > 0)", widths[k]),
+        ));
+    }
+    let limits: Vec<f64> = widths.iter().map(|h| h * (1.0 - clearance)).collect();
+    let costs = criterion_costs(structure, rest, positions, criterion);
+    let labels = best_fit(positions, &costs, usable, &directions, &limits, threads);
+    Ok((directions, labels))
+}
+
+/// How inverse fitting finds a configuration's tightest opening.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum InverseMethod {
+    /// The direction of least spread (SVD of the centred nodes, eq. 11).
+    Svd,
+    /// The exact minimum width of the convex hull.
+    Exact,
+}
+
+impl InverseMethod {
+    pub fn parse(name: &str) -> Result<Self> {
+        match name {
+            "svd" => Ok(Self::Svd),
+            "exact" => Ok(Self::Exact),
+            other => Err(InputError::new(
+                "method",
+                format!("must be 'svd' or 'exact', got {other:?}"),
+            )),
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Svd => "svd",
+            Self::Exact => "exact",
+        }
+    }
+}
+
+/// Inverse fitting of `N * 3n` positions: each configuration's tightest opening as
+/// `(directions (N*3), widths (N))`.
+pub fn inverse_openings(
+    structure: &Structure,
+    positions: &[f64],
+    method: InverseMethod,
+    threads: usize,
+) -> Result<(Vec<f64>, Vec<f64>)> {
+    let dof = structure.dof();
+    let n = check_len("positions", positions, dof, "3n values per configuration")?;
+    check_finite("positions", positions)?;
+    let found = map_batch(
+        n,
+        threads,
+        || (),
+        |_, b| {
+            let x = &positions[b * dof..(b + 1) * dof];
+            match method {
+                InverseMethod::Svd => svd_opening(x),
+                InverseMethod::Exact => min_width_opening(x),
+            }
+        },
+    );
+    let directions = found.iter().flat_map(|(a, _)| *a).collect();
+    let widths = found.iter().map(|(_, w)| *w).collect();
+    Ok((directions, widths))
+}
+
 // Metadata --------------------------------------------------------------------------------
 
 /// The structure as stored in metadata: enough to rebuild it and to compare with another.
@@ -669,8 +886,8 @@ fn compare_structures(ours: &Value, theirs: &Value) -> std::result::Result<(), S
     }
 }
 
-/// Rebuilds the structure stored in metadata (the nominal solve starts from its stored
-/// nominal positions, so it reproduces them).
+/// Rebuilds the structure stored in metadata, its nominal positions kept bit for bit (so
+/// that widths along nominal are the same as with the structure that made the file).
 pub fn structure_from_json(v: &Value) -> Result<Structure> {
     let bad = |what: &str| {
         InputError::new(
@@ -722,7 +939,7 @@ pub fn structure_from_json(v: &Value) -> Result<Structure> {
         });
     }
     check_finite("structure.nominal_positions", &nominal)?;
-    Structure::new(num_nodes, members, &nominal)
+    Structure::with_nominal(num_nodes, members, &nominal)
 }
 
 #[cfg(test)]
@@ -875,10 +1092,7 @@ mod tests {
         assert_eq!(meta["sampling"]["shard"], "0/2");
         assert_eq!(meta["digest"], json!(pool.digest()));
         let rebuilt = structure_from_json(&meta["structure"]).unwrap();
-        assert_eq!(
-            compare_structures(&structure_json(&rebuilt), &structure_json(&s)),
-            Ok(())
-        );
+        assert_eq!(structure_json(&rebuilt), structure_json(&s));
 
         let e = parse_metadata("pool", "p.parquet", &text, "openings", Some(&s)).unwrap_err();
         assert!(e.problem.contains("p.parquet") && e.problem.contains("openings"));

@@ -108,6 +108,28 @@ impl Structure {
         Ok(structure)
     }
 
+    /// Like [`Structure::new`], with the nominal equilibrium given (for example read back
+    /// from a dataset file) and kept bit for bit: the solve from it must converge to a
+    /// stable equilibrium within 1e-9 of it in every coordinate.
+    pub fn with_nominal(num_nodes: usize, members: Vec<Member>, nominal: &[f64]) -> Result<Self> {
+        let mut structure = Self::new(num_nodes, members, nominal)?;
+        let moved = structure
+            .nominal_positions
+            .iter()
+            .zip(nominal)
+            .fold(0.0_f64, |m, (a, b)| m.max((a - b).abs()));
+        if moved > 1e-9 {
+            return Err(InputError::new(
+                "nominal_positions",
+                format!(
+                    "are not the centred nominal equilibrium (the solve moves them by {moved:.3e})"
+                ),
+            ));
+        }
+        structure.nominal_positions = nominal.to_vec();
+        Ok(structure)
+    }
+
     pub fn num_nodes(&self) -> usize {
         self.num_nodes
     }

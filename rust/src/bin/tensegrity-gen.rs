@@ -5,8 +5,11 @@ use clap::{Parser, Subcommand};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
-use tensegrity::dataset::{self, parquet as pq, PoolJob, Shard};
+use tensegrity::dataset::{
+    self, parquet as pq, InverseData, InverseMethod, OpeningsData, OpeningsJob, PoolJob, Shard,
+};
 use tensegrity::equilibrium::SolverSettings;
+use tensegrity::fitting::Criterion;
 use tensegrity::{InputError, Result};
 
 #[derive(Parser)]
@@ -26,20 +29,30 @@ struct Cli {
 enum Command {
     /// Sample actuated rest lengths (nominal +/- spread) and solve their equilibria.
     Pool(PoolArgs),
+    /// Direct fitting: random openings, each labelled with the best pool configuration
+    /// that fits it.
+    Openings(OpeningsArgs),
+    /// Inverse fitting: each usable pool configuration with its tightest opening.
+    Inverse(InverseArgs),
+}
+
+/// Options of sampled jobs.
+#[derive(clap::Args)]
+struct Job {
+    /// Seed of the job; the same seed gives the same file whatever the threads or shards.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Write only shard I of N (0-based, contiguous ranges of the job's indices).
+    #[arg(long, value_name = "I/N")]
+    shard: Option<String>,
 }
 
 /// Options every subcommand shares.
 #[derive(clap::Args)]
-struct Common {
-    /// Seed of the job; the same seed gives the same file whatever the threads or shards.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
+struct Output {
     /// Worker threads (default: all cores).
     #[arg(long)]
     threads: Option<usize>,
-    /// Write only shard I of N (0-based, contiguous ranges of the job's indices).
-    #[arg(long, value_name = "I/N")]
-    shard: Option<String>,
     /// Replace OUT if it exists.
     #[arg(long)]
     force: bool,
@@ -68,7 +81,42 @@ struct PoolArgs {
     #[arg(long, default_value_t = 100)]
     max_iter: usize,
     #[command(flatten)]
-    common: Common,
+    job: Job,
+    #[command(flatten)]
+    out: Output,
+}
+
+#[derive(clap::Args)]
+struct OpeningsArgs {
+    /// The pool file to label against (from `tensegrity-gen pool` or the Python API).
+    #[arg(long)]
+    pool: PathBuf,
+    /// Openings in the whole job (all shards together).
+    #[arg(long, default_value_t = 50_000)]
+    count: usize,
+    /// Best fit by actuated rest lengths closest to nominal (rest_lengths) or by body-frame
+    /// shape closest to nominal (shape).
+    #[arg(long, default_value = "rest_lengths")]
+    criterion: String,
+    /// Label with the best configuration fitting (1 - clearance) times the width.
+    #[arg(long, default_value_t = 0.0)]
+    clearance: f64,
+    #[command(flatten)]
+    job: Job,
+    #[command(flatten)]
+    out: Output,
+}
+
+#[derive(clap::Args)]
+struct InverseArgs {
+    /// The pool file.
+    #[arg(long)]
+    pool: PathBuf,
+    /// svd (direction of least spread) or exact (minimum width of the convex hull).
+    #[arg(long, default_value = "svd")]
+    method: String,
+    #[command(flatten)]
+    out: Output,
 }
 
 /// Items per progress step.
@@ -110,7 +158,7 @@ impl Progress {
     }
 }
 
-impl Common {
+impl Output {
     fn threads(&self) -> Result<usize> {
         match self.threads {
             None => Ok(tensegrity::batch::default_threads()),
@@ -118,7 +166,9 @@ impl Common {
             Some(t) => Ok(t),
         }
     }
+}
 
+impl Job {
     fn shard(&self) -> Result<Option<Shard>> {
         self.shard.as_deref().map(Shard::parse).transpose()
     }
@@ -139,8 +189,26 @@ impl Common {
     }
 }
 
+/// Runs `step` over `range` in chunks, with a progress line.
+fn chunked(
+    what: &'static str,
+    range: std::ops::Range<usize>,
+    quiet: bool,
+    mut step: impl FnMut(std::ops::Range<usize>) -> Result<()>,
+) -> Result<()> {
+    let progress = Progress::new(what, range.len(), quiet);
+    let mut lo = range.start;
+    while lo < range.end {
+        let hi = (lo + CHUNK).min(range.end);
+        step(lo..hi)?;
+        progress.show(hi - range.start);
+        lo = hi;
+    }
+    Ok(())
+}
+
 fn pool(args: &PoolArgs) -> Result<()> {
-    let c = &args.common;
+    let (job, out) = (&args.job, &args.out);
     let structure = dataset::preset(&args.structure)?;
     dataset::check_spread(&structure, args.spread)?;
     let settings = SolverSettings {
@@ -149,33 +217,124 @@ fn pool(args: &PoolArgs) -> Result<()> {
         ..SolverSettings::default()
     };
     dataset::check_settings(&settings)?;
-    let (threads, shard, range) = (c.threads()?, c.shard()?, c.range(args.count)?);
-    pq::check_destination("out", &c.out, c.force)?;
-    let progress = Progress::new("pool", range.len(), c.quiet);
+    let (threads, shard, range) = (out.threads()?, job.shard()?, job.range(args.count)?);
+    pq::check_destination("out", &out.out, out.force)?;
     let mut data = dataset::PoolData::default();
-    let mut lo = range.start;
-    while lo < range.end {
-        let hi = (lo + CHUNK).min(range.end);
-        data.extend(dataset::generate_pool(
+    chunked("pool", range, out.quiet, |r| {
+        let part =
+            dataset::generate_pool(&structure, args.spread, job.seed, r, &settings, threads)?;
+        data.extend(part);
+        Ok(())
+    })?;
+    let meta = dataset::pool_metadata(
+        &structure,
+        &PoolJob {
+            spread: args.spread,
+            seed: job.seed,
+            count: args.count,
+            shard,
+        },
+        &settings,
+        &data,
+    );
+    pq::write_pool(&out.out, &data, &structure, &meta, out.force)?;
+    report(&out.out, &meta["counts"]);
+    Ok(())
+}
+
+fn openings(args: &OpeningsArgs) -> Result<()> {
+    let (job, out) = (&args.job, &args.out);
+    let criterion = Criterion::parse(&args.criterion)?;
+    dataset::check_clearance(args.clearance)?;
+    let (threads, shard, range) = (out.threads()?, job.shard()?, job.range(args.count)?);
+    pq::check_destination("out", &out.out, out.force)?;
+    let (structure, pool, pool_meta) = pq::read_pool(&args.pool, None)?;
+    let usable = pool.usable();
+    dataset::check_pool_arrays(
+        &structure,
+        Some(&pool.rest_lengths),
+        &pool.positions,
+        &usable,
+    )?;
+    let mut data = OpeningsData::default();
+    chunked("openings", range, out.quiet, |r| {
+        let (directions, widths) = dataset::sample_openings(
             &structure,
-            args.spread,
-            c.seed,
-            lo..hi,
-            &settings,
+            &pool.positions,
+            &usable,
+            job.seed,
+            r.clone(),
             threads,
-        )?);
-        progress.show(hi - range.start);
-        lo = hi;
-    }
-    let job = PoolJob {
-        spread: args.spread,
-        seed: c.seed,
-        count: args.count,
-        shard,
+        )?;
+        let (directions, labels) = dataset::label_openings(
+            &structure,
+            &pool.rest_lengths,
+            &pool.positions,
+            &usable,
+            &directions,
+            &widths,
+            criterion,
+            args.clearance,
+            threads,
+        )?;
+        data.opening_id.extend(r.map(|i| i as u64));
+        data.directions.extend(directions);
+        data.widths.extend(widths);
+        for label in labels {
+            data.sample_id
+                .push(label.map(|(row, _)| pool.sample_id[row]));
+            data.label_width.push(label.map(|(_, w)| w));
+        }
+        Ok(())
+    })?;
+    let meta = dataset::openings_metadata(
+        &structure,
+        &pool_meta,
+        &OpeningsJob {
+            count: args.count,
+            seed: job.seed,
+            shard,
+            criterion: dataset::criterion_name(criterion).to_string(),
+            clearance: args.clearance,
+            given: false,
+        },
+        data.len(),
+        data.fitted(),
+    );
+    pq::write_openings(&out.out, &data, &meta, out.force)?;
+    report(&out.out, &meta["counts"]);
+    Ok(())
+}
+
+fn inverse(args: &InverseArgs) -> Result<()> {
+    let out = &args.out;
+    let method = InverseMethod::parse(&args.method)?;
+    let threads = out.threads()?;
+    pq::check_destination("out", &out.out, out.force)?;
+    let (structure, pool, pool_meta) = pq::read_pool(&args.pool, None)?;
+    let usable = pool.usable();
+    dataset::check_pool_arrays(&structure, None, &pool.positions, &usable)?;
+    let rows: Vec<usize> = (0..pool.len()).filter(|&b| usable[b]).collect();
+    let dof = structure.dof();
+    let mut data = InverseData {
+        method: method.name().to_string(),
+        ..InverseData::default()
     };
-    let meta = dataset::pool_metadata(&structure, &job, &settings, &data);
-    pq::write_pool(&c.out, &data, &structure, &meta, c.force)?;
-    report(&c.out, &meta["counts"]);
+    chunked("inverse", 0..rows.len(), out.quiet, |r| {
+        let x: Vec<f64> = rows[r.clone()]
+            .iter()
+            .flat_map(|&b| pool.positions[b * dof..(b + 1) * dof].iter().copied())
+            .collect();
+        let (directions, widths) = dataset::inverse_openings(&structure, &x, method, threads)?;
+        data.sample_id
+            .extend(rows[r].iter().map(|&b| pool.sample_id[b]));
+        data.directions.extend(directions);
+        data.widths.extend(widths);
+        Ok(())
+    })?;
+    let meta = dataset::inverse_metadata(&structure, &pool_meta, method.name(), data.len());
+    pq::write_inverse(&out.out, &data, &meta, out.force)?;
+    report(&out.out, &meta["counts"]);
     Ok(())
 }
 
@@ -187,6 +346,8 @@ fn main() {
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Pool(args) => pool(args),
+        Command::Openings(args) => openings(args),
+        Command::Inverse(args) => inverse(args),
     };
     if let Err(e) = result {
         eprintln!("tensegrity-gen: error: {e}");

@@ -4,6 +4,7 @@ use super::{array, thread_count};
 use crate::dataset::{self, PoolData, PoolJob, Shard};
 use crate::equilibrium::SolverSettings;
 use crate::error::InputError;
+use crate::fitting::Criterion;
 use numpy::{PyArray1, PyReadonlyArray1, PyReadonlyArrayDyn};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -166,6 +167,168 @@ fn parse_metadata(
     })
 }
 
+fn parse_json(argument: &str, text: &str) -> Result<serde_json::Value, InputError> {
+    serde_json::from_str(text)
+        .map_err(|e| InputError::new(argument, format!("metadata is not valid JSON ({e})")))
+}
+
+/// Checks that the labels metadata `labels` names the pool whose metadata is `pool`.
+#[pyfunction]
+fn check_pool_identity(argument: &str, labels: &str, pool: &str) -> PyResult<()> {
+    let (labels, pool) = (parse_json(argument, labels)?, parse_json(argument, pool)?);
+    Ok(dataset::check_pool_identity(argument, &labels, &pool)?)
+}
+
+fn bools<'a>(name: &str, a: &'a PyReadonlyArray1<'_, bool>) -> Result<&'a [bool], InputError> {
+    a.as_slice()
+        .map_err(|_| InputError::new(name, "must be a contiguous 1-D bool array"))
+}
+
+/// Samples global openings `start..stop` against a pool: `(directions (K, 3), widths (K,))`.
+#[pyfunction]
+#[pyo3(signature = (structure, pool_positions, usable, seed, start, stop, threads))]
+#[allow(clippy::too_many_arguments)]
+fn sample_openings<'py>(
+    py: Python<'py>,
+    structure: &PyStructure,
+    pool_positions: PyReadonlyArrayDyn<'_, f64>,
+    usable: PyReadonlyArray1<'_, bool>,
+    seed: u64,
+    start: usize,
+    stop: usize,
+    threads: Option<usize>,
+) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
+    let (x, ok) = (
+        flat("pool_positions", &pool_positions)?,
+        bools("usable", &usable)?,
+    );
+    let threads = thread_count(threads)?;
+    let (d, w) = py.allow_threads(|| {
+        dataset::sample_openings(
+            &structure.inner,
+            x,
+            ok,
+            seed,
+            start..stop.max(start),
+            threads,
+        )
+    })?;
+    let k = w.len();
+    Ok((array(py, d, &[k, 3])?, array(py, w, &[k])?))
+}
+
+/// Direct fitting: `(directions (K, 3) normalised, pool row (K,) or -1, label width (K,) or
+/// NaN)`.
+#[pyfunction]
+#[pyo3(signature = (structure, pool_rest_lengths, pool_positions, usable, directions, widths, criterion, clearance, threads))]
+#[allow(clippy::too_many_arguments)]
+fn label_openings<'py>(
+    py: Python<'py>,
+    structure: &PyStructure,
+    pool_rest_lengths: PyReadonlyArrayDyn<'_, f64>,
+    pool_positions: PyReadonlyArrayDyn<'_, f64>,
+    usable: PyReadonlyArray1<'_, bool>,
+    directions: PyReadonlyArrayDyn<'_, f64>,
+    widths: PyReadonlyArrayDyn<'_, f64>,
+    criterion: &str,
+    clearance: f64,
+    threads: Option<usize>,
+) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>, Bound<'py, PyAny>)> {
+    let criterion = Criterion::parse(criterion)?;
+    let rest = flat("pool_rest_lengths", &pool_rest_lengths)?;
+    let x = flat("pool_positions", &pool_positions)?;
+    let ok = bools("usable", &usable)?;
+    let (d, w) = (flat("directions", &directions)?, flat("widths", &widths)?);
+    let threads = thread_count(threads)?;
+    let (d, labels) = py.allow_threads(|| {
+        dataset::label_openings(
+            &structure.inner,
+            rest,
+            x,
+            ok,
+            d,
+            w,
+            criterion,
+            clearance,
+            threads,
+        )
+    })?;
+    let k = labels.len();
+    let index: Vec<i64> = labels
+        .iter()
+        .map(|l| l.map_or(-1, |(i, _)| i as i64))
+        .collect();
+    let label_width: Vec<f64> = labels
+        .iter()
+        .map(|l| l.map_or(f64::NAN, |(_, w)| w))
+        .collect();
+    Ok((
+        array(py, d, &[k, 3])?,
+        PyArray1::from_vec(py, index).into_any(),
+        array(py, label_width, &[k])?,
+    ))
+}
+
+/// Inverse fitting of (B, 3n) positions: `(directions (B, 3), widths (B,))`.
+#[pyfunction]
+fn inverse_openings<'py>(
+    py: Python<'py>,
+    structure: &PyStructure,
+    positions: PyReadonlyArrayDyn<'_, f64>,
+    method: &str,
+    threads: Option<usize>,
+) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
+    let method = dataset::InverseMethod::parse(method)?;
+    let x = flat("positions", &positions)?;
+    let threads = thread_count(threads)?;
+    let (d, w) =
+        py.allow_threads(|| dataset::inverse_openings(&structure.inner, x, method, threads))?;
+    let k = w.len();
+    Ok((array(py, d, &[k, 3])?, array(py, w, &[k])?))
+}
+
+/// The metadata JSON of a direct-fitting openings file made from the pool `pool_metadata`.
+#[pyfunction]
+#[pyo3(signature = (structure, pool_metadata, count, seed, shard_spec, criterion, clearance, given, openings, fitted))]
+#[allow(clippy::too_many_arguments)]
+fn openings_metadata(
+    structure: &PyStructure,
+    pool_metadata: &str,
+    count: usize,
+    seed: u64,
+    shard_spec: Option<&str>,
+    criterion: &str,
+    clearance: f64,
+    given: bool,
+    openings: usize,
+    fitted: usize,
+) -> PyResult<String> {
+    let criterion = Criterion::parse(criterion)?;
+    let job = dataset::OpeningsJob {
+        count,
+        seed,
+        shard: shard(shard_spec)?,
+        criterion: dataset::criterion_name(criterion).to_string(),
+        clearance,
+        given,
+    };
+    let pool = parse_json("pool", pool_metadata)?;
+    Ok(dataset::openings_metadata(&structure.inner, &pool, &job, openings, fitted).to_string())
+}
+
+/// The metadata JSON of an inverse-fitting file made from the pool `pool_metadata`.
+#[pyfunction]
+fn inverse_metadata(
+    structure: &PyStructure,
+    pool_metadata: &str,
+    method: &str,
+    count: usize,
+) -> PyResult<String> {
+    let method = dataset::InverseMethod::parse(method)?;
+    let pool = parse_json("pool", pool_metadata)?;
+    Ok(dataset::inverse_metadata(&structure.inner, &pool, method.name(), count).to_string())
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(structure_preset, m)?)?;
     m.add_function(wrap_pyfunction!(shard_range, m)?)?;
@@ -173,5 +336,11 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(pool_digest, m)?)?;
     m.add_function(wrap_pyfunction!(pool_metadata, m)?)?;
     m.add_function(wrap_pyfunction!(parse_metadata, m)?)?;
+    m.add_function(wrap_pyfunction!(check_pool_identity, m)?)?;
+    m.add_function(wrap_pyfunction!(sample_openings, m)?)?;
+    m.add_function(wrap_pyfunction!(label_openings, m)?)?;
+    m.add_function(wrap_pyfunction!(inverse_openings, m)?)?;
+    m.add_function(wrap_pyfunction!(openings_metadata, m)?)?;
+    m.add_function(wrap_pyfunction!(inverse_metadata, m)?)?;
     Ok(())
 }

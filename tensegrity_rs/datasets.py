@@ -1,0 +1,546 @@
+"""Datasets: pools of equilibria, direct- and inverse-fitting openings, Parquet with polars.
+
+Three kinds of file share one layout (``docs/dataset-schema.md``): a *pool* of equilibria
+from random actuated rest lengths, *openings* labelled by direct fitting (eq. 10), and
+*inverse* openings, each pool configuration with its tightest opening (eq. 11). Sampling,
+solving and labelling run in Rust, the same code the ``tensegrity-gen`` CLI runs, so the
+Python API and the CLI write identical tables and metadata for the same seed; every sample
+draws from its own random stream, so neither threads nor shards change the result.
+
+Example:
+    >>> import tensegrity_rs as tr
+    >>> pool = tr.generate_pool(tr.six_bar(), 64, seed=1, progress=False)
+    >>> labels = tr.label_openings(pool, 32, seed=2, progress=False)
+    >>> arrays = tr.training_arrays(labels, pool)
+    >>> arrays["rest_lengths"].shape[1], arrays["positions"].shape[1:]
+    (24, (12, 3))
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import polars as pl
+from numpy.typing import ArrayLike, NDArray
+from tqdm.auto import tqdm
+
+from tensegrity_rs import _core
+from tensegrity_rs.structure import Structure
+
+METADATA_KEY = "tensegrity_rs"
+"""The Parquet key-value metadata key that holds the provenance JSON."""
+
+_CHUNK = 2048
+_POOL_COLUMNS = (
+    "sample_id",
+    "rest_lengths",
+    "positions",
+    "converged",
+    "stable",
+    "iterations",
+    "residual",
+    "energy",
+)
+_Error = _core.TensegrityInputError
+
+
+def _schema(kind: str, structure: Structure) -> dict[str, pl.DataType]:
+    """The columns and dtypes of a file of ``kind`` (see docs/dataset-schema.md)."""
+    if kind == "pool":
+        return {
+            "sample_id": pl.UInt64(),
+            "rest_lengths": pl.Array(pl.Float64, structure.num_members),
+            "positions": pl.Array(pl.Float64, 3 * structure.num_nodes),
+            "converged": pl.Boolean(),
+            "stable": pl.Boolean(),
+            "iterations": pl.UInt32(),
+            "residual": pl.Float64(),
+            "energy": pl.Float64(),
+        }
+    if kind == "openings":
+        return {
+            "opening_id": pl.UInt64(),
+            "direction": pl.Array(pl.Float64, 3),
+            "width": pl.Float64(),
+            "fitted": pl.Boolean(),
+            "sample_id": pl.UInt64(),
+            "label_width": pl.Float64(),
+        }
+    return {
+        "sample_id": pl.UInt64(),
+        "direction": pl.Array(pl.Float64, 3),
+        "width": pl.Float64(),
+        "method": pl.String(),
+    }
+
+
+def _frame(kind: str, structure: Structure, columns: dict[str, Any]) -> pl.DataFrame:
+    schema = _schema(kind, structure)
+    return pl.DataFrame(
+        [pl.Series(name, columns[name], dtype=dtype) for name, dtype in schema.items()]
+    )
+
+
+def _check_destination(path: Path, overwrite: bool) -> None:
+    parent = path.parent
+    if not parent.is_dir():
+        raise _Error(f"path: {path}: the directory {parent} does not exist")
+    if path.exists() and not overwrite:
+        raise _Error(f"path: {path} exists; pass overwrite=True (--force) to replace it")
+
+
+def _write_atomic(frame: pl.DataFrame, path: str | os.PathLike, text: str, overwrite: bool) -> Path:
+    """Writes to a temporary file beside ``path``, then renames it over ``path``."""
+    path = Path(path)
+    _check_destination(path, overwrite)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        frame.write_parquet(tmp, compression="snappy", metadata={METADATA_KEY: text})
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
+def _read(
+    path: str | os.PathLike, kinds: tuple[str, ...], structure: Structure | None
+) -> tuple[pl.DataFrame, str, dict, Structure]:
+    """Reads a dataset file, checking its metadata and schema; returns frame, text, meta."""
+    path = Path(path)
+    if not path.is_file():
+        raise _Error(f"path: {path} does not exist")
+    try:
+        text = pl.read_parquet_metadata(path).get(METADATA_KEY)
+    except Exception as e:  # polars raises several types for unreadable files
+        raise _Error(f"path: {path}: is not a readable Parquet file ({e})") from e
+    if text is None:
+        raise _Error(f"path: {path}: has no {METADATA_KEY!r} metadata (not a tensegrity_rs file)")
+    try:
+        kind = json.loads(text).get("kind")
+    except (ValueError, AttributeError):
+        kind = None
+    kind = kind if kind in kinds else kinds[0]
+    core = _core.parse_metadata(
+        "path", str(path), text, kind, None if structure is None else structure._core
+    )
+    structure = structure if structure is not None else Structure._wrap(core)
+    try:
+        frame = pl.read_parquet(path)
+    except Exception as e:
+        raise _Error(f"path: {path}: is corrupted ({e})") from e
+    expected = _schema(kind, structure)
+    if dict(frame.schema) != expected:
+        got = {name: str(dtype) for name, dtype in frame.schema.items()}
+        want = {name: str(dtype) for name, dtype in expected.items()}
+        raise _Error(f"path: {path}: columns {got} do not match the {kind} schema {want}")
+    return frame, text, json.loads(text), structure
+
+
+def _bar(total: int, desc: str, progress: bool) -> tqdm:
+    return tqdm(total=total, desc=desc, unit="sample", disable=not progress, leave=False)
+
+
+class Pool:
+    """A pool of equilibria: one row per sample, flags kept for every sample.
+
+    ``frame`` has the columns of docs/dataset-schema.md; ``metadata`` is the provenance
+    (structure, sampling, solver settings, counts, content digest). Samples that did not
+    converge or are unstable stay in the pool with their flags and are excluded from
+    labelling (see :attr:`usable` and :attr:`counts`).
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> pool = tr.generate_pool(tr.six_bar(), 8, progress=False)
+        >>> pool.positions().shape, pool.actuated_rest_lengths().shape, len(pool)
+        ((8, 12, 3), (8, 24), 8)
+    """
+
+    def __init__(self, frame: pl.DataFrame, metadata_text: str, structure: Structure) -> None:
+        self.frame = frame
+        self.metadata: dict[str, Any] = json.loads(metadata_text)
+        self.structure = structure
+        self._text = metadata_text
+
+    def __len__(self) -> int:
+        return self.frame.height
+
+    def __repr__(self) -> str:
+        c = self.counts
+        return f"Pool(samples={c['samples']}, usable={c['usable']}, structure={self.structure})"
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Samples, converged, stable, usable and excluded counts."""
+        return self.metadata["counts"]
+
+    @property
+    def sample_id(self) -> NDArray[np.uint64]:
+        """(N,) global sample ids."""
+        return self.frame["sample_id"].to_numpy()
+
+    @property
+    def usable(self) -> NDArray[np.bool_]:
+        """(N,) converged and stable: the samples labelling may use."""
+        return (self.frame["converged"] & self.frame["stable"]).to_numpy()
+
+    def positions(self) -> NDArray[np.float64]:
+        """(N, n, 3) body-frame positions."""
+        return self._array("positions").reshape(len(self), self.structure.num_nodes, 3)
+
+    def rest_lengths(self) -> NDArray[np.float64]:
+        """(N, m) full rest-length vectors in member order."""
+        return self._array("rest_lengths")
+
+    def actuated_rest_lengths(self) -> NDArray[np.float64]:
+        """(N, k) rest lengths of the actuated members."""
+        return self.rest_lengths()[:, self.structure.actuated_indices]
+
+    def _array(self, name: str) -> NDArray[np.float64]:
+        width = self.frame.schema[name].size  # type: ignore[attr-defined]
+        values = self.frame[name].to_numpy()
+        return np.ascontiguousarray(values, dtype=np.float64).reshape(len(self), width)
+
+    def _columns(self) -> dict[str, NDArray]:
+        out = {name: self.frame[name].to_numpy() for name in _POOL_COLUMNS}
+        out["rest_lengths"], out["positions"] = self.rest_lengths(), self._array("positions")
+        return {k: np.ascontiguousarray(v) for k, v in out.items()}
+
+    def write(self, path: str | os.PathLike, overwrite: bool = False) -> Path:
+        """Writes the pool atomically; an existing file is kept unless ``overwrite``.
+
+        Example:
+            >>> import tempfile, pathlib, tensegrity_rs as tr
+            >>> pool = tr.generate_pool(tr.six_bar(), 4, progress=False)
+            >>> d = pathlib.Path(tempfile.mkdtemp())
+            >>> len(tr.Pool.read(pool.write(d / "pool.parquet")))
+            4
+        """
+        return _write_atomic(self.frame, path, self._text, overwrite)
+
+    @classmethod
+    def read(cls, path: str | os.PathLike, structure: Structure | None = None) -> Pool:
+        """Reads and validates a pool file (schema version, kind, structure, content digest).
+
+        With ``structure=None`` the structure is rebuilt from the file's metadata.
+        """
+        frame, text, meta, structure = _read(path, ("pool",), structure)
+        pool = cls(frame, text, structure)
+        digest = _core.pool_digest(structure._core, pool._columns())
+        if digest != meta["digest"]:
+            raise _Error(
+                f"path: {path}: content does not match its digest {meta['digest']} "
+                "(corrupted or edited file)"
+            )
+        return pool
+
+
+class Openings:
+    """Labelled openings: direct fitting (``kind="openings"``) or inverse (``"inverse"``).
+
+    Direct fitting: ``opening_id, direction, width, fitted, sample_id, label_width``; an
+    opening nothing fits has ``fitted=False`` and null label columns. Inverse: ``sample_id,
+    direction, width, method``, one row per usable pool configuration. ``metadata`` names
+    the pool the labels were made from (its content digest).
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> pool = tr.generate_pool(tr.six_bar(), 16, progress=False)
+        >>> inv = tr.inverse_openings(pool, progress=False)
+        >>> inv.kind, inv.directions().shape == (pool.counts["usable"], 3)
+        ('inverse', True)
+    """
+
+    def __init__(self, frame: pl.DataFrame, metadata_text: str, structure: Structure) -> None:
+        self.frame = frame
+        self.metadata: dict[str, Any] = json.loads(metadata_text)
+        self.structure = structure
+        self._text = metadata_text
+
+    @property
+    def kind(self) -> str:
+        """``openings`` (direct fitting) or ``inverse``."""
+        return self.metadata["kind"]
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Openings, fitted and unfitted counts."""
+        return self.metadata["counts"]
+
+    def __len__(self) -> int:
+        return self.frame.height
+
+    def __repr__(self) -> str:
+        return f"Openings(kind={self.kind!r}, counts={self.counts})"
+
+    def directions(self) -> NDArray[np.float64]:
+        """(K, 3) unit normals."""
+        return np.ascontiguousarray(self.frame["direction"].to_numpy(), dtype=np.float64)
+
+    def widths(self) -> NDArray[np.float64]:
+        """(K,) gaps h."""
+        return self.frame["width"].to_numpy()
+
+    def write(self, path: str | os.PathLike, overwrite: bool = False) -> Path:
+        """Writes the labels atomically; an existing file is kept unless ``overwrite``."""
+        return _write_atomic(self.frame, path, self._text, overwrite)
+
+    @classmethod
+    def read(
+        cls,
+        path: str | os.PathLike,
+        structure: Structure | None = None,
+        pool: Pool | None = None,
+    ) -> Openings:
+        """Reads and validates a labels file; with ``pool``, checks it was made from it."""
+        if pool is not None:
+            structure = pool.structure if structure is None else structure
+        frame, text, _, structure = _read(path, ("openings", "inverse"), structure)
+        out = cls(frame, text, structure)
+        if pool is not None:
+            _core.check_pool_identity("pool", text, pool._text)
+        return out
+
+
+def generate_pool(
+    structure: Structure,
+    count: int = 50_000,
+    *,
+    spread: float = 0.05,
+    seed: int = 0,
+    shard: str | None = None,
+    threads: int | None = None,
+    tol: float = 1e-9,
+    max_iter: int = 100,
+    progress: bool = True,
+) -> Pool:
+    """A pool of ``count`` equilibria from random actuated rest lengths.
+
+    Actuated rest lengths are uniform in ``nominal +/- spread`` (the paper's authors used
+    +/- 0.05 around 0.25), the others stay nominal; each sample is solved from the nominal
+    configuration and stored in the body frame with its converged/stable flags, iteration
+    count, residual and energy. ``shard="I/N"`` makes only shard I (0-based) of the job:
+    shards together equal the unsharded pool. Solving runs in chunks with a progress bar.
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> pool = tr.generate_pool(tr.six_bar(), 10, seed=3, progress=False)
+        >>> pool.counts["samples"], pool.metadata["sampling"]["seed"]
+        (10, 3)
+    """
+    count = _positive_int(count, "count")
+    start, stop = _core.shard_range(count, shard)
+    if start == stop:
+        raise _Error(f"shard: {shard!r} of a job of {count} is empty")
+    parts: list[dict[str, NDArray]] = []
+    with _bar(stop - start, "pool", progress) as bar:
+        for lo in range(start, stop, _CHUNK):
+            hi = min(lo + _CHUNK, stop)
+            parts.append(
+                _core.generate_pool_chunk(
+                    structure._core, float(spread), int(seed), lo, hi, float(tol),
+                    int(max_iter), _threads(threads),
+                )
+            )
+            bar.update(hi - lo)
+    columns = {name: np.concatenate([p[name] for p in parts]) for name in _POOL_COLUMNS}
+    text = _core.pool_metadata(
+        structure._core, columns, float(spread), int(seed), count, shard, float(tol),
+        int(max_iter),
+    )
+    return Pool(_frame("pool", structure, columns), text, structure)
+
+
+def label_openings(
+    pool: Pool,
+    count: int = 50_000,
+    *,
+    seed: int = 0,
+    criterion: Literal["rest_lengths", "shape"] = "rest_lengths",
+    clearance: float = 0.0,
+    shard: str | None = None,
+    directions: ArrayLike | None = None,
+    widths: ArrayLike | None = None,
+    threads: int | None = None,
+    progress: bool = True,
+) -> Openings:
+    """Direct fitting (eq. 10): openings labelled with the best usable pool configuration.
+
+    Directions are uniform on the sphere; each width h is uniform between the narrowest
+    width any usable pool configuration reaches along the direction and the nominal
+    configuration's width along it, so the narrowest openings are just passable and the
+    widest are passable undeformed. The label is the configuration that fits
+    ``width <= (1 - clearance) h`` and is best by ``criterion``: ``"rest_lengths"``
+    (actuated rest lengths closest to nominal, as in the authors' code) or ``"shape"``
+    (body-frame positions closest to the nominal shape, as in the paper's text). Openings
+    nothing fits are kept with ``fitted=False``. Pass ``directions`` (K, 3) and
+    ``widths`` (K,) to label given openings instead of sampled ones.
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> pool = tr.generate_pool(tr.six_bar(), 32, progress=False)
+        >>> labels = tr.label_openings(pool, 16, seed=1, progress=False)
+        >>> bool((labels.frame["label_width"] <= labels.frame["width"]).all())
+        True
+    """
+    usable = np.ascontiguousarray(pool.usable)
+    if not usable.any():
+        raise _Error(
+            f"pool: has no usable configurations ({len(pool)} samples, none converged and stable)"
+        )
+    s = pool.structure
+    rest, positions = pool.rest_lengths(), pool._array("positions")
+    given = directions is not None or widths is not None
+    if given:
+        if directions is None or widths is None:
+            raise _Error("directions: directions and widths must be given together")
+        dirs = np.ascontiguousarray(directions, dtype=np.float64)
+        h = np.ascontiguousarray(widths, dtype=np.float64)
+        if dirs.ndim != 2 or dirs.shape[1] != 3 or h.shape != (dirs.shape[0],):
+            raise _Error(
+                f"widths: directions must be (K, 3) and widths (K,), got {dirs.shape} "
+                f"and {h.shape}"
+            )
+        start, stop = 0, dirs.shape[0]
+        count = stop
+    else:
+        count = _positive_int(count, "count")
+        start, stop = _core.shard_range(count, shard)
+        if start == stop:
+            raise _Error(f"shard: {shard!r} of a job of {count} is empty")
+    parts: list[tuple[NDArray, ...]] = []
+    with _bar(stop - start, "openings", progress) as bar:
+        for lo in range(start, stop, _CHUNK):
+            hi = min(lo + _CHUNK, stop)
+            if given:
+                d, w = dirs[lo:hi], h[lo:hi]
+            else:
+                d, w = _core.sample_openings(
+                    s._core, positions, usable, int(seed), lo, hi, _threads(threads)
+                )
+            d, index, label_width = _core.label_openings(
+                s._core, rest, positions, usable, d, w, criterion, float(clearance),
+                _threads(threads),
+            )
+            parts.append((np.arange(lo, hi, dtype=np.uint64), d, w, index, label_width))
+            bar.update(hi - lo)
+    if not parts:
+        raise _Error("directions: no openings to label (K = 0)")
+    ids, d, w, index, label_width = (np.concatenate(c) for c in zip(*parts))
+    fitted = index >= 0
+    sample_id = np.where(fitted, pool.sample_id[np.maximum(index, 0)], 0)
+    columns = {
+        "opening_id": ids,
+        "direction": d,
+        "width": w,
+        "fitted": fitted,
+        "sample_id": sample_id,
+        "label_width": label_width,
+    }
+    frame = _frame("openings", s, columns).with_columns(
+        pl.when(pl.col("fitted")).then(pl.col(c)).otherwise(None).alias(c)
+        for c in ("sample_id", "label_width")
+    )
+    text = _core.openings_metadata(
+        s._core, pool._text, count, int(seed), None if given else shard, criterion,
+        float(clearance), given, len(ids), int(fitted.sum()),
+    )
+    return Openings(frame, text, s)
+
+
+def inverse_openings(
+    pool: Pool,
+    method: Literal["svd", "exact"] = "svd",
+    *,
+    threads: int | None = None,
+    progress: bool = True,
+) -> Openings:
+    """Inverse fitting (eq. 11): each usable pool configuration with its tightest opening.
+
+    ``method="svd"`` takes the direction of least spread of the centred nodes;
+    ``"exact"`` the exact minimum-width direction of the convex hull.
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> pool = tr.generate_pool(tr.six_bar(), 8, progress=False)
+        >>> svd = tr.inverse_openings(pool, progress=False).widths()
+        >>> exact = tr.inverse_openings(pool, "exact", progress=False).widths()
+        >>> bool((exact <= svd + 1e-12).all())
+        True
+    """
+    usable = np.flatnonzero(pool.usable)
+    if usable.size == 0:
+        raise _Error(
+            f"pool: has no usable configurations ({len(pool)} samples, none converged and stable)"
+        )
+    positions = pool._array("positions")
+    parts: list[tuple[NDArray, NDArray]] = []
+    with _bar(usable.size, f"inverse ({method})", progress) as bar:
+        for lo in range(0, usable.size, _CHUNK):
+            rows = usable[lo : lo + _CHUNK]
+            parts.append(
+                _core.inverse_openings(
+                    pool.structure._core, np.ascontiguousarray(positions[rows]), method,
+                    _threads(threads),
+                )
+            )
+            bar.update(rows.size)
+    d, w = (np.concatenate(c) for c in zip(*parts))
+    columns = {
+        "sample_id": pool.sample_id[usable],
+        "direction": d,
+        "width": w,
+        "method": [method] * usable.size,
+    }
+    text = _core.inverse_metadata(pool.structure._core, pool._text, method, int(usable.size))
+    return Openings(_frame("inverse", pool.structure, columns), text, pool.structure)
+
+
+def training_arrays(openings: Openings, pool: Pool) -> dict[str, NDArray]:
+    """Arrays for learning opening -> configuration, fitted openings only.
+
+    Returns ``directions`` (K, 3), ``widths`` (K,), ``rest_lengths`` (K, k) the label's
+    ACTUATED rest lengths, ``positions`` (K, n, 3) the label's body-frame positions and
+    ``sample_id`` (K,). For inverse openings every row is its own label. The labels must
+    have been made from ``pool`` (checked by content digest).
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> pool = tr.generate_pool(tr.six_bar(), 16, progress=False)
+        >>> a = tr.training_arrays(tr.inverse_openings(pool, progress=False), pool)
+        >>> sorted(a)
+        ['directions', 'positions', 'rest_lengths', 'sample_id', 'widths']
+    """
+    _core.check_pool_identity("pool", openings._text, pool._text)
+    frame = openings.frame
+    if openings.kind == "openings":
+        frame = frame.filter(pl.col("fitted"))
+    label = frame["sample_id"].to_numpy().astype(np.uint64)
+    ids = pool.sample_id
+    order = np.argsort(ids, kind="stable")
+    pos = np.searchsorted(ids[order], label)
+    rows = order[np.minimum(pos, len(ids) - 1)]
+    if label.size and not (ids[rows] == label).all():
+        raise _Error("pool: the labels name sample ids that are not in this pool")
+    return {
+        "directions": np.ascontiguousarray(frame["direction"].to_numpy(), dtype=np.float64),
+        "widths": frame["width"].to_numpy(),
+        "rest_lengths": pool.actuated_rest_lengths()[rows],
+        "positions": pool.positions()[rows],
+        "sample_id": label,
+    }
+
+
+def _positive_int(value: int, name: str) -> int:
+    if int(value) != value or int(value) < 1:
+        raise _Error(f"{name}: must be a positive integer, got {value!r}")
+    return int(value)
+
+
+def _threads(threads: int | None) -> int | None:
+    if threads is not None and int(threads) < 1:
+        raise _Error(f"threads: must be at least 1 (or None), got {threads}")
+    return None if threads is None else int(threads)

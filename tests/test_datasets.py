@@ -1,0 +1,415 @@
+"""Datasets: Parquet schema and metadata, determinism, shards, CLI parity, label correctness
+(brute force in numpy) and bad input."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+import pytest
+
+import tensegrity_rs as tr
+from tensegrity_rs import datasets
+from tensegrity_rs.cli import main as cli_main
+
+ROOT = Path(__file__).resolve().parents[1]
+N_POOL, N_OPEN = 300, 200
+
+
+@pytest.fixture(scope="module")
+def structure() -> tr.Structure:
+    return tr.six_bar()
+
+
+@pytest.fixture(scope="module")
+def pool(structure: tr.Structure) -> datasets.Pool:
+    return tr.generate_pool(structure, N_POOL, seed=5, progress=False)
+
+
+@pytest.fixture(scope="module")
+def labels(pool: datasets.Pool) -> datasets.Openings:
+    return tr.label_openings(pool, N_OPEN, seed=7, progress=False)
+
+
+@pytest.fixture(scope="module")
+def gen() -> Path:
+    """The Rust CLI, built (incrementally) for this session."""
+    subprocess.run(
+        ["cargo", "build", "--release", "--features", "cli", "--bin", "tensegrity-gen"],
+        cwd=ROOT, check=True, capture_output=True,
+    )
+    return ROOT / "target" / "release" / "tensegrity-gen"
+
+
+def run_gen(gen: Path, *args: object) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [str(gen), *map(str, args), "--quiet"], capture_output=True, text=True
+    )
+
+
+def leftovers(directory: Path) -> list[str]:
+    return sorted(p.name for p in directory.iterdir() if p.name.endswith(".tmp"))
+
+
+def widths_along(positions: np.ndarray, directions: np.ndarray) -> np.ndarray:
+    """(K, N) width of every configuration along every direction, in numpy (eq. 9)."""
+    proj = np.einsum("kd,nid->kni", directions, positions)
+    return proj.max(axis=2) - proj.min(axis=2)
+
+
+# Schema and metadata ----------------------------------------------------------------------
+
+
+def test_pool_round_trip_keeps_schema_and_metadata(pool, structure, tmp_path):
+    path = pool.write(tmp_path / "pool.parquet")
+    back = tr.Pool.read(path, structure)
+    assert back.frame.equals(pool.frame) and back.metadata == pool.metadata
+    assert dict(pl.read_parquet(path).schema) == datasets._schema("pool", structure)
+    assert pl.read_parquet_metadata(path)["tensegrity_rs"] == pool._text
+    # Rebuilt from the file alone, the structure is the same one.
+    alone = tr.Pool.read(path)
+    np.testing.assert_array_equal(alone.structure.members, structure.members)
+    np.testing.assert_allclose(
+        alone.structure.nominal_positions, structure.nominal_positions, atol=1e-12
+    )
+    assert leftovers(tmp_path) == []
+
+
+def test_metadata_records_the_provenance(pool, labels, structure):
+    meta = pool.metadata
+    assert meta["schema_version"] == 1 and meta["kind"] == "pool"
+    assert meta["package"] == "tensegrity_rs" and meta["version"]
+    s = meta["structure"]
+    assert s["num_nodes"] == 12 and s["members"] == structure.members.tolist()
+    assert s["is_rod"] == structure.is_rod.tolist()
+    assert s["stiffness"] == structure.stiffness.tolist()
+    assert s["rest_lengths"] == structure.rest_lengths.tolist()
+    assert s["actuated"] == structure.actuated.tolist()
+    np.testing.assert_allclose(s["nominal_positions"], structure.nominal_positions.ravel())
+    assert meta["sampling"] | {"distribution": None} == {
+        "distribution": None, "spread": 0.05, "seed": 5, "count": N_POOL, "shard": None,
+        "start": 0, "stop": N_POOL,
+    }
+    assert meta["solver"]["tol"] == 1e-9 and meta["solver"]["max_iter"] == 100
+    c = meta["counts"]
+    assert c["samples"] == N_POOL == c["usable"] + c["excluded"]
+    assert c["usable"] == int(pool.usable.sum())
+    assert c["converged"] == int(pool.frame["converged"].sum())
+    lm = labels.metadata
+    assert lm["kind"] == "openings" and lm["pool"]["digest"] == meta["digest"]
+    assert lm["labelling"] == {"criterion": "rest_lengths", "clearance": 0.0}
+    assert lm["sampling"]["seed"] == 7 and lm["sampling"]["count"] == N_OPEN
+    assert lm["counts"]["fitted"] + lm["counts"]["unfitted"] == N_OPEN
+    assert lm["counts"]["fitted"] == int(labels.frame["fitted"].sum())
+
+
+def test_pool_rows_are_equilibria_in_the_body_frame(pool, structure):
+    rest, x = pool.rest_lengths(), pool.positions()
+    ok = pool.usable
+    assert ok.mean() > 0.9
+    nominal = structure.rest_lengths
+    act = structure.actuated_indices
+    assert np.all(np.abs(rest[:, act] - nominal[act]) <= 0.05)
+    np.testing.assert_array_equal(np.delete(rest, act, axis=1), np.delete(
+        np.broadcast_to(nominal, rest.shape), act, axis=1))
+    for b in np.flatnonzero(ok)[:20]:
+        assert np.abs(tr.forces(structure, x[b], rest[b])).max() < 1e-8
+        np.testing.assert_allclose(x[b].mean(axis=0), 0.0, atol=1e-12)
+
+
+# Determinism and shards -------------------------------------------------------------------
+
+
+def test_thread_count_does_not_change_the_data(structure, pool, labels):
+    one = tr.generate_pool(structure, N_POOL, seed=5, threads=1, progress=False)
+    two = tr.generate_pool(structure, N_POOL, seed=5, threads=2, progress=False)
+    assert one.frame.equals(two.frame) and one.frame.equals(pool.frame)
+    assert one._text == two._text
+    l1 = tr.label_openings(pool, N_OPEN, seed=7, threads=1, progress=False)
+    l2 = tr.label_openings(pool, N_OPEN, seed=7, threads=2, progress=False)
+    assert l1.frame.equals(l2.frame) and l1.frame.equals(labels.frame)
+    other = tr.generate_pool(structure, N_POOL, seed=6, progress=False)
+    assert not other.frame.equals(pool.frame)
+
+
+def test_shards_together_equal_the_unsharded_run(structure, pool, labels):
+    parts = [
+        tr.generate_pool(structure, N_POOL, seed=5, shard=f"{i}/3", progress=False)
+        for i in range(3)
+    ]
+    assert [p.metadata["sampling"]["shard"] for p in parts] == ["0/3", "1/3", "2/3"]
+    assert pl.concat([p.frame for p in parts]).equals(pool.frame)
+    shards = [
+        tr.label_openings(pool, N_OPEN, seed=7, shard=f"{i}/2", progress=False) for i in range(2)
+    ]
+    assert pl.concat([s.frame for s in shards]).equals(labels.frame)
+
+
+# The Rust CLI -----------------------------------------------------------------------------
+
+
+def test_rust_cli_writes_the_same_tables_as_the_python_api(gen, pool, labels, tmp_path):
+    out = tmp_path / "pool.parquet"
+    r = run_gen(gen, "pool", "--structure", "six-bar", "--count", N_POOL, "--seed", 5, out)
+    assert r.returncode == 0, r.stderr
+    assert pl.read_parquet(out).equals(pool.frame)  # plain polars reads it
+    assert pl.read_parquet_metadata(out)["tensegrity_rs"] == pool._text
+    assert tr.Pool.read(out).frame.equals(pool.frame)
+    # Labelling the Python-written pool with the CLI gives the Python labels.
+    py_pool = pool.write(tmp_path / "py_pool.parquet")
+    r = run_gen(gen, "openings", "--pool", py_pool, "--count", N_OPEN, "--seed", 7,
+                tmp_path / "o.parquet")
+    assert r.returncode == 0, r.stderr
+    assert pl.read_parquet(tmp_path / "o.parquet").equals(labels.frame)
+    back = tr.Openings.read(tmp_path / "o.parquet", pool=pool)
+    assert back._text == labels._text
+    r = run_gen(gen, "openings", "--pool", out, "--count", N_OPEN, "--seed", 7,
+                "--criterion", "shape", "--clearance", 0.05, "--shard", "1/2",
+                tmp_path / "s.parquet")
+    assert r.returncode == 0, r.stderr
+    shape = tr.label_openings(pool, N_OPEN, seed=7, criterion="shape", clearance=0.05,
+                              shard="1/2", progress=False)
+    assert pl.read_parquet(tmp_path / "s.parquet").equals(shape.frame)
+    for method in ("svd", "exact"):
+        r = run_gen(gen, "inverse", "--pool", out, "--method", method, tmp_path / f"{method}.pq")
+        assert r.returncode == 0, r.stderr
+        inv = tr.inverse_openings(pool, method, progress=False)
+        assert pl.read_parquet(tmp_path / f"{method}.pq").equals(inv.frame)
+        assert tr.Openings.read(tmp_path / f"{method}.pq")._text == inv._text
+
+
+def test_python_cli_mirrors_the_api(pool, labels, tmp_path, capsys):
+    out = tmp_path / "pool.parquet"
+    assert cli_main(["generate", "pool", "--count", str(N_POOL), "--seed", "5", "--quiet",
+                     str(out)]) == 0
+    assert tr.Pool.read(out).frame.equals(pool.frame)
+    assert cli_main(["generate", "openings", "--pool", str(out), "--count", str(N_OPEN),
+                     "--seed", "7", "--quiet", str(tmp_path / "o.parquet")]) == 0
+    assert tr.Openings.read(tmp_path / "o.parquet").frame.equals(labels.frame)
+    assert cli_main(["generate", "pool", "--shard", "3/2", str(tmp_path / "x.parquet")]) == 2
+    assert "shard" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:
+        cli_main(["generate", "openings", "--help"])
+    assert e.value.code == 0 and "--criterion" in capsys.readouterr().out
+
+
+# Labels are right -------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(("criterion", "clearance"), [("rest_lengths", 0.0), ("shape", 0.1)])
+def test_labels_are_the_best_fitting_usable_configuration(pool, structure, criterion, clearance):
+    lab = tr.label_openings(pool, N_OPEN, seed=3, criterion=criterion, clearance=clearance,
+                            progress=False)
+    f = lab.frame
+    d, h = lab.directions(), lab.widths()
+    x, ok = pool.positions(), pool.usable
+    w = widths_along(x, d)
+    if criterion == "rest_lengths":
+        u, u0 = pool.actuated_rest_lengths(), structure.rest_lengths[structure.actuated_indices]
+        cost = np.linalg.norm(u - u0, axis=1)
+    else:
+        cost = np.linalg.norm((x - structure.nominal_positions).reshape(len(x), -1), axis=1)
+    limit = (1 - clearance) * h
+    index = {int(s): i for i, s in enumerate(pool.sample_id)}
+    eps = 1e-12
+    for k in range(len(f)):
+        fits = ok & (w[k] <= limit[k] - eps)
+        if f["fitted"][k]:
+            b = index[f["sample_id"][k]]
+            assert ok[b] and w[k, b] <= limit[k] + eps
+            assert abs(f["label_width"][k] - w[k, b]) < 1e-12
+            assert not np.any(fits & (cost < cost[b]))
+        else:
+            assert f["sample_id"][k] is None and f["label_width"][k] is None
+            assert not fits.any()
+    if clearance == 0.0:  # every sampled width is reachable by the narrowest configuration
+        assert f["fitted"].all()
+    # Widths lie between the narrowest usable width and the nominal width along the normal.
+    lo = np.where(ok, w, np.inf).min(axis=1)
+    hi = widths_along(structure.nominal_positions[None], d)[:, 0]
+    assert np.all(h >= np.minimum(lo, hi) - eps) and np.all(h <= np.maximum(lo, hi) + eps)
+    np.testing.assert_allclose(np.linalg.norm(d, axis=1), 1.0, atol=1e-15)
+
+
+def test_inverse_openings_are_tight_and_exact_is_tightest(pool):
+    svd = tr.inverse_openings(pool, "svd", progress=False)
+    exact = tr.inverse_openings(pool, "exact", progress=False)
+    rows = np.flatnonzero(pool.usable)
+    assert len(svd) == len(rows) == len(exact)
+    x = pool.positions()[rows]
+    for inv in (svd, exact):
+        along = np.einsum("kd,kid->ki", inv.directions(), x)
+        np.testing.assert_allclose(along.max(1) - along.min(1), inv.widths(), atol=1e-12)
+    assert np.all(exact.widths() <= svd.widths() + 1e-12)
+    # No sampled direction is narrower than the exact minimum.
+    dirs = np.random.default_rng(0).normal(size=(500, 3))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    assert np.all(widths_along(x, dirs).min(axis=0) >= exact.widths() - 1e-12)
+
+
+def test_training_arrays_are_the_labels(pool, labels, structure):
+    a = tr.training_arrays(labels, pool)
+    k = int(labels.frame["fitted"].sum())
+    assert a["directions"].shape == (k, 3) and a["widths"].shape == (k,)
+    assert a["rest_lengths"].shape == (k, 24) and a["positions"].shape == (k, 12, 3)
+    proj = np.einsum("kd,kid->ki", a["directions"], a["positions"])
+    label_width = labels.frame.filter(pl.col("fitted"))["label_width"].to_numpy()
+    np.testing.assert_allclose(proj.max(1) - proj.min(1), label_width, atol=1e-12)
+    assert np.all(label_width <= a["widths"])
+    rows = np.searchsorted(pool.sample_id, a["sample_id"])
+    np.testing.assert_array_equal(a["rest_lengths"], pool.actuated_rest_lengths()[rows])
+    inv = tr.training_arrays(tr.inverse_openings(pool, progress=False), pool)
+    assert len(inv["widths"]) == pool.counts["usable"]
+
+
+# Bad input --------------------------------------------------------------------------------
+
+
+def raises(match: str):
+    return pytest.raises(tr.TensegrityInputError, match=match)
+
+
+def test_bad_generation_input_is_named(structure):
+    with raises("count"):
+        tr.generate_pool(structure, 0, progress=False)
+    with raises("shard"):
+        tr.generate_pool(structure, 10, shard="3/2", progress=False)
+    with raises("spread"):
+        tr.generate_pool(structure, 10, spread=float("nan"), progress=False)
+    with raises("spread"):
+        tr.generate_pool(structure, 10, spread=0.3, progress=False)
+    with raises("tol"):
+        tr.generate_pool(structure, 10, tol=float("inf"), progress=False)
+
+
+def test_bad_labelling_input_is_named(pool):
+    one = np.array([[1.0, 0.0, 0.0]])
+    with raises("widths"):
+        tr.label_openings(pool, directions=one, widths=[0.0], progress=False)
+    with raises("widths"):
+        tr.label_openings(pool, directions=one, widths=[-0.4], progress=False)
+    with raises("widths"):
+        tr.label_openings(pool, directions=one, widths=[np.nan], progress=False)
+    with raises("directions"):
+        tr.label_openings(pool, directions=[[np.inf, 0, 0]], widths=[0.5], progress=False)
+    with raises("directions"):
+        tr.label_openings(pool, directions=[[0.0, 0, 0]], widths=[0.5], progress=False)
+    with raises("widths"):
+        tr.label_openings(pool, directions=np.ones((2, 3)), widths=[0.5] * 3, progress=False)
+    with raises("widths"):
+        tr.label_openings(pool, directions=np.ones((2, 2)), widths=[0.5] * 2, progress=False)
+    with raises("directions"):
+        tr.label_openings(pool, directions=np.ones((0, 3)), widths=[], progress=False)
+    with raises("criterion"):
+        tr.label_openings(pool, 10, criterion="volume", progress=False)
+    with raises("clearance"):
+        tr.label_openings(pool, 10, clearance=float("inf"), progress=False)
+    with raises("shard"):
+        tr.label_openings(pool, 10, shard="3/2", progress=False)
+    with raises("method"):
+        tr.inverse_openings(pool, "pca", progress=False)
+    dead = datasets.Pool(pool.frame.with_columns(stable=pl.lit(False)), pool._text, pool.structure)
+    with raises("no usable"):
+        tr.label_openings(dead, 10, progress=False)
+    with raises("no usable"):
+        tr.inverse_openings(dead, progress=False)
+    given = tr.label_openings(pool, directions=one * 3.0, widths=[0.6], progress=False)
+    assert given.directions().tolist() == one.tolist() and given.metadata["sampling"]["count"] == 1
+
+
+def test_files_are_never_half_written_or_overwritten(pool, tmp_path):
+    with raises("does not exist"):
+        pool.write(tmp_path / "missing" / "pool.parquet")
+    assert not (tmp_path / "missing").exists()
+    path = pool.write(tmp_path / "pool.parquet")
+    before = path.read_bytes()
+    with raises("exists"):
+        pool.write(path)
+    assert path.read_bytes() == before
+    pool.write(path, overwrite=True)
+    assert leftovers(tmp_path) == []
+
+
+def test_cli_bad_input_exits_2_without_a_file(gen, tmp_path):
+    pool_file = tmp_path / "p.parquet"
+    assert run_gen(gen, "pool", "--count", 20, pool_file).returncode == 0
+    cases = [
+        ("pool", "--count", 10, "--shard", "3/2"),
+        ("pool", "--count", 0),
+        ("pool", "--count", 10, "--spread", "nan"),
+        ("pool", "--structure", "seven-bar"),
+        ("openings", "--pool", pool_file, "--criterion", "volume"),
+        ("openings", "--pool", pool_file, "--clearance", "inf"),
+        ("openings", "--pool", tmp_path / "none.parquet"),
+        ("inverse", "--pool", pool_file, "--method", "pca"),
+    ]
+    for case in cases:
+        out = tmp_path / "out.parquet"
+        r = run_gen(gen, *case, out)
+        assert r.returncode == 2 and "error" in r.stderr, case
+        assert not out.exists() and leftovers(tmp_path) == [], case
+    r = run_gen(gen, "pool", "--count", 10, tmp_path / "missing" / "p.parquet")
+    assert r.returncode == 2 and "does not exist" in r.stderr
+    before = pool_file.read_bytes()
+    r = run_gen(gen, "pool", "--count", 10, pool_file)
+    assert r.returncode == 2 and "--force" in r.stderr and pool_file.read_bytes() == before
+
+
+def rewrite(src: Path, dst: Path, edit_meta=None, edit_frame=None) -> Path:
+    frame = pl.read_parquet(src)
+    text = pl.read_parquet_metadata(src)["tensegrity_rs"]
+    meta = json.loads(text)
+    if edit_meta:
+        edit_meta(meta)
+        text = json.dumps(meta)
+    if edit_frame:
+        frame = edit_frame(frame)
+    frame.write_parquet(dst, metadata={"tensegrity_rs": text})
+    return dst
+
+
+def test_reading_rejects_mismatched_or_damaged_files(pool, labels, structure, tmp_path):
+    path = pool.write(tmp_path / "pool.parquet")
+    v2 = rewrite(path, tmp_path / "v2.parquet", edit_meta=lambda m: m.update(schema_version=2))
+    with raises(r"v2\.parquet.*schema_version 2"):
+        tr.Pool.read(v2)
+    other = structure.with_actuated(np.arange(30) < 12)
+    with raises(r"pool\.parquet.*another structure.*actuated"):
+        tr.Pool.read(path, other)
+    with raises(r"pool\.parquet.*another structure"):
+        tr.Pool.read(path, tr.prism(3))
+    edited = rewrite(path, tmp_path / "edited.parquet",
+                     edit_frame=lambda f: f.with_columns(energy=pl.col("energy") * 2))
+    with raises(r"edited\.parquet.*digest"):
+        tr.Pool.read(edited)
+    cut = tmp_path / "cut.parquet"
+    cut.write_bytes(path.read_bytes()[: len(path.read_bytes()) // 2])
+    with raises(r"cut\.parquet"):
+        tr.Pool.read(cut)
+    junk = tmp_path / "junk.parquet"
+    junk.write_bytes(b"not parquet at all" * 100)
+    with raises(r"junk\.parquet"):
+        tr.Pool.read(junk)
+    plain = tmp_path / "plain.parquet"
+    pl.DataFrame({"a": [1]}).write_parquet(plain)
+    with raises(r"plain\.parquet.*metadata"):
+        tr.Pool.read(plain)
+    with raises("does not exist"):
+        tr.Pool.read(tmp_path / "none.parquet")
+    lab = labels.write(tmp_path / "labels.parquet")
+    with raises(r"labels\.parquet.*expected a \"pool\""):
+        tr.Pool.read(lab)
+    with raises(r"pool\.parquet.*expected a \"openings\""):
+        tr.Openings.read(path)
+    renamed = rewrite(lab, tmp_path / "renamed.parquet",
+                      edit_frame=lambda f: f.rename({"width": "gap"}))
+    with raises(r"renamed\.parquet.*columns"):
+        tr.Openings.read(renamed)
+    another = tr.generate_pool(structure, 20, seed=99, progress=False)
+    with raises("pool"):
+        tr.Openings.read(lab, pool=another)
+    with raises("pool"):
+        tr.training_arrays(labels, another)
