@@ -5,6 +5,7 @@ pub mod batch;
 pub mod energy;
 pub mod equilibrium;
 pub mod error;
+pub mod fitting;
 pub mod geometry;
 pub mod linsolve;
 pub mod structure;
