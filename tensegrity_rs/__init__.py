@@ -18,6 +18,18 @@ from tensegrity_rs.equilibrium import (
     solve_equilibrium,
     stiffness_matrix,
 )
+from tensegrity_rs.openings import (
+    BestFit,
+    PolytopeFit,
+    best_fit,
+    criterion_costs,
+    fit_polytope,
+    fits,
+    min_width_opening,
+    narrowest_along,
+    svd_opening,
+    width,
+)
 from tensegrity_rs.structure import Structure, prism, six_bar
 
 try:
@@ -26,13 +38,23 @@ except PackageNotFoundError:  # running from a source tree without an install
     __version__ = "0.0.0"
 
 __all__ = [
+    "BestFit",
     "Equilibrium",
+    "PolytopeFit",
     "Structure",
     "TensegrityInputError",
+    "best_fit",
+    "criterion_costs",
     "energy",
+    "fit_polytope",
+    "fits",
     "forces",
+    "min_width_opening",
+    "narrowest_along",
     "prism",
     "six_bar",
     "solve_equilibrium",
     "stiffness_matrix",
+    "svd_opening",
+    "width",
 ]

@@ -84,6 +84,26 @@ pub fn criterion_costs(
     }
 }
 
+/// Checks openings given as `K * 3` normals (any nonzero length) and `K` gaps (finite and
+/// > 0); returns the unit normals.
+pub fn check_openings(directions: &[f64], widths: &[f64]) -> Result<Vec<f64>> {
+    let unit = crate::geometry::unit_directions("directions", directions)?;
+    let k = unit.len() / 3;
+    if widths.len() != k {
+        return Err(InputError::new(
+            "widths",
+            format!("has {} entries for {k} directions", widths.len()),
+        ));
+    }
+    if let Some(i) = widths.iter().position(|h| !(h.is_finite() && *h > 0.0)) {
+        return Err(InputError::new(
+            "widths",
+            format!("entry {i} is {} (must be finite and > 0)", widths[i]),
+        ));
+    }
+    Ok(unit)
+}
+
 /// Relative slack when an exact minimum width (computed along other directions) is used as
 /// a bound for a width computed directly: rounding must never prune a true answer.
 const BOUND_SLACK: f64 = 1e-9;
@@ -307,6 +327,7 @@ pub fn fit_polytope(x: &[f64], a: &[f64], b: &[f64]) -> Result<Option<[f64; 3]>>
     };
     let mut best: Option<([f64; 3], f64)> = None;
     let mut offer = |t: [f64; 3]| {
+        let t = t.map(|v| v + 0.0); // no negative zeros
         let norm2 = t[0] * t[0] + t[1] * t[1] + t[2] * t[2];
         if norm2.is_finite() && best.is_none_or(|(_, b)| norm2 < b) && feasible(&t) {
             best = Some((t, norm2));

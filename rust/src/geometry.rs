@@ -64,6 +64,19 @@ pub fn unit_direction(argument: &str, a: &[f64]) -> Result<[f64; 3]> {
     Ok([b[0] / norm, b[1] / norm, b[2] / norm])
 }
 
+/// Every row of a flat `K * 3` buffer scaled to unit length (see [`unit_direction`]); the
+/// error names `argument` and the offending row.
+pub fn unit_directions(argument: &str, directions: &[f64]) -> Result<Vec<f64>> {
+    crate::error::check_len(argument, directions, 3, "3 components per direction")?;
+    let mut out = Vec::with_capacity(directions.len());
+    for (k, d) in directions.chunks_exact(3).enumerate() {
+        let a = unit_direction(argument, d)
+            .map_err(|e| InputError::new(argument, format!("direction {k}: {}", e.problem)))?;
+        out.extend(a);
+    }
+    Ok(out)
+}
+
 #[inline]
 fn dot(a: &[f64; 3], p: &[f64]) -> f64 {
     a[0] * p[0] + a[1] * p[1] + a[2] * p[2]
