@@ -6,6 +6,7 @@ pub mod dataset;
 pub mod energy;
 pub mod equilibrium;
 pub mod error;
+pub mod fitting;
 pub mod geometry;
 pub mod linsolve;
 pub mod structure;

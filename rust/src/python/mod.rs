@@ -2,6 +2,7 @@
 
 mod dataset;
 mod equilibrium;
+mod geometry;
 mod structure;
 
 use crate::error::InputError;
@@ -52,5 +53,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     structure::register(m)?;
     equilibrium::register(m)?;
     dataset::register(m)?;
+    geometry::register(m)?;
     Ok(())
 }
