@@ -23,6 +23,7 @@ $(STAMP): pyproject.toml
 # The compiled extension, rebuilt when Rust sources change.
 $(EXT_STAMP): $(STAMP) $(RUST_SOURCES) pyproject.toml
 	VIRTUAL_ENV=$(abspath $(VENV)) $(VENV)/bin/maturin develop --release --quiet
+	cargo build --release --features cli --bin tensegrity-gen
 	touch $@
 
 test: install
@@ -34,6 +35,7 @@ demo: install
 
 bench: install
 	$(PY) bench/fk.py
+	$(PY) bench/datasets.py
 
 lint: install
 	cargo fmt --all -- --check

@@ -411,10 +411,13 @@ def label_openings(
         start, stop = _core.shard_range(count, shard)
         if start == stop:
             raise _Error(f"shard: {shard!r} of a job of {count} is empty")
+    # Each call prepares the pool once (minimum widths of every usable configuration), so
+    # labelling goes in at most four steps (the CLI does the same).
+    chunk = max(_CHUNK, -(-(stop - start) // 4))
     parts: list[tuple[NDArray, ...]] = []
     with _bar(stop - start, "openings", progress) as bar:
-        for lo in range(start, stop, _CHUNK):
-            hi = min(lo + _CHUNK, stop)
+        for lo in range(start, stop, chunk):
+            hi = min(lo + chunk, stop)
             if given:
                 d, w = dirs[lo:hi], h[lo:hi]
             else:
@@ -429,7 +432,7 @@ def label_openings(
             bar.update(hi - lo)
     if not parts:
         raise _Error("directions: no openings to label (K = 0)")
-    ids, d, w, index, label_width = (np.concatenate(c) for c in zip(*parts))
+    ids, d, w, index, label_width = (np.concatenate(c) for c in zip(*parts, strict=True))
     fitted = index >= 0
     sample_id = np.where(fitted, pool.sample_id[np.maximum(index, 0)], 0)
     columns = {
@@ -488,7 +491,7 @@ def inverse_openings(
                 )
             )
             bar.update(rows.size)
-    d, w = (np.concatenate(c) for c in zip(*parts))
+    d, w = (np.concatenate(c) for c in zip(*parts, strict=True))
     columns = {
         "sample_id": pool.sample_id[usable],
         "direction": d,

@@ -14,8 +14,8 @@ pub mod parquet;
 use crate::batch::map_batch;
 use crate::equilibrium::{solve_batch, SolverSettings, Start};
 use crate::error::{check_finite, check_len, InputError, Result};
-use crate::fitting::{best_fit, criterion_costs, narrowest_along, Criterion};
-use crate::geometry::{min_width_opening, svd_opening, unit_direction, width};
+use crate::fitting::{best_fit, check_openings, criterion_costs, narrowest_along, Criterion};
+use crate::geometry::{min_width_opening, svd_opening, width};
 use crate::structure::{Member, MemberKind, Structure};
 use serde_json::{json, Value};
 use std::ops::Range;
@@ -521,16 +521,6 @@ pub fn sample_openings(
     Ok((directions, widths))
 }
 
-/// Unit directions from `K * 3` values; the zero vector or non-finite values are errors.
-pub fn normalize_directions(directions: &[f64]) -> Result<Vec<f64>> {
-    check_len("directions", directions, 3, "3 components per direction")?;
-    let mut out = Vec::with_capacity(directions.len());
-    for a in directions.chunks_exact(3) {
-        out.extend(unit_direction("directions", a)?);
-    }
-    Ok(out)
-}
-
 /// The name of a criterion as the files and the CLI spell it.
 pub fn criterion_name(criterion: Criterion) -> &'static str {
     match criterion {
@@ -550,6 +540,9 @@ pub fn check_clearance(clearance: f64) -> Result<()> {
     Ok(())
 }
 
+/// A direct-fitting label: `(pool row, its width along the normal)`, `None` if nothing fits.
+pub type Label = Option<(usize, f64)>;
+
 /// Direct fitting of openings `(directions, widths)` against a pool: for each, the usable
 /// configuration best by `criterion` with width at most `(1 - clearance) h`, as `(pool
 /// row, its width along the direction)`, or `None`. Returns the normalised directions too.
@@ -564,27 +557,10 @@ pub fn label_openings(
     criterion: Criterion,
     clearance: f64,
     threads: usize,
-) -> Result<(Vec<f64>, Vec<Option<(usize, f64)>>)> {
+) -> Result<(Vec<f64>, Vec<Label>)> {
     check_pool_arrays(structure, Some(rest), positions, usable)?;
     check_clearance(clearance)?;
-    let directions = normalize_directions(directions)?;
-    if widths.len() * 3 != directions.len() {
-        return Err(InputError::new(
-            "widths",
-            format!(
-                "has {} values for {} directions",
-                widths.len(),
-                directions.len() / 3
-            ),
-        ));
-    }
-    check_finite("widths", widths)?;
-    if let Some(k) = widths.iter().position(|&h| h <= 0.0) {
-        return Err(InputError::new(
-            "widths",
-            format!("entry {k} is {} (must be > 0)", widths[k]),
-        ));
-    }
+    let directions = check_openings(directions, widths)?;
     let limits: Vec<f64> = widths.iter().map(|h| h * (1.0 - clearance)).collect();
     let costs = criterion_costs(structure, rest, positions, criterion);
     let labels = best_fit(positions, &costs, usable, &directions, &limits, threads);
@@ -971,18 +947,18 @@ mod tests {
             let a = rng.unit_vector();
             let norm: f64 = a.iter().map(|x| x * x).sum();
             assert!((norm - 1.0).abs() < 1e-12);
-            for i in 0..3 {
+            for (i, row) in second.iter_mut().enumerate() {
                 first[i] += a[i] / n as f64;
-                for j in 0..3 {
-                    second[i][j] += a[i] * a[j] / n as f64;
+                for (j, v) in row.iter_mut().enumerate() {
+                    *v += a[i] * a[j] / n as f64;
                 }
             }
         }
-        for i in 0..3 {
+        for (i, row) in second.iter().enumerate() {
             assert!(first[i].abs() < 5e-3);
-            for j in 0..3 {
+            for (j, v) in row.iter().enumerate() {
                 let expected = if i == j { 1.0 / 3.0 } else { 0.0 };
-                assert!((second[i][j] - expected).abs() < 5e-3);
+                assert!((v - expected).abs() < 5e-3);
             }
         }
     }

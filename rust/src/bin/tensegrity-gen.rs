@@ -122,6 +122,12 @@ struct InverseArgs {
 /// Items per progress step.
 const CHUNK: usize = 2048;
 
+/// Openings per labelling call: every call prepares the pool once (minimum widths of all
+/// usable configurations), so labelling goes in at most four steps.
+fn label_chunk(count: usize) -> usize {
+    CHUNK.max(count.div_ceil(4))
+}
+
 struct Progress {
     what: &'static str,
     total: usize,
@@ -193,13 +199,14 @@ impl Job {
 fn chunked(
     what: &'static str,
     range: std::ops::Range<usize>,
+    chunk: usize,
     quiet: bool,
     mut step: impl FnMut(std::ops::Range<usize>) -> Result<()>,
 ) -> Result<()> {
     let progress = Progress::new(what, range.len(), quiet);
     let mut lo = range.start;
     while lo < range.end {
-        let hi = (lo + CHUNK).min(range.end);
+        let hi = (lo + chunk).min(range.end);
         step(lo..hi)?;
         progress.show(hi - range.start);
         lo = hi;
@@ -220,7 +227,7 @@ fn pool(args: &PoolArgs) -> Result<()> {
     let (threads, shard, range) = (out.threads()?, job.shard()?, job.range(args.count)?);
     pq::check_destination("out", &out.out, out.force)?;
     let mut data = dataset::PoolData::default();
-    chunked("pool", range, out.quiet, |r| {
+    chunked("pool", range, CHUNK, out.quiet, |r| {
         let part =
             dataset::generate_pool(&structure, args.spread, job.seed, r, &settings, threads)?;
         data.extend(part);
@@ -257,7 +264,8 @@ fn openings(args: &OpeningsArgs) -> Result<()> {
         &usable,
     )?;
     let mut data = OpeningsData::default();
-    chunked("openings", range, out.quiet, |r| {
+    let chunk = label_chunk(range.len());
+    chunked("openings", range, chunk, out.quiet, |r| {
         let (directions, widths) = dataset::sample_openings(
             &structure,
             &pool.positions,
@@ -320,7 +328,7 @@ fn inverse(args: &InverseArgs) -> Result<()> {
         method: method.name().to_string(),
         ..InverseData::default()
     };
-    chunked("inverse", 0..rows.len(), out.quiet, |r| {
+    chunked("inverse", 0..rows.len(), CHUNK, out.quiet, |r| {
         let x: Vec<f64> = rows[r.clone()]
             .iter()
             .flat_map(|&b| pool.positions[b * dof..(b + 1) * dof].iter().copied())
