@@ -1,0 +1,59 @@
+"""Type stubs of the compiled module ``tensegrity_rs._core`` (rust/src/python/)."""
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+class TensegrityInputError(ValueError):
+    """Bad input: the message names the argument and what is wrong with it."""
+
+class Structure:
+    def __init__(
+        self,
+        members: NDArray[np.int64],
+        is_rod: NDArray[np.bool_],
+        stiffness: NDArray[np.float64],
+        rest_lengths: NDArray[np.float64],
+        actuated: NDArray[np.bool_],
+        initial_guess: NDArray[np.float64],
+    ) -> None: ...
+    @property
+    def num_nodes(self) -> int: ...
+    @property
+    def num_members(self) -> int: ...
+    @property
+    def members(self) -> NDArray[np.int64]: ...
+    @property
+    def is_rod(self) -> NDArray[np.bool_]: ...
+    @property
+    def actuated(self) -> NDArray[np.bool_]: ...
+    @property
+    def stiffness(self) -> NDArray[np.float64]: ...
+    @property
+    def rest_lengths(self) -> NDArray[np.float64]: ...
+    @property
+    def nominal_positions(self) -> NDArray[np.float64]: ...
+    def with_actuated(self, actuated: NDArray[np.bool_]) -> Structure: ...
+
+def six_bar() -> Structure: ...
+def prism(p: int) -> Structure: ...
+def energy(
+    structure: Structure, positions: NDArray[np.float64], rest_lengths: NDArray[np.float64]
+) -> float: ...
+def forces(
+    structure: Structure, positions: NDArray[np.float64], rest_lengths: NDArray[np.float64]
+) -> NDArray[np.float64]: ...
+def stiffness_matrix(
+    structure: Structure, positions: NDArray[np.float64], rest_lengths: NDArray[np.float64]
+) -> NDArray[np.float64]: ...
+def solve_equilibrium(
+    structure: Structure,
+    rest_lengths: NDArray[np.float64],
+    initial: NDArray[np.float64] | None,
+    tol: float,
+    max_iter: int,
+    threads: int | None,
+    frame: str,
+    dense_max_nodes: int,
+) -> dict[str, Any]: ...

@@ -1,0 +1,190 @@
+"""Forward kinematics: physics invariants, agreement with numpy, batching, bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.optimize import minimize
+from scipy.spatial.transform import Rotation
+
+import tensegrity_rs as tr
+from conftest import kabsch_align, numpy_energy, numpy_forces
+
+
+def perturbed(robot: tr.Structure, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    x = robot.nominal_positions + 0.02 * rng.standard_normal((12, 3))
+    rest = robot.full_rest_lengths(rng.uniform(0.2, 0.3, 24))
+    return x, rest
+
+
+def test_energy_and_forces_agree_with_numpy(robot: tr.Structure) -> None:
+    x, rest = perturbed(robot)
+    assert tr.energy(robot, x, rest) == pytest.approx(numpy_energy(robot, x, rest), rel=1e-13)
+    np.testing.assert_allclose(tr.forces(robot, x, rest), numpy_forces(robot, x, rest), atol=1e-11)
+
+
+def test_forces_are_minus_the_energy_gradient(robot: tr.Structure) -> None:
+    x, rest = perturbed(robot, 1)
+    eps = 1e-6
+    grad = np.zeros(36)
+    for k in range(36):
+        step = np.zeros(36)
+        step[k] = eps
+        up = numpy_energy(robot, x + step.reshape(12, 3), rest)
+        down = numpy_energy(robot, x - step.reshape(12, 3), rest)
+        grad[k] = (up - down) / (2 * eps)
+    np.testing.assert_allclose(-tr.forces(robot, x, rest).reshape(-1), grad, atol=1e-6)
+
+
+def test_hessian_is_symmetric_and_matches_force_differences(robot: tr.Structure) -> None:
+    x, rest = perturbed(robot, 2)
+    h = tr.stiffness_matrix(robot, x, rest)
+    np.testing.assert_array_equal(h, h.T)
+    eps = 1e-6
+    for k in range(36):
+        step = np.zeros(36)
+        step[k] = eps
+        up = tr.forces(robot, x + step.reshape(12, 3), rest).reshape(-1)
+        down = tr.forces(robot, x - step.reshape(12, 3), rest).reshape(-1)
+        np.testing.assert_allclose(-(up - down) / (2 * eps), h[:, k], atol=1e-5)
+
+
+def test_hessian_has_six_rigid_zero_modes_at_the_nominal_state(robot: tr.Structure) -> None:
+    h = tr.stiffness_matrix(robot, robot.nominal_positions, robot.rest_lengths)
+    eig = np.linalg.eigvalsh(h)
+    assert np.abs(eig[:6]).max() < 1e-8 * eig[-1]
+    assert eig[6] > 1e-6 * eig[-1], "the nominal equilibrium must be stable"
+
+
+def test_converged_solutions_have_zero_residual(robot, random_rest) -> None:
+    eq = tr.solve_equilibrium(robot, random_rest)
+    assert eq.converged.all() and eq.stable.all()
+    assert (eq.residual <= 1e-9).all()
+    for x, rest, e in zip(eq.positions, random_rest, eq.energy):
+        assert np.abs(numpy_forces(robot, x, rest)).max() < 1e-8
+        assert e == pytest.approx(numpy_energy(robot, x, rest), rel=1e-12)
+
+
+def test_stable_solutions_are_local_energy_minima(robot, random_rest) -> None:
+    eq = tr.solve_equilibrium(robot, random_rest[:8])
+    for x, rest in zip(eq.positions, random_rest[:8]):
+        eig = np.linalg.eigvalsh(tr.stiffness_matrix(robot, x, rest))
+        assert eig[6] > 0 and np.abs(eig[:6]).max() < 1e-6 * eig[-1]
+
+
+def test_agrees_with_an_independent_scipy_minimisation(robot, random_rest) -> None:
+    for rest in random_rest[:4]:
+        result = minimize(
+            lambda v, rest=rest: numpy_energy(robot, v.reshape(12, 3), rest),
+            robot.nominal_positions.reshape(-1),
+            jac=lambda v, rest=rest: -numpy_forces(robot, v.reshape(12, 3), rest).reshape(-1),
+            method="BFGS",
+            options={"gtol": 1e-10, "maxiter": 5000},
+        )
+        ours = tr.solve_equilibrium(robot, rest).positions
+        theirs = kabsch_align(result.x.reshape(12, 3), robot.nominal_positions)
+        np.testing.assert_allclose(ours, theirs, atol=1e-6)
+
+
+def test_nominal_rest_lengths_reproduce_the_nominal_shape(robot: tr.Structure) -> None:
+    eq = tr.solve_equilibrium(robot, robot.rest_lengths)
+    np.testing.assert_allclose(eq.positions, robot.nominal_positions, atol=1e-12)
+
+
+def test_body_frame_is_centred_and_aligned_with_numpy_kabsch(robot, random_rest) -> None:
+    raw = tr.solve_equilibrium(robot, random_rest[:8], frame="solver").positions
+    body = tr.solve_equilibrium(robot, random_rest[:8]).positions
+    for r, b in zip(raw, body):
+        np.testing.assert_allclose(b.mean(axis=0), 0.0, atol=1e-12)
+        np.testing.assert_allclose(b, kabsch_align(r, robot.nominal_positions), atol=1e-10)
+
+
+def test_rigidly_moved_initial_guesses_give_the_same_shape(robot, random_rest) -> None:
+    rest = random_rest[:6]
+    reference = tr.solve_equilibrium(robot, rest).positions
+    rot = Rotation.from_euler("xyz", [0.7, -0.4, 2.1]).as_matrix()
+    moved = robot.nominal_positions @ rot.T + np.array([3.0, -1.0, 0.5])
+    again = tr.solve_equilibrium(robot, rest, moved)
+    assert again.converged.all()
+    np.testing.assert_allclose(again.positions, reference, atol=1e-8)
+    # In the solver frame the answer carries the rigid motion of the start.
+    raw = tr.solve_equilibrium(robot, rest, moved, frame="solver").positions
+    assert np.abs(raw.mean(axis=1) - [3.0, -1.0, 0.5]).max() < 0.05
+
+
+def test_batch_equals_single_solves(robot, random_rest) -> None:
+    batch = tr.solve_equilibrium(robot, random_rest[:10])
+    for b, rest in enumerate(random_rest[:10]):
+        one = tr.solve_equilibrium(robot, rest)
+        np.testing.assert_array_equal(one.positions, batch.positions[b])
+        assert one.iterations == batch.iterations[b]
+    assert batch.positions.shape == (10, 12, 3) and batch.converged.shape == (10,)
+
+
+def test_thread_count_does_not_change_a_bit(robot, random_rest) -> None:
+    one = tr.solve_equilibrium(robot, random_rest, threads=1)
+    two = tr.solve_equilibrium(robot, random_rest, threads=2)
+    three = tr.solve_equilibrium(robot, random_rest, threads=3)
+    for other in (two, three):
+        np.testing.assert_array_equal(one.positions, other.positions)
+        np.testing.assert_array_equal(one.residual, other.residual)
+        np.testing.assert_array_equal(one.iterations, other.iterations)
+
+
+def test_per_sample_initial_guesses(robot, random_rest) -> None:
+    first = tr.solve_equilibrium(robot, random_rest[:5])
+    warm = tr.solve_equilibrium(robot, random_rest[:5], first.positions)
+    assert (warm.iterations <= 1).all()
+    np.testing.assert_allclose(warm.positions, first.positions, atol=1e-9)
+
+
+def test_non_convergence_is_a_flag_not_an_exception(robot, random_rest) -> None:
+    eq = tr.solve_equilibrium(robot, random_rest[:4], max_iter=1)
+    assert not eq.converged.any()
+    assert (eq.status == "maxiterations").all()
+    assert (eq.iterations == 1).all()
+
+
+def test_larger_structures_solve(robot) -> None:
+    s = tr.prism(40)
+    rest = s.full_rest_lengths(s.rest_lengths[s.actuated_indices] * 1.01)
+    eq = tr.solve_equilibrium(s, rest)
+    assert eq.converged and eq.stable
+    assert np.abs(numpy_forces(s, eq.positions, rest)).max() < 1e-8
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        (dict(rest_lengths=np.full(29, 0.25)), "rest_lengths"),
+        (dict(rest_lengths=np.full((2, 3, 30), 0.25)), "rest_lengths"),
+        (dict(rest_lengths=np.r_[np.nan, np.full(29, 0.25)]), "rest_lengths.*finite"),
+        (dict(rest_lengths=np.r_[np.inf, np.full(29, 0.25)]), "rest_lengths.*finite"),
+        (dict(rest_lengths=np.r_[-0.1, np.full(29, 0.25)]), "rest_lengths.*negative"),
+        (dict(initial=np.zeros((11, 3))), "initial"),
+        (dict(initial=np.full((12, 3), np.nan)), "initial.*finite"),
+        (dict(initial=np.zeros((12, 3))), "initial.*zero length"),
+        (dict(initial=np.ones((3, 12, 3)) * np.arange(36).reshape(12, 3)), "initial.*3 config"),
+        (dict(threads=0), "threads"),
+        (dict(tol=-1.0), "tol"),
+        (dict(tol=np.nan), "tol"),
+        (dict(max_iter=0), "max_iter"),
+        (dict(frame="world"), "frame"),
+    ],
+)
+def test_bad_input_raises_clear_errors(robot, kwargs, message) -> None:
+    args = dict(rest_lengths=np.tile(robot.rest_lengths, (2, 1)))
+    args.update(kwargs)
+    with pytest.raises(tr.TensegrityInputError, match=message):
+        tr.solve_equilibrium(robot, **args)
+
+
+@pytest.mark.parametrize("fn", [tr.energy, tr.forces, tr.stiffness_matrix])
+def test_single_sample_functions_validate(robot, fn) -> None:
+    with pytest.raises(tr.TensegrityInputError, match="positions"):
+        fn(robot, np.zeros((11, 3)), robot.rest_lengths)
+    with pytest.raises(tr.TensegrityInputError, match="rest_lengths"):
+        fn(robot, robot.nominal_positions, robot.rest_lengths[:5])
+    with pytest.raises(tr.TensegrityInputError, match="positions.*zero length"):
+        fn(robot, np.zeros((12, 3)), robot.rest_lengths)

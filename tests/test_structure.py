@@ -1,0 +1,151 @@
+"""The model: presets, properties, the paper's matrices, validation of custom structures."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import tensegrity_rs as tr
+
+CABLES = [(0, 4), (0, 5), (0, 8), (0, 10), (1, 6), (1, 7), (1, 8), (1, 10), (2, 4), (2, 5),
+          (2, 9), (2, 11), (3, 6), (3, 7), (3, 9), (3, 11), (4, 8), (4, 9), (5, 10), (5, 11),
+          (6, 8), (6, 9), (7, 10), (7, 11)]  # fmt: skip
+RODS = [(0, 1), (2, 3), (4, 5), (6, 7), (8, 9), (10, 11)]
+
+
+def test_six_bar_matches_the_architecture(robot: tr.Structure) -> None:
+    assert robot.num_nodes == 12 and robot.num_members == 30
+    assert [tuple(m) for m in robot.members] == CABLES + RODS
+    assert robot.is_rod.tolist() == [False] * 24 + [True] * 6
+    assert robot.actuated.tolist() == [True] * 24 + [False] * 6
+    np.testing.assert_array_equal(robot.stiffness, [100.0] * 24 + [1000.0] * 6)
+    np.testing.assert_array_equal(robot.rest_lengths, [0.25] * 24 + [0.5] * 6)
+
+
+def test_nominal_six_bar_is_a_regular_icosahedron(robot: tr.Structure) -> None:
+    x = robot.nominal_positions
+    lengths = np.linalg.norm(x[robot.members[:, 0]] - x[robot.members[:, 1]], axis=1)
+    assert np.ptp(lengths[:24]) < 1e-9  # every cable equal
+    assert np.ptp(lengths[24:]) < 1e-9  # every rod equal
+    assert lengths[0] == pytest.approx(0.2989, abs=1e-4)
+    assert lengths[24] == pytest.approx(0.4880, abs=1e-4)
+    # An icosahedron: every node at the same distance from the centroid, centroid at 0.
+    np.testing.assert_allclose(x.mean(axis=0), 0.0, atol=1e-12)
+    radii = np.linalg.norm(x, axis=1)
+    assert np.ptp(radii) < 1e-9
+
+
+def test_paper_matrices(robot: tr.Structure) -> None:
+    c = robot.connectivity_matrix()
+    assert c.shape == (30, 12)
+    np.testing.assert_array_equal(np.abs(c).sum(axis=1), 2.0)
+    m = robot.stiffness_node_matrix()
+    r = robot.rest_length_node_matrix()
+    for mat in (m, r):
+        np.testing.assert_array_equal(mat, mat.T)
+        np.testing.assert_array_equal(np.diag(mat), 0.0)
+    assert m[0, 4] == 100.0 and m[0, 1] == 1000.0 and m[0, 2] == 0.0
+    assert r[0, 4] == 0.25 and r[0, 1] == 0.5
+    # The incidence matrix gives member vectors: C X.
+    x = robot.nominal_positions
+    np.testing.assert_allclose(c @ x, x[robot.members[:, 0]] - x[robot.members[:, 1]])
+    b, n = robot.control_matrix(), robot.null_space_basis()
+    assert b.shape == (24, 30) and n.shape == (6, 30)
+    np.testing.assert_allclose(np.vstack([b, n]) @ np.vstack([b, n]).T, np.eye(30))
+    rho = robot.rest_lengths
+    np.testing.assert_array_equal(b @ rho, 0.25)
+    np.testing.assert_array_equal(n @ rho, 0.5)
+    out = robot.output_matrix([3, 7], axes=[0, 2])
+    np.testing.assert_array_equal(out @ x.reshape(-1), [x[3, 0], x[3, 2], x[7, 0], x[7, 2]])
+
+
+def test_full_rest_lengths_holds_the_passive_members(robot: tr.Structure) -> None:
+    u = np.linspace(0.2, 0.3, 24)
+    full = robot.full_rest_lengths(np.stack([u, u]))
+    assert full.shape == (2, 30)
+    np.testing.assert_array_equal(full[:, :24], [u, u])
+    np.testing.assert_array_equal(full[:, 24:], 0.5)
+    with pytest.raises(ValueError, match="actuated_rest_lengths"):
+        robot.full_rest_lengths(np.ones(23))
+
+
+def test_with_actuated(robot: tr.Structure) -> None:
+    flags = np.arange(30) < 10
+    s = robot.with_actuated(flags)
+    np.testing.assert_array_equal(s.actuated, flags)
+    np.testing.assert_array_equal(s.nominal_positions, robot.nominal_positions)
+    with pytest.raises(ValueError, match="actuated"):
+        robot.with_actuated(np.ones(29, bool))
+
+
+@pytest.mark.parametrize("p", [3, 4, 6, 12])
+def test_prism_is_a_stable_prestressed_equilibrium(p: int) -> None:
+    s = tr.prism(p)
+    assert s.num_nodes == 2 * p and s.num_members == 4 * p
+    assert int(s.is_rod.sum()) == p and len(s.actuated_indices) == p
+    eq = tr.solve_equilibrium(s, s.rest_lengths)
+    assert eq.converged and eq.stable
+    x = s.nominal_positions
+    lengths = np.linalg.norm(x[s.members[:, 0]] - x[s.members[:, 1]], axis=1)
+    tension = s.stiffness * (lengths - s.rest_lengths)
+    assert (tension[~s.is_rod] > 0).all(), "cables must be in tension"
+    assert (tension[s.is_rod] < 0).all(), "rods must be in compression"
+
+
+def test_prism_needs_three_struts() -> None:
+    with pytest.raises(ValueError, match="p"):
+        tr.prism(2)
+
+
+def custom_args(robot: tr.Structure) -> dict:
+    return dict(
+        members=robot.members.copy(),
+        is_rod=robot.is_rod,
+        stiffness=robot.stiffness.copy(),
+        rest_lengths=robot.rest_lengths.copy(),
+        initial_guess=robot.nominal_positions.copy(),
+        actuated=robot.actuated,
+    )
+
+
+def test_custom_structure_from_arrays_reproduces_the_preset(robot: tr.Structure) -> None:
+    s = tr.Structure(**custom_args(robot))
+    np.testing.assert_allclose(s.nominal_positions, robot.nominal_positions, atol=1e-10)
+
+
+@pytest.mark.parametrize(
+    ("field", "change", "message"),
+    [
+        ("members", lambda a: a.__setitem__((0, 1), 12), "members.*outside"),
+        ("members", lambda a: a.__setitem__((0, 1), 0), "members.*itself"),
+        ("members", lambda a: a.__setitem__(1, a[0]), "members.*duplicates"),
+        ("members", lambda a: a.__setitem__((0, 0), -1), "members.*negative"),
+        ("stiffness", lambda a: a.__setitem__(0, 0.0), "stiffness"),
+        ("stiffness", lambda a: a.__setitem__(0, -5.0), "stiffness"),
+        ("stiffness", lambda a: a.__setitem__(0, np.nan), "stiffness"),
+        ("rest_lengths", lambda a: a.__setitem__(3, -0.1), "rest_lengths"),
+        ("rest_lengths", lambda a: a.__setitem__(3, np.inf), "rest_lengths"),
+        ("initial_guess", lambda a: a.__setitem__((2, 1), np.nan), "initial_guess"),
+        ("initial_guess", lambda a: a.__setitem__(4, a[0]), "initial_guess.*zero length"),
+    ],
+)
+def test_bad_structures_raise_clear_errors(robot, field, change, message) -> None:
+    args = custom_args(robot)
+    change(args[field])
+    with pytest.raises(tr.TensegrityInputError, match=message):
+        tr.Structure(**args)
+
+
+def test_bad_shapes_raise_clear_errors(robot: tr.Structure) -> None:
+    args = custom_args(robot)
+    args["stiffness"] = args["stiffness"][:-1]
+    with pytest.raises(ValueError, match="stiffness"):
+        tr.Structure(**args)
+    args = custom_args(robot)
+    args["members"] = args["members"][:, :1]
+    with pytest.raises(ValueError, match="members"):
+        tr.Structure(**args)
+    args = custom_args(robot)
+    args["initial_guess"] = args["initial_guess"][:, :2]
+    with pytest.raises(ValueError, match="initial_guess"):
+        tr.Structure(**args)
