@@ -18,6 +18,7 @@ from tensegrity_rs.equilibrium import (
     solve_equilibrium,
     stiffness_matrix,
 )
+from tensegrity_rs.kinematics import IKResult, equilibrium_jacobian, inverse_kinematics
 from tensegrity_rs.structure import Structure, prism, six_bar
 
 try:
@@ -27,10 +28,13 @@ except PackageNotFoundError:  # running from a source tree without an install
 
 __all__ = [
     "Equilibrium",
+    "IKResult",
     "Structure",
     "TensegrityInputError",
     "energy",
+    "equilibrium_jacobian",
     "forces",
+    "inverse_kinematics",
     "prism",
     "six_bar",
     "solve_equilibrium",

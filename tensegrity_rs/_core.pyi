@@ -57,3 +57,18 @@ def solve_equilibrium(
     frame: str,
     dense_max_nodes: int,
 ) -> dict[str, Any]: ...
+def equilibrium_jacobian(
+    structure: Structure,
+    rest_lengths: NDArray[np.float64],
+    positions: NDArray[np.float64],
+    members: list[int],
+) -> NDArray[np.float64]: ...
+def inverse_kinematics(
+    structure: Structure,
+    target: NDArray[np.float64],
+    output_matrix: NDArray[np.float64],
+    initial_rest_lengths: NDArray[np.float64],
+    tol: float,
+    max_iter: int,
+    min_rest_length: float,
+) -> dict[str, Any]: ...

@@ -74,7 +74,7 @@ pub struct Workspace {
     grad: Vec<f64>,
     step: Vec<f64>,
     trial: Vec<f64>,
-    tangent: Tangent,
+    pub(crate) tangent: Tangent,
 }
 
 impl Workspace {
@@ -143,7 +143,7 @@ pub fn gauge_pins(x: &[f64]) -> [usize; 6] {
 }
 
 /// Typical diagonal entry of the Hessian: the scale for shifts and the gauge rows.
-fn stiffness_scale(structure: &Structure) -> f64 {
+pub(crate) fn stiffness_scale(structure: &Structure) -> f64 {
     let total: f64 = structure.members().iter().map(|m| 2.0 * m.stiffness).sum();
     total / structure.dof() as f64
 }

@@ -6,7 +6,9 @@ pub mod energy;
 pub mod equilibrium;
 pub mod error;
 pub mod geometry;
+pub mod kinematics;
 pub mod linsolve;
+pub mod sensitivity;
 pub mod structure;
 
 #[cfg(feature = "python")]

@@ -1,6 +1,7 @@
 //! pyo3 bindings: conversion and errors only, no logic. Compiled as `tensegrity_rs._core`.
 
 mod equilibrium;
+mod kinematics;
 mod structure;
 
 use crate::error::InputError;
@@ -50,5 +51,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     )?;
     structure::register(m)?;
     equilibrium::register(m)?;
+    kinematics::register(m)?;
     Ok(())
 }

@@ -1,0 +1,230 @@
+//! Inverse kinematics (paper eq. 4-6): actuated rest lengths `u = B rho` (the others held,
+//! `N rho` constant) whose stable equilibrium brings the output `y = C r` to a target.
+//!
+//! Levenberg-Marquardt on `|target - C r(u)|^2` with the implicit-function Jacobian of
+//! `sensitivity`. Each trial is solved warm-started from the last accepted equilibrium, so
+//! the robot stays on one equilibrium branch; a trial that is unstable, unconverged or no
+//! better raises the damping. An unreachable target ends at the closest stable result.
+
+use crate::equilibrium::{solve, SolverSettings, Workspace};
+use crate::error::{check_finite, InputError, Result};
+use crate::sensitivity::equilibrium_jacobian;
+use crate::structure::Structure;
+use nalgebra::{DMatrix, DVector};
+
+#[derive(Clone, Debug)]
+pub struct IkSettings {
+    /// Stop when `|target - y|` (Euclidean) is at most `tol`.
+    pub tol: f64,
+    pub max_iter: usize,
+    /// Actuated rest lengths are kept at or above this.
+    pub min_rest_length: f64,
+    pub solver: SolverSettings,
+}
+
+impl Default for IkSettings {
+    fn default() -> Self {
+        Self {
+            tol: 1e-8,
+            max_iter: 50,
+            min_rest_length: 1e-3,
+            solver: SolverSettings::default(),
+        }
+    }
+}
+
+#[derive(Clone, Debug)]
+pub struct IkResult {
+    pub rest_lengths: Vec<f64>,
+    /// Body-frame equilibrium at `rest_lengths`.
+    pub positions: Vec<f64>,
+    pub output: Vec<f64>,
+    pub residual: f64,
+    pub iterations: usize,
+    /// `residual <= tol`.
+    pub converged: bool,
+    pub stable: bool,
+}
+
+fn apply(c: &[f64], x: &[f64]) -> Vec<f64> {
+    c.chunks_exact(x.len())
+        .map(|row| row.iter().zip(x).map(|(a, b)| a * b).sum())
+        .collect()
+}
+
+fn distance(a: &[f64], b: &[f64]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(p, q)| (p - q).powi(2))
+        .sum::<f64>()
+        .sqrt()
+}
+
+/// Checks the output matrix (p x 3n, row-major) and the target (p).
+pub fn check_ik_input(
+    structure: &Structure,
+    target: &[f64],
+    output_matrix: &[f64],
+    initial_rest: &[f64],
+) -> Result<()> {
+    let dof = structure.dof();
+    if target.is_empty() || output_matrix.len() != target.len() * dof {
+        return Err(InputError::new(
+            "output_matrix",
+            format!(
+                "must have shape ({}, {dof}) for a target of {} values, got {} entries",
+                target.len(),
+                target.len(),
+                output_matrix.len()
+            ),
+        ));
+    }
+    check_finite("target", target)?;
+    check_finite("output_matrix", output_matrix)?;
+    structure.check_rest_lengths("initial_rest_lengths", initial_rest)?;
+    if initial_rest.len() != structure.num_members() {
+        return Err(InputError::new(
+            "initial_rest_lengths",
+            "must hold one sample",
+        ));
+    }
+    if structure.actuated_indices().is_empty() {
+        return Err(InputError::new("structure", "has no actuated members"));
+    }
+    Ok(())
+}
+
+/// Inverse kinematics from `initial_rest` (validated with `check_ik_input`).
+pub fn inverse_kinematics(
+    structure: &Structure,
+    target: &[f64],
+    output_matrix: &[f64],
+    initial_rest: &[f64],
+    settings: &IkSettings,
+    ws: &mut Workspace,
+) -> IkResult {
+    let actuated = structure.actuated_indices();
+    let k = actuated.len();
+    let dof = structure.dof();
+    let mut rest = initial_rest.to_vec();
+    let mut x = structure.nominal_positions().to_vec();
+    let report = solve(structure, &rest, &mut x, &settings.solver, ws);
+    let stable = report.converged && report.stable;
+    let mut output = apply(output_matrix, &x);
+    let mut residual = distance(target, &output);
+    let mut damping: f64 = 1e-3;
+    let mut iterations = 0;
+    while stable && residual > settings.tol && iterations < settings.max_iter {
+        iterations += 1;
+        let Some(jac) = equilibrium_jacobian(structure, &rest, &x, &actuated, ws) else {
+            break;
+        };
+        // J = C * d r / d u  (p x k)
+        let p = target.len();
+        let j = DMatrix::from_fn(p, k, |row, col| {
+            let c = &output_matrix[row * dof..(row + 1) * dof];
+            c.iter()
+                .zip(&jac[col * dof..(col + 1) * dof])
+                .map(|(a, b)| a * b)
+                .sum::<f64>()
+        });
+        let error = DVector::from_iterator(p, target.iter().zip(&output).map(|(t, y)| t - y));
+        let jtj = j.transpose() * &j;
+        let jte = j.transpose() * error;
+        let scale = jtj.diagonal().max().max(f64::MIN_POSITIVE);
+        let mut accepted = false;
+        while damping < 1e12 {
+            let system = &jtj + DMatrix::identity(k, k) * (damping * scale);
+            let Some(step) = system.cholesky().map(|c| c.solve(&jte)) else {
+                damping *= 10.0;
+                continue;
+            };
+            let mut trial_rest = rest.clone();
+            for (s, &m) in step.iter().zip(&actuated) {
+                trial_rest[m] = (rest[m] + s).max(settings.min_rest_length);
+            }
+            let mut trial_x = x.clone();
+            let r = solve(structure, &trial_rest, &mut trial_x, &settings.solver, ws);
+            let trial_output = apply(output_matrix, &trial_x);
+            let trial_residual = distance(target, &trial_output);
+            if r.converged && r.stable && trial_residual < residual {
+                (rest, x, output, residual) = (trial_rest, trial_x, trial_output, trial_residual);
+                damping = (damping / 3.0).max(1e-9);
+                accepted = true;
+                break;
+            }
+            damping *= 10.0;
+        }
+        if !accepted {
+            break;
+        }
+    }
+    IkResult {
+        rest_lengths: rest,
+        positions: x,
+        output,
+        residual,
+        iterations,
+        converged: residual <= settings.tol,
+        stable,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::structure::six_bar;
+
+    fn selector(s: &Structure, nodes: &[usize]) -> Vec<f64> {
+        let mut c = vec![0.0; nodes.len() * 3 * s.dof()];
+        for (r, &n) in nodes.iter().enumerate() {
+            for a in 0..3 {
+                c[(3 * r + a) * s.dof() + 3 * n + a] = 1.0;
+            }
+        }
+        c
+    }
+
+    #[test]
+    fn reaches_a_target_made_from_known_rest_lengths() {
+        let s = six_bar();
+        let mut ws = Workspace::new(&s);
+        let mut known = s.rest_lengths();
+        for (k, r) in known.iter_mut().take(24).enumerate() {
+            *r += 0.04 * ((k as f64) * 0.7).cos();
+        }
+        let mut x = s.nominal_positions().to_vec();
+        solve(&s, &known, &mut x, &SolverSettings::default(), &mut ws);
+        let c = selector(&s, &[0, 3, 7]);
+        let target = apply(&c, &x);
+        let result = inverse_kinematics(
+            &s,
+            &target,
+            &c,
+            &s.rest_lengths(),
+            &IkSettings::default(),
+            &mut ws,
+        );
+        assert!(result.converged && result.stable, "{result:?}");
+        assert!(distance(&apply(&c, &result.positions), &target) <= 1e-8);
+    }
+
+    #[test]
+    fn an_unreachable_target_returns_the_closest_stable_result() {
+        let s = six_bar();
+        let mut ws = Workspace::new(&s);
+        let c = selector(&s, &[0]);
+        let target = [5.0, 5.0, 5.0];
+        let start = distance(&target, &apply(&c, s.nominal_positions()));
+        let result = inverse_kinematics(
+            &s,
+            &target,
+            &c,
+            &s.rest_lengths(),
+            &IkSettings::default(),
+            &mut ws,
+        );
+        assert!(!result.converged && result.stable);
+        assert!(result.residual < start);
+    }
+}

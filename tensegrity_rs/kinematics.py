@@ -1,0 +1,102 @@
+"""Equilibrium sensitivities and inverse kinematics (paper eq. 4-6)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from tensegrity_rs import _core
+from tensegrity_rs.structure import Structure
+
+
+def equilibrium_jacobian(
+    structure: Structure,
+    rest_lengths: ArrayLike,
+    positions: ArrayLike,
+    members: Sequence[int] | None = None,
+) -> NDArray[np.float64]:
+    """Sensitivity ``d r / d rho`` (n, 3, k) of a stable body-frame equilibrium.
+
+    By the implicit function theorem, ``dr/drho = -H^-1 dg/drho`` with the Hessian ``H``
+    of the energy, then moved into the body frame (centroid fixed, Kabsch alignment kept).
+    ``members`` defaults to the actuated members.
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> s = tr.six_bar()
+        >>> tr.equilibrium_jacobian(s, s.rest_lengths, s.nominal_positions).shape
+        (12, 3, 24)
+    """
+    chosen = structure.actuated_indices if members is None else np.asarray(members, dtype=np.int64)
+    if (chosen < 0).any():
+        raise _core.TensegrityInputError("members: indices must be >= 0")
+    jac = _core.equilibrium_jacobian(
+        structure._core,
+        np.ascontiguousarray(rest_lengths, dtype=np.float64),
+        np.ascontiguousarray(positions, dtype=np.float64),
+        [int(k) for k in chosen],
+    )
+    return jac.reshape(structure.num_nodes, 3, len(chosen))
+
+
+@dataclass(frozen=True)
+class IKResult:
+    """Outcome of :func:`inverse_kinematics`: the closest stable result when unreachable."""
+
+    rest_lengths: NDArray[np.float64]
+    positions: NDArray[np.float64]
+    output: NDArray[np.float64]
+    residual: float
+    iterations: int
+    converged: bool
+    stable: bool
+
+
+def inverse_kinematics(
+    structure: Structure,
+    target: ArrayLike,
+    output_matrix: ArrayLike,
+    initial_rest_lengths: ArrayLike | None = None,
+    *,
+    tol: float = 1e-8,
+    max_iter: int = 50,
+    min_rest_length: float = 1e-3,
+) -> IKResult:
+    """Actuated rest lengths whose stable equilibrium brings ``y = C r`` to ``target``.
+
+    ``output_matrix`` C is (p, 3n) over the flat body-frame positions (see
+    :meth:`Structure.output_matrix`); only actuated members change (``u = B rho``), the rest
+    stay at ``initial_rest_lengths`` (nominal by default). Damped least squares
+    (Levenberg-Marquardt) with implicit-function sensitivities; every trial is solved
+    warm-started from the last equilibrium so the robot stays on one branch. An
+    unreachable target returns the closest stable result with its residual.
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> s = tr.six_bar()
+        >>> c = s.output_matrix([0], axes=[2])
+        >>> z0 = s.nominal_positions[0, 2]
+        >>> result = tr.inverse_kinematics(s, [z0 - 0.02], c)
+        >>> bool(result.converged), bool(result.stable)
+        (True, True)
+    """
+    rest = structure.rest_lengths if initial_rest_lengths is None else initial_rest_lengths
+    c = np.ascontiguousarray(output_matrix, dtype=np.float64)
+    y = np.ascontiguousarray(target, dtype=np.float64).reshape(-1)
+    if c.ndim != 2 or c.shape != (y.size, 3 * structure.num_nodes):
+        raise _core.TensegrityInputError(
+            f"output_matrix: must have shape ({y.size}, {3 * structure.num_nodes}), got {c.shape}"
+        )
+    out = _core.inverse_kinematics(
+        structure._core,
+        y,
+        c,
+        np.ascontiguousarray(rest, dtype=np.float64),
+        float(tol),
+        int(max_iter),
+        float(min_rest_length),
+    )
+    return IKResult(**out)
