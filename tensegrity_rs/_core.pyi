@@ -72,3 +72,14 @@ def inverse_kinematics(
     max_iter: int,
     min_rest_length: float,
 ) -> dict[str, Any]: ...
+def certify(
+    structure: Structure,
+    proposals: NDArray[np.float64],
+    fallbacks: NDArray[np.float64] | None,
+    directions: NDArray[np.float64],
+    widths: NDArray[np.float64],
+    margin: float,
+    max_iter: int,
+    bounds: tuple[float, float],
+    threads: int | None,
+) -> dict[str, Any]: ...

@@ -2,6 +2,17 @@
 
 use nalgebra::{Matrix3, Vector3};
 
+/// Width of the configuration along the unit direction `a` (eq. 9): max - min of a.r_k.
+pub fn width(x: &[f64], a: &[f64; 3]) -> f64 {
+    let (lo, hi) = x
+        .chunks_exact(3)
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+            let s = a[0] * p[0] + a[1] * p[1] + a[2] * p[2];
+            (lo.min(s), hi.max(s))
+        });
+    hi - lo
+}
+
 /// Moves the centroid of `x` to the origin.
 pub fn center(x: &mut [f64]) {
     let n = (x.len() / 3) as f64;

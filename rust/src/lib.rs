@@ -8,6 +8,7 @@ pub mod error;
 pub mod geometry;
 pub mod kinematics;
 pub mod linsolve;
+pub mod morph;
 pub mod sensitivity;
 pub mod structure;
 

@@ -2,6 +2,7 @@
 
 mod equilibrium;
 mod kinematics;
+mod morph;
 mod structure;
 
 use crate::error::InputError;
@@ -52,5 +53,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     structure::register(m)?;
     equilibrium::register(m)?;
     kinematics::register(m)?;
+    morph::register(m)?;
     Ok(())
 }

@@ -1,0 +1,123 @@
+use super::equilibrium::flat;
+use super::structure::PyStructure;
+use super::{array, thread_count};
+use crate::equilibrium::SolverSettings;
+use crate::error::{check_finite, InputError};
+use crate::morph::{certify_batch, MorphSettings};
+use numpy::{PyArray1, PyReadonlyArrayDyn};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+/// Batched certified morphing; `directions` must be unit vectors (the Python layer normalises).
+#[pyfunction]
+#[pyo3(signature = (structure, proposals, fallbacks, directions, widths, margin, max_iter, bounds, threads))]
+#[allow(clippy::too_many_arguments)]
+fn certify<'py>(
+    py: Python<'py>,
+    structure: &PyStructure,
+    proposals: PyReadonlyArrayDyn<'_, f64>,
+    fallbacks: Option<PyReadonlyArrayDyn<'_, f64>>,
+    directions: PyReadonlyArrayDyn<'_, f64>,
+    widths: PyReadonlyArrayDyn<'_, f64>,
+    margin: f64,
+    max_iter: usize,
+    bounds: (f64, f64),
+    threads: Option<usize>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let s = &structure.inner;
+    let proposals = flat("proposals", &proposals)?;
+    s.check_rest_lengths("proposals", proposals)?;
+    let count = proposals.len() / s.num_members();
+    let fallbacks = fallbacks
+        .as_ref()
+        .map(|f| flat("fallbacks", f))
+        .transpose()?;
+    if let Some(f) = fallbacks {
+        s.check_rest_lengths("fallbacks", f)?;
+        if f.len() != proposals.len() {
+            return Err(
+                InputError::new("fallbacks", "must have the same shape as proposals").into(),
+            );
+        }
+    }
+    let (directions, widths) = (flat("directions", &directions)?, flat("widths", &widths)?);
+    check_finite("directions", directions)?;
+    if directions.len() != 3 * count || widths.len() != count {
+        return Err(InputError::new(
+            "directions",
+            format!("expects ({count}, 3) directions and ({count},) widths"),
+        )
+        .into());
+    }
+    if let Some(k) = widths.iter().position(|w| !(w.is_finite() && *w > 0.0)) {
+        return Err(InputError::new(
+            "widths",
+            format!("entry {k} is {} (must be finite and > 0)", widths[k]),
+        )
+        .into());
+    }
+    if !(0.0..1.0).contains(&margin) {
+        return Err(InputError::new("margin", "must be in [0, 1)").into());
+    }
+    if !(bounds.0 >= 0.0 && bounds.0 < bounds.1) {
+        return Err(InputError::new(
+            "bounds",
+            format!("must satisfy 0 <= low < high, got {bounds:?}"),
+        )
+        .into());
+    }
+    let threads = thread_count(threads)?;
+    let settings = MorphSettings {
+        margin,
+        max_iter,
+        bounds,
+        solver: SolverSettings::default(),
+    };
+    let out = py.allow_threads(|| {
+        certify_batch(
+            s, proposals, fallbacks, directions, widths, &settings, threads,
+        )
+    });
+    let dict = PyDict::new(py);
+    let (m, n) = (s.num_members(), s.num_nodes());
+    dict.set_item(
+        "rest_lengths",
+        array(
+            py,
+            out.iter().flat_map(|o| o.rest_lengths.clone()).collect(),
+            &[count, m],
+        )?,
+    )?;
+    dict.set_item(
+        "positions",
+        array(
+            py,
+            out.iter().flat_map(|o| o.positions.clone()).collect(),
+            &[count, n, 3],
+        )?,
+    )?;
+    dict.set_item(
+        "width",
+        PyArray1::from_iter(py, out.iter().map(|o| o.width)),
+    )?;
+    dict.set_item(
+        "fitted",
+        PyArray1::from_iter(py, out.iter().map(|o| o.fitted)),
+    )?;
+    dict.set_item(
+        "stable",
+        PyArray1::from_iter(py, out.iter().map(|o| o.stable)),
+    )?;
+    dict.set_item(
+        "iterations",
+        PyArray1::from_iter(py, out.iter().map(|o| o.iterations as i64)),
+    )?;
+    let sources: Vec<String> = out.iter().map(|o| format!("{:?}", o.source)).collect();
+    dict.set_item("source", sources)?;
+    Ok(dict)
+}
+
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(certify, m)?)?;
+    Ok(())
+}

@@ -1,0 +1,114 @@
+"""Certified morphing: configurations verified to fit an opening, or a clear "cannot fit"."""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from tensegrity_rs import _core
+from tensegrity_rs.structure import Structure
+
+
+@dataclass(frozen=True)
+class MorphResult:
+    """Per opening: the verified configuration, or the narrowest stable one when unfit.
+
+    ``source`` says where it came from: ``proposal`` (fitted as proposed), ``repaired``,
+    ``fallback``, ``fallback_repaired`` or ``cannot_fit``. ``clearance`` is ``h - width``.
+    """
+
+    rest_lengths: NDArray[np.float64]
+    positions: NDArray[np.float64]
+    width: NDArray[np.float64]
+    clearance: NDArray[np.float64]
+    fitted: NDArray[np.bool_]
+    stable: NDArray[np.bool_]
+    source: NDArray[np.str_]
+    iterations: NDArray[np.int64]
+
+
+def unit_directions(directions: ArrayLike) -> NDArray[np.float64]:
+    """Normalised (K, 3) directions; a zero or non-finite direction is an error.
+
+    Example:
+        >>> unit_directions([[0, 0, 2.0]]).tolist()
+        [[0.0, 0.0, 1.0]]
+    """
+    a = np.atleast_2d(np.asarray(directions, dtype=np.float64))
+    if a.ndim != 2 or a.shape[1] != 3:
+        raise _core.TensegrityInputError(f"directions: must have shape (K, 3), got {a.shape}")
+    norm = np.linalg.norm(a, axis=1)
+    bad = ~np.isfinite(norm) | (norm == 0)
+    if bad.any():
+        raise _core.TensegrityInputError(
+            f"directions: entry {int(np.flatnonzero(bad)[0])} is zero or not finite"
+        )
+    return np.ascontiguousarray(a / norm[:, None])
+
+
+def certify(
+    structure: Structure,
+    proposals: ArrayLike,
+    directions: ArrayLike,
+    widths: ArrayLike,
+    *,
+    fallbacks: ArrayLike | None = None,
+    margin: float = 0.01,
+    bounds: tuple[float, float] | None = None,
+    max_iter: int = 40,
+    threads: int | None = None,
+) -> MorphResult:
+    """Verifies or repairs proposed full rest lengths (K, m) for openings (a, h).
+
+    Each proposal is solved from the nominal shape and checked (converged, stable, width
+    along ``a`` at most ``h``). A failed check is repaired: Levenberg-Marquardt on the
+    actuated rest lengths with implicit-function sensitivities, each step solved
+    warm-started (quasi-static), aiming at ``(1 - margin) h``. Then the same from
+    ``fallbacks`` (e.g. the nearest fitting pool configuration). ``bounds`` limits every
+    actuated rest length (actuator range; default: positive, unbounded). Runs in Rust on
+    ``threads`` std threads.
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> s = tr.six_bar()
+        >>> a = np.array([0.0, 0.0, 1.0])
+        >>> h = 0.9 * tr.morphing.width_along(s.nominal_positions, a)
+        >>> out = certify(s, s.rest_lengths[None], a[None], [h])
+        >>> bool(out.fitted[0]), str(out.source[0]), bool(out.clearance[0] >= 0)
+        (True, 'repaired', True)
+    """
+    m = structure.num_members
+    rest = np.ascontiguousarray(np.atleast_2d(proposals), dtype=np.float64)
+    if rest.ndim != 2 or rest.shape[1] != m:
+        raise _core.TensegrityInputError(f"proposals: must have shape (K, {m}), got {rest.shape}")
+    a = unit_directions(directions)
+    h = np.ascontiguousarray(np.atleast_1d(widths), dtype=np.float64)
+    if a.shape[0] != rest.shape[0] or h.shape != (rest.shape[0],):
+        raise _core.TensegrityInputError(
+            f"directions/widths: need {rest.shape[0]} of each, got {a.shape[0]} and {h.shape}"
+        )
+    back = None
+    if fallbacks is not None:
+        back = np.ascontiguousarray(np.atleast_2d(fallbacks), dtype=np.float64)
+    low, high = bounds if bounds is not None else (1e-3, np.inf)
+    out = _core.certify(
+        structure._core, rest, back, a, h, float(margin), int(max_iter),
+        (float(low), float(high)), threads,
+    )  # fmt: skip
+    source = np.array([re.sub(r"(?<!^)(?=[A-Z])", "_", s).lower() for s in out.pop("source")])
+    return MorphResult(clearance=h - out["width"], source=source, **out)
+
+
+def width_along(positions: ArrayLike, direction: ArrayLike) -> float:
+    """Width of one configuration (n, 3) along a direction (normalised here).
+
+    Example:
+        >>> width_along([[0, 0, 0], [0, 0, 2.0]], [0, 0, -5])
+        2.0
+    """
+    a = unit_directions(direction)[0]
+    s = np.asarray(positions, dtype=np.float64) @ a
+    return float(s.max() - s.min())
