@@ -76,3 +76,160 @@ def plot_configuration(
     fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)
     return path
+
+
+def _box_faces(box) -> list[np.ndarray]:
+    centre, axes, half = box
+    signs = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], float)
+    corners = centre + (signs * half) @ axes
+    faces = [[0, 1, 3, 2], [4, 5, 7, 6], [0, 1, 5, 4], [2, 3, 7, 6], [0, 2, 6, 4], [1, 3, 7, 5]]
+    return [corners[f] for f in faces]
+
+
+def draw_plates(ax, course, indices=None, *, alpha: float = 0.25) -> None:
+    """Draws the plate pairs of a course as translucent slabs on a 3-D axis."""
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    for k in range(len(course.openings)) if indices is None else indices:
+        for box in course.plates(k):
+            ax.add_collection3d(
+                Poly3DCollection(
+                    _box_faces(box),
+                    facecolor="#969696",
+                    edgecolor="#525252",
+                    linewidths=0.3,
+                    alpha=alpha,
+                )  # fmt: skip
+            )
+
+
+def plot_opening(result, k: int, path: str | Path) -> Path:
+    """The robot inside opening k between its two plates (the paper's Fig. 1), two views.
+
+    Example:
+        >>> import tempfile, tensegrity_rs as tr
+        >>> from tensegrity_rs.course import preset_course, run_course
+        >>> s = tr.six_bar()
+        >>> r = run_course(s, preset_course(s), steps=4, frames_per_segment=4)
+        >>> plot_opening(r, 0, tempfile.mktemp(suffix=".png")).exists()
+        True
+    """
+    o = result.course.openings[k]
+    r = result.openings[k]
+    world = r.morph.positions[0] + r.placement
+    fig = plt.figure(figsize=(10, 5))
+    # A perspective view, and the view along the path (x), which looks into the gap.
+    for view, (elev, azim) in enumerate([(18, -60), (0, 0)]):
+        ax = fig.add_subplot(1, 2, view + 1, projection="3d")
+        draw_plates(ax, result.course, [k])
+        draw_configuration(ax, result.structure, world)
+        set_equal_3d(
+            ax, np.vstack([world, o.position + 0.45 * np.eye(3), o.position - 0.45 * np.eye(3)])
+        )
+        ax.view_init(elev=elev, azim=azim)
+    fig.suptitle(
+        f"opening {k}: normal ({o.normal[0]:+.2f}, {o.normal[1]:+.2f}, {o.normal[2]:+.2f}), "
+        f"gap h = {o.width:.3f}, robot width {r.morph.width[0]:.3f}, "
+        f"clearance {r.clearance:+.4f} ({r.morph.source[0]})"
+    )
+    path = Path(path)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def plot_course(result, path: str | Path) -> Path:
+    """The whole course from above (x-y) and from the side (x-z): plates, path, robot.
+
+    Example:
+        >>> import tempfile, tensegrity_rs as tr
+        >>> from tensegrity_rs.course import preset_course, run_course
+        >>> s = tr.six_bar()
+        >>> r = run_course(s, preset_course(s), steps=4, frames_per_segment=4)
+        >>> plot_course(r, tempfile.mktemp(suffix=".png")).exists()
+        True
+    """
+    from matplotlib.patches import Polygon
+
+    course = result.course
+    fig, axes = plt.subplots(2, 1, figsize=(12, 4.2), sharex=True)
+    for ax, (u, v), label in zip(
+        axes, [(0, 1), (0, 2)], ["from above (x-y)", "from the side (x-z)"]
+    ):
+        for k in range(len(course.openings)):
+            for box in course.plates(k):
+                corners = np.vstack(_box_faces(box))[:, [u, v]]
+                hull = _convex_hull_2d(corners)
+                ax.add_patch(Polygon(hull, closed=True, color="#969696", alpha=0.5, lw=0))
+        for frame in result.frames[:: max(1, len(result.frames) // 40)]:
+            ax.plot(frame[:, u], frame[:, v], ".", color="#bdbdbd", ms=1)
+        for r in result.openings:
+            world = r.morph.positions[0] + r.placement
+            for (i, j), rod in zip(result.structure.members, result.structure.is_rod):
+                ax.plot(world[[i, j], u], world[[i, j], v], color=ROD_COLOR if rod else CABLE_COLOR,
+                        lw=2.0 if rod else 0.6)  # fmt: skip
+            ax.annotate(f"{r.index}: {r.clearance:+.3f}", world[:, [u, v]].max(axis=0),
+                        fontsize=8, color="green" if r.fitted else "red")  # fmt: skip
+        ax.plot(course.path[:, u], course.path[:, v], "--", color="k", lw=0.6)
+        ax.set_aspect("equal")
+        ax.set_ylabel("xyz"[v])
+        ax.set_title(label, fontsize=10)
+    axes[-1].set_xlabel("x (along the path)")
+    fig.suptitle(f"course {course.name}: every opening's configuration, labelled with clearance")
+    path = Path(path)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def _convex_hull_2d(points: np.ndarray) -> np.ndarray:
+    """Monotone-chain hull of 2-D points, counter-clockwise."""
+    pts = sorted(map(tuple, np.round(points, 12)))
+    cross = lambda o, a, b: (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])  # noqa: E731
+    lower, upper = [], []
+    for p in pts:
+        while len(lower) >= 2 and cross(lower[-2], lower[-1], p) <= 0:
+            lower.pop()
+        lower.append(p)
+    for p in reversed(pts):
+        while len(upper) >= 2 and cross(upper[-2], upper[-1], p) <= 0:
+            upper.pop()
+        upper.append(p)
+    return np.array(lower[:-1] + upper[:-1])
+
+
+def animate_course(result, path: str | Path, *, fps: int = 12) -> Path:
+    """A GIF of the robot passing through the course (matplotlib + Pillow).
+
+    Example:
+        >>> import tempfile, tensegrity_rs as tr
+        >>> from tensegrity_rs.course import preset_course, run_course
+        >>> s = tr.six_bar()
+        >>> r = run_course(s, preset_course(s), steps=2, frames_per_segment=2)
+        >>> animate_course(r, tempfile.mktemp(suffix=".gif")).exists()
+        True
+    """
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    course, frames = result.course, result.frames
+    fig = plt.figure(figsize=(8, 4.5))
+    ax = fig.add_subplot(projection="3d")
+
+    def draw(f: int):
+        ax.cla()
+        draw_plates(ax, course)
+        draw_configuration(ax, result.structure, frames[f])
+        centre = frames[f].mean(axis=0)
+        ax.set_xlim(centre[0] - 1.5, centre[0] + 1.5)
+        ax.set_ylim(-0.75, 0.75)
+        ax.set_zlim(-0.75, 0.75)
+        ax.set_box_aspect((2, 1, 1))
+        ax.view_init(elev=22, azim=-65)
+        ax.set_title(f"{course.name}: frame {f + 1}/{len(frames)}", fontsize=9)
+        return []
+
+    animation = FuncAnimation(fig, draw, frames=len(frames), blit=False)
+    path = Path(path)
+    animation.save(path, writer=PillowWriter(fps=fps), dpi=80)
+    plt.close(fig)
+    return path

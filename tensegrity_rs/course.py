@@ -1,0 +1,424 @@
+"""Obstacle course: plate pairs along a path, certified configurations, quasi-static transitions.
+
+A plate pair is an opening: two parallel plates with unit normal ``a`` and a gap ``h`` centred
+at a point of the path. The robot keeps its body-frame orientation (it translates), takes a
+certified configuration for every opening, and between openings morphs quasi-statically:
+the actuated rest lengths are interpolated in small steps, each solved warm-started from the
+last, checked stable and continuous (a step that moves the nodes far more than its neighbours,
+or a path that ends away from the certified shape, is a jump to another equilibrium branch;
+then the route through the nominal rest lengths is tried, and a failure is reported).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from tensegrity_rs import _core
+from tensegrity_rs.equilibrium import solve_equilibrium
+from tensegrity_rs.morphing import MorphResult, certify, unit_directions, width_along
+from tensegrity_rs.structure import Structure
+
+# Distance between openings in the generated scenes: room to morph between plates.
+SPACING = 2.6
+
+Proposer = Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray[np.float64]]
+
+
+@dataclass(frozen=True)
+class Opening:
+    """One plate pair: gap centre ``position`` (3,), plate normal ``normal`` (3,), gap ``width``."""
+
+    position: NDArray[np.float64]
+    normal: NDArray[np.float64]
+    width: float
+
+
+@dataclass(frozen=True)
+class Course:
+    """Openings in the order the robot meets them, with the path's start and end points.
+
+    ``plate_size`` is the side of each square plate and ``plate_thickness`` its thickness.
+    Validation: at least one opening, a path of at least two distinct points, finite
+    positive widths, unit-normalisable normals, and no two plates that intersect.
+
+    Example:
+        >>> c = Course.from_arrays([[0, 0, 0], [2, 0, 0]], [[0, 0, 1], [0, 1, 0]], [0.4, 0.45])
+        >>> len(c.openings), c.path.shape
+        (2, (4, 3))
+    """
+
+    openings: tuple[Opening, ...]
+    start: NDArray[np.float64]
+    end: NDArray[np.float64]
+    name: str = "course"
+    plate_size: float = 1.0
+    plate_thickness: float = 0.04
+
+    def __post_init__(self) -> None:
+        if not self.openings:
+            raise _core.TensegrityInputError("openings: a course needs at least one opening")
+        for k, o in enumerate(self.openings):
+            if not (np.isfinite(o.width) and o.width > 0):
+                raise _core.TensegrityInputError(
+                    f"widths: opening {k} has width {o.width} (must be finite and > 0)"
+                )
+        path = self.path
+        if len(np.unique(path.round(12), axis=0)) < 2:
+            raise _core.TensegrityInputError("positions: the path needs two distinct points")
+        if not np.isfinite(path).all():
+            raise _core.TensegrityInputError("positions: must be finite")
+        boxes = [box for k in range(len(self.openings)) for box in self.plates(k)]
+        for i in range(len(boxes)):
+            for j in range(i + 1, len(boxes)):
+                if i // 2 != j // 2 and boxes_intersect(boxes[i], boxes[j]):
+                    raise _core.TensegrityInputError(
+                        f"openings: the plates of openings {i // 2} and {j // 2} intersect"
+                    )
+
+    @classmethod
+    def from_arrays(
+        cls,
+        positions: ArrayLike,
+        normals: ArrayLike,
+        widths: ArrayLike,
+        *,
+        name: str = "course",
+        lead: float = 2.6,
+        **plates: float,
+    ) -> Course:
+        """A course from (K, 3) gap centres, (K, 3) normals and (K,) widths.
+
+        The path starts ``lead`` before the first opening and ends ``lead`` after the last,
+        along the first and last segments (along x for a single opening).
+        """
+        p = np.atleast_2d(np.asarray(positions, dtype=np.float64))
+        a = unit_directions(normals)
+        h = np.atleast_1d(np.asarray(widths, dtype=np.float64))
+        if not (p.shape == a.shape and p.shape[1:] == (3,) and h.shape == (len(p),)):
+            raise _core.TensegrityInputError(
+                f"positions/normals/widths: need (K, 3), (K, 3), (K,); got {p.shape}, "
+                f"{a.shape}, {h.shape}"
+            )
+        first = p[1] - p[0] if len(p) > 1 else np.array([1.0, 0.0, 0.0])
+        last = p[-1] - p[-2] if len(p) > 1 else np.array([1.0, 0.0, 0.0])
+        unit = lambda v: v / max(np.linalg.norm(v), 1e-300)  # noqa: E731
+        openings = tuple(Opening(p[k], a[k], float(h[k])) for k in range(len(p)))
+        return cls(openings, p[0] - lead * unit(first), p[-1] + lead * unit(last), name, **plates)
+
+    @property
+    def path(self) -> NDArray[np.float64]:
+        """(K + 2, 3) points: start, every gap centre, end."""
+        return np.vstack([self.start, [o.position for o in self.openings], self.end])
+
+    def tangent(self, k: int) -> NDArray[np.float64]:
+        """Unit travel direction through opening k (the path's mean direction there)."""
+        p = self.path
+        t = p[k + 2] - p[k]
+        return t / np.linalg.norm(t)
+
+    def plates(self, k: int) -> tuple[tuple[NDArray, NDArray, NDArray], ...]:
+        """The two plates of opening k as boxes (centre, axes (3, 3) rows, half extents)."""
+        o = self.openings[k]
+        a = o.normal
+        t = self.tangent(k)
+        u = t - (t @ a) * a
+        if np.linalg.norm(u) < 1e-9:  # travel along the normal: any in-plane axis
+            u = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
+        u /= np.linalg.norm(u)
+        axes = np.array([a, u, np.cross(a, u)])
+        half = np.array([self.plate_thickness / 2, self.plate_size / 2, self.plate_size / 2])
+        offset = (o.width + self.plate_thickness) / 2
+        return tuple((o.position + sign * offset * a, axes, half) for sign in (-1.0, 1.0))
+
+
+def boxes_intersect(first: tuple, second: tuple) -> bool:
+    """Exact overlap test of two oriented boxes by the separating axis theorem.
+
+    Example:
+        >>> b = (np.zeros(3), np.eye(3), np.ones(3))
+        >>> boxes_intersect(b, (np.array([1.5, 0, 0]), np.eye(3), np.ones(3)))
+        True
+        >>> boxes_intersect(b, (np.array([2.5, 0, 0]), np.eye(3), np.ones(3)))
+        False
+    """
+    (c1, a1, h1), (c2, a2, h2) = first, second
+    d = c2 - c1
+    candidates = list(a1) + list(a2)
+    candidates += [np.cross(u, v) for u in a1 for v in a2]
+    for axis in candidates:
+        norm = np.linalg.norm(axis)
+        if norm < 1e-12:
+            continue
+        axis = axis / norm
+        r1 = np.sum(h1 * np.abs(a1 @ axis))
+        r2 = np.sum(h2 * np.abs(a2 @ axis))
+        if abs(d @ axis) > r1 + r2:
+            return False
+    return True
+
+
+def points_in_box(points: NDArray[np.float64], box: tuple) -> NDArray[np.bool_]:
+    """Which of the (P, 3) points lie strictly inside an oriented box."""
+    centre, axes, half = box
+    local = (points - centre) @ axes.T
+    return (np.abs(local) < half).all(axis=1)
+
+
+@dataclass(frozen=True)
+class Transition:
+    """Quasi-static morph between two configurations: every step solved warm-started."""
+
+    rest_lengths: NDArray[np.float64]
+    positions: NDArray[np.float64]
+    stable: NDArray[np.bool_]
+    route: str
+    continuous: bool
+    max_step: float
+
+    @property
+    def steps(self) -> int:
+        return len(self.rest_lengths) - 1
+
+
+def morph_path(
+    structure: Structure,
+    rest_from: ArrayLike,
+    x_from: ArrayLike,
+    rest_to: ArrayLike,
+    x_to: ArrayLike,
+    steps: int = 20,
+    *,
+    jump_ratio: float = 8.0,
+) -> Transition:
+    """Interpolates rest lengths in ``steps`` steps, solving each warm-started from the last.
+
+    The path is continuous when every step converged and is stable, no step moved the nodes
+    more than ``jump_ratio`` times the median step, and the path ends on the certified shape
+    ``x_to``. Otherwise the route through the nominal rest lengths is tried; the result says
+    which route was taken and whether it is continuous.
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> s = tr.six_bar()
+        >>> to = s.full_rest_lengths(np.full(24, 0.27))
+        >>> x_to = tr.solve_equilibrium(s, to).positions
+        >>> t = morph_path(s, s.rest_lengths, s.nominal_positions, to, x_to, steps=10)
+        >>> t.continuous, t.route, t.steps
+        (True, 'direct', 10)
+    """
+    if steps < 1:
+        raise _core.TensegrityInputError(f"steps: must be at least 1, got {steps}")
+    a, b = np.asarray(rest_from, float), np.asarray(rest_to, float)
+    x0, x1 = np.asarray(x_from, float), np.asarray(x_to, float)
+    routes = {"direct": [a, b], "via_nominal": [a, structure.rest_lengths, b]}
+    first = None
+    for route, waypoints in routes.items():
+        t = _interpolate(structure, waypoints, x0, steps, route, x1, jump_ratio)
+        if t.continuous:
+            return t
+        first = first or t
+    return first
+
+
+def _interpolate(structure, waypoints, x_from, steps, route, x_to, jump_ratio) -> Transition:
+    rests = [waypoints[0]]
+    for p, q in zip(waypoints[:-1], waypoints[1:]):
+        t = np.linspace(0, 1, steps + 1)[1:, None]
+        rests.extend((1 - t) * p + t * q)
+    rests = np.array(rests)
+    positions, stable = [np.asarray(x_from)], [True]
+    for rest in rests[1:]:
+        eq = solve_equilibrium(structure, rest, positions[-1])
+        positions.append(eq.positions)
+        stable.append(bool(eq.converged and eq.stable))
+    positions, stable = np.array(positions), np.array(stable)
+    moves = np.abs(np.diff(positions, axis=0)).max(axis=(1, 2))
+    typical = max(float(np.median(moves)), 1e-12)
+    ends_right = np.abs(positions[-1] - x_to).max() < 1e-6
+    continuous = bool(stable.all() and moves.max() <= jump_ratio * typical and ends_right)
+    return Transition(rests, positions, stable, route, continuous, float(moves.max()))
+
+
+@dataclass(frozen=True)
+class OpeningResult:
+    """Per opening: the configuration taken, its clearance, and the transition into it."""
+
+    index: int
+    morph: MorphResult
+    transition: Transition
+    placement: NDArray[np.float64]
+    collisions: int
+
+    @property
+    def fitted(self) -> bool:
+        return bool(self.morph.fitted[0])
+
+    @property
+    def clearance(self) -> float:
+        return float(self.morph.clearance[0])
+
+
+@dataclass(frozen=True)
+class CourseResult:
+    """The whole run: per-opening results and the world-frame frames for animation."""
+
+    course: Course
+    structure: Structure
+    openings: list[OpeningResult]
+    frames: NDArray[np.float64] = field(repr=False)
+
+    @property
+    def passed(self) -> bool:
+        return all(
+            o.fitted and o.transition.continuous and o.collisions == 0 for o in self.openings
+        )
+
+    def table(self) -> str:
+        """A markdown table, one row per opening."""
+        rows = [
+            "| opening | normal | width h | robot width | clearance | source | route | steps "
+            "| continuous | collisions |",
+            "|---|---|---|---|---|---|---|---|---|---|",
+        ]
+        for r in self.openings:
+            o = self.course.openings[r.index]
+            rows.append(
+                f"| {r.index} | ({o.normal[0]:+.2f}, {o.normal[1]:+.2f}, {o.normal[2]:+.2f}) "
+                f"| {o.width:.4f} | {r.morph.width[0]:.4f} | {r.clearance:+.4f} "
+                f"| {r.morph.source[0]} | {r.transition.route} | {r.transition.steps} "
+                f"| {r.transition.continuous} | {r.collisions} |"
+            )
+        return "\n".join(rows)
+
+
+def nominal_proposer(structure: Structure) -> Proposer:
+    """Proposes the nominal rest lengths for every opening (certification repairs them)."""
+    return lambda a, h: np.tile(structure.rest_lengths, (len(h), 1))
+
+
+def run_course(
+    structure: Structure,
+    course: Course,
+    proposer: Proposer | None = None,
+    *,
+    fallbacks: Proposer | None = None,
+    steps: int = 20,
+    bounds: tuple[float, float] | None = None,
+    frames_per_segment: int = 24,
+) -> CourseResult:
+    """Runs the robot through ``course``: certify every opening, then morph between them.
+
+    ``proposer(directions, widths)`` gives full rest lengths (K, m) for the openings (a
+    predictor, say); ``fallbacks`` likewise (e.g. nearest fitting pool configurations).
+    Openings nothing can fit are reported (``fitted`` False) and the rest of the course is
+    still computed. Every frame of the animation is checked against every plate.
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> s = tr.six_bar()
+        >>> c = preset_course(s, "slots")
+        >>> result = run_course(s, c, steps=5, frames_per_segment=4)
+        >>> result.passed
+        True
+    """
+    proposer = proposer or nominal_proposer(structure)
+    a = np.array([o.normal for o in course.openings])
+    h = np.array([o.width for o in course.openings])
+    proposals = np.asarray(proposer(a, h), dtype=np.float64)
+    backs = None if fallbacks is None else np.asarray(fallbacks(a, h), dtype=np.float64)
+    morphs = certify(structure, proposals, a, h, fallbacks=backs, bounds=bounds)
+    rest, x = structure.rest_lengths, structure.nominal_positions
+    results, frames = [], []
+    place_prev = course.start - x.mean(axis=0)
+    for k, o in enumerate(course.openings):
+        one = MorphResult(
+            **{f: getattr(morphs, f)[k : k + 1] for f in MorphResult.__dataclass_fields__}
+        )
+        x_to = one.positions[0]
+        transition = morph_path(structure, rest, x, one.rest_lengths[0], x_to, steps)
+        s = x_to @ o.normal
+        place = o.position - o.normal * (s.max() + s.min()) / 2
+        segment = _travel(course, place_prev, place, transition.positions, frames_per_segment)
+        frames.extend(segment)
+        collisions = sum(_collides(structure, course, f) for f in [*segment, x_to + place])
+        results.append(OpeningResult(k, one, transition, place, collisions))
+        rest, x, place_prev = one.rest_lengths[0], x_to, place
+    end = course.end - x.mean(axis=0)
+    frames.extend(_travel(course, place_prev, end, x[None], frames_per_segment))
+    return CourseResult(course, structure, results, np.array(frames))
+
+
+def _travel(course, p0, p1, shapes, count):
+    """World frames from placement p0 to p1: hold the old shape until the robot is clear of
+    the plates behind it, morph through ``shapes`` in the free stretch, then hold the new one.
+    """
+    length = max(float(np.linalg.norm(p1 - p0)), 1e-12)
+    reach = course.plate_size / 2 + np.linalg.norm(shapes, axis=-1).max()
+    t_exit, t_enter = min(reach / length, 0.5), max(1 - reach / length, 0.5)
+    out = []
+    for t in np.linspace(0, 1, count, endpoint=False):
+        m = np.clip((t - t_exit) / max(t_enter - t_exit, 1e-12), 0, 1)
+        shape = shapes[int(round(m * (len(shapes) - 1)))]
+        out.append(shape + (1 - t) * p0 + t * p1)
+    return out
+
+
+def _collides(structure: Structure, course: Course, world: NDArray[np.float64]) -> int:
+    """1 when a node or a point along a member of the world-frame shape is inside a plate."""
+    t = np.linspace(0, 1, 7)[:, None, None]
+    i, j = structure.members[:, 0], structure.members[:, 1]
+    points = ((1 - t) * world[i] + t * world[j]).reshape(-1, 3)
+    return int(any(points_in_box(points, box).any() for k in range(len(course.openings))
+                   for box in course.plates(k)))  # fmt: skip
+
+
+def preset_course(structure: Structure, name: str = "slots") -> Course:
+    """Named scenes: ``slots`` (a low gap, a vertical slot, a slanted slot, a tight low gap).
+
+    Widths are fractions of the robot's nominal width along each normal, so the scene
+    adapts to the structure.
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> [round(o.width, 3) for o in preset_course(tr.six_bar()).openings]
+        [0.482, 0.425, 0.43, 0.453]
+    """
+    scenes = {
+        "slots": (
+            [[0, 0, 1], [0, 1, 0], [0, 1, 1], [0, 0.3, 1]],
+            [0.92, 0.85, 0.9, 0.83],
+        ),
+    }
+    if name not in scenes:
+        raise _core.TensegrityInputError(f"name: unknown scene {name!r}; known: {sorted(scenes)}")
+    normals, fractions = scenes[name]
+    a = unit_directions(normals)
+    x = structure.nominal_positions
+    h = [f * width_along(x, d) for f, d in zip(fractions, a)]
+    positions = [[SPACING * k, 0.0, 0.0] for k in range(len(a))]
+    return Course.from_arrays(positions, a, h, name=name)
+
+
+def random_course(structure: Structure, count: int = 6, seed: int = 0,
+                  fraction: tuple[float, float] = (0.82, 0.97)) -> Course:  # fmt: skip
+    """Openings along x, normals at random angles about the path (perpendicular to it, so the
+    robot travels within each gap), widths a random fraction of the robot's nominal width.
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> len(random_course(tr.six_bar(), count=3).openings)
+        3
+    """
+    if count < 1:
+        raise _core.TensegrityInputError(f"count: must be at least 1, got {count}")
+    rng = np.random.default_rng(seed)
+    angle = rng.uniform(0, np.pi, count)
+    a = unit_directions(np.stack([np.zeros(count), np.cos(angle), np.sin(angle)], axis=1))
+    x = structure.nominal_positions
+    h = [rng.uniform(*fraction) * width_along(x, d) for d in a]
+    positions = [[SPACING * k, 0.0, 0.0] for k in range(count)]
+    return Course.from_arrays(positions, a, h, name=f"random-{seed}")

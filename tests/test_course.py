@@ -1,0 +1,107 @@
+"""Obstacle course: certified openings, continuous transitions, collision-free frames."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import tensegrity_rs as tr
+from tensegrity_rs.course import (
+    Course,
+    boxes_intersect,
+    morph_path,
+    points_in_box,
+    preset_course,
+    random_course,
+    run_course,
+)
+
+
+def numpy_width(x: np.ndarray, a: np.ndarray) -> float:
+    s = x @ a
+    return float(s.max() - s.min())
+
+
+@pytest.fixture(scope="module")
+def slots(robot):
+    return run_course(robot, preset_course(robot, "slots"), steps=10, frames_per_segment=8)
+
+
+def test_preset_course_is_passed_with_verified_configurations(robot, slots) -> None:
+    assert slots.passed
+    for r in slots.openings:
+        o = slots.course.openings[r.index]
+        again = tr.solve_equilibrium(robot, r.morph.rest_lengths[0])
+        assert again.converged and again.stable
+        assert numpy_width(again.positions, o.normal) <= o.width * (1 + 1e-9)
+        assert r.clearance == pytest.approx(o.width - numpy_width(r.morph.positions[0], o.normal))
+        # Placed in the gap: every node between the two plate planes.
+        s = (r.morph.positions[0] + r.placement - o.position) @ o.normal
+        assert s.min() >= -o.width / 2 - 1e-12 and s.max() <= o.width / 2 + 1e-12
+
+
+def test_transitions_are_stable_small_steps_ending_on_the_certificate(robot, slots) -> None:
+    for r in slots.openings:
+        t = r.transition
+        assert t.continuous and t.stable.all() and t.steps >= 10
+        np.testing.assert_allclose(t.positions[-1], r.morph.positions[0], atol=1e-6)
+        np.testing.assert_allclose(t.rest_lengths[-1], r.morph.rest_lengths[0])
+
+
+def test_every_frame_is_clear_of_every_plate(robot, slots) -> None:
+    boxes = [b for k in range(len(slots.course.openings)) for b in slots.course.plates(k)]
+    for frame in slots.frames:
+        for box in boxes:
+            assert not points_in_box(frame, box).any()
+
+
+def test_random_course_and_an_impossible_opening(robot) -> None:
+    course = random_course(robot, count=3, seed=1)
+    o = course.openings
+    hard = Course.from_arrays([p.position for p in o], [p.normal for p in o],
+                              [o[0].width, 0.05, o[2].width])  # fmt: skip
+    result = run_course(robot, hard, steps=5, frames_per_segment=4, bounds=(0.2, 0.3))
+    fitted = [r.fitted for r in result.openings]
+    assert fitted == [True, False, True]  # the rest of the course is still computed
+    assert result.openings[1].morph.source[0] == "cannot_fit"
+    assert result.openings[1].clearance < 0 and not result.passed
+
+
+def test_a_jump_to_another_shape_is_not_continuous(robot) -> None:
+    to = robot.full_rest_lengths(np.full(24, 0.27))
+    x_to = tr.solve_equilibrium(robot, to).positions
+    ok = morph_path(robot, robot.rest_lengths, robot.nominal_positions, to, x_to, steps=8)
+    assert ok.continuous and ok.route == "direct"
+    wrong = morph_path(robot, robot.rest_lengths, robot.nominal_positions, to, -x_to, steps=8)
+    assert not wrong.continuous
+
+
+def test_box_overlap_is_exact_for_rotated_boxes() -> None:
+    c = np.cos(np.pi / 4)
+    rot = np.array([[c, c, 0], [-c, c, 0], [0, 0, 1.0]])
+    unit = (np.zeros(3), np.eye(3), np.ones(3))
+    # A 45-degree box whose corner reaches 1 + sqrt(2) along x.
+    assert boxes_intersect(unit, (np.array([2.3, 0, 0]), rot, np.ones(3)))
+    assert not boxes_intersect(unit, (np.array([2.5, 0, 0]), rot, np.ones(3)))
+
+
+@pytest.mark.parametrize(
+    ("positions", "normals", "widths", "message"),
+    [
+        ([[0, 0, 0], [0.3, 0, 0]], [[0, 0, 1], [0, 1, 0]], [0.4, 0.4], "intersect"),
+        ([[0, 0, 0]], [[0, 0, 1]], [np.nan], "widths"),
+        ([[0, 0, 0]], [[0, 0, 1]], [-0.1], "widths"),
+        ([[0, 0, 0]], [[0, 0, 0]], [0.4], "directions"),
+        ([[0, 0, 0]], [[0, 0, 1]], [0.4, 0.5], "positions/normals/widths"),
+    ],
+)
+def test_bad_courses(positions, normals, widths, message) -> None:
+    with pytest.raises(tr.TensegrityInputError, match=message):
+        Course.from_arrays(positions, normals, widths)
+
+
+def test_a_path_with_one_point_is_an_error() -> None:
+    with pytest.raises(tr.TensegrityInputError, match="two distinct points"):
+        Course.from_arrays([[0, 0, 0]], [[0, 0, 1]], [0.4], lead=0.0)
+    with pytest.raises(tr.TensegrityInputError, match="name"):
+        preset_course(tr.six_bar(), "nowhere")
