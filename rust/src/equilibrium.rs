@@ -6,7 +6,11 @@
 //! equilibrium the pinned Hessian is positive definite exactly when the full Hessian is
 //! positive definite off the rigid-body modes, so the same factorisation tells stability.
 //! When the Hessian is indefinite a Levenberg shift `lambda I` makes the step a descent
-//! direction; a backtracking line search on the energy keeps every step downhill.
+//! direction; a backtracking line search on the energy keeps every step downhill. The
+//! shift grows tenfold while small and twofold once it damps the step, and shrinks
+//! fourfold after every full step, so it tracks the threshold of positive definiteness
+//! within a factor of two (a tenfold schedule locks it up to ten times too high, and
+//! Newton crawls through indefinite regions).
 
 use crate::energy::{energy, energy_gradient, max_node_force};
 use crate::geometry::to_body_frame;
@@ -181,7 +185,11 @@ pub fn solve(
             if ws.tangent.factor(structure, x, rest, &pins, shift, scale) {
                 break;
             }
-            shift = (10.0 * shift).max(1e-6 * scale);
+            // Small shifts only regularise: find one fast. Large ones damp the step, whose
+            // length goes like 1 / (shift - |most negative eigenvalue|): overshooting the
+            // threshold tenfold would cut it tenfold, so approach it in factors of two.
+            let factor = if shift < 1e-2 * scale { 10.0 } else { 2.0 };
+            shift = (factor * shift).max(1e-6 * scale);
             if shift > 1e12 * scale {
                 break;
             }
@@ -218,10 +226,10 @@ pub fn solve(
         residual = max_node_force(&ws.grad);
         // Relax the shift after a full step so Newton regains quadratic convergence.
         if alpha == 1.0 {
-            shift = if shift * 0.1 < min_shift {
+            shift = if shift * 0.25 < min_shift {
                 0.0
             } else {
-                shift * 0.1
+                shift * 0.25
             };
         }
     }
@@ -359,5 +367,87 @@ mod tests {
             assert_eq!(s.num_nodes(), 2 * p);
         }
         assert!(prism(2).is_err());
+    }
+
+    /// Solves with the dense and the sparse path from the same start.
+    fn dense_and_sparse(s: &Structure, rest: &[f64]) -> [(Vec<f64>, SolveReport); 2] {
+        [s.num_nodes(), 0].map(|dense_max_nodes| {
+            let settings = SolverSettings {
+                dense_max_nodes,
+                ..SolverSettings::default()
+            };
+            let mut ws = Workspace::with_settings(s, &settings);
+            let mut x = s.nominal_positions().to_vec();
+            let report = solve(s, rest, &mut x, &settings, &mut ws);
+            (x, report)
+        })
+    }
+
+    #[test]
+    fn sparse_path_reaches_the_dense_equilibrium() {
+        for s in [six_bar(), prism(10).expect("valid prism")] {
+            let mut rest = s.rest_lengths();
+            for (k, r) in rest.iter_mut().enumerate() {
+                *r *= 1.0 + 0.04 * ((k as f64) * 0.61).sin();
+            }
+            let [(xd, rd), (xs, rs)] = dense_and_sparse(&s, &rest);
+            assert!(rd.converged && rd.stable, "dense {rd:?}");
+            assert!(rs.converged && rs.stable, "sparse {rs:?}");
+            assert_eq!(rd.iterations, rs.iterations);
+            let gap = xd
+                .iter()
+                .zip(&xs)
+                .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+            assert!(gap < 1e-9, "positions differ by {gap}");
+        }
+    }
+
+    #[test]
+    fn large_prism_solves_through_the_sparse_path() {
+        let s = prism(500).expect("valid prism");
+        let settings = SolverSettings::default();
+        assert!(s.num_nodes() > settings.dense_max_nodes);
+        let mut ws = Workspace::new(&s);
+        assert!(matches!(ws.tangent, Tangent::Sparse(_)));
+        // Shorten the actuated (vertical) cables by 2%: more prestress, a new stable shape.
+        let mut rest = s.rest_lengths();
+        let verticals = s.actuated_indices();
+        for &k in &verticals {
+            rest[k] *= 0.98;
+        }
+        let mut x = s.nominal_positions().to_vec();
+        let report = solve(&s, &rest, &mut x, &settings, &mut ws);
+        assert!(report.converged && report.stable, "{report:?}");
+        let mut g = vec![0.0; s.dof()];
+        energy_gradient(&s, &x, &rest, &mut g);
+        assert!(max_node_force(&g) <= settings.tol);
+        // Equal verticals keep the p-fold symmetry: every vertical cable has one length.
+        let l = lengths(&s, &x);
+        let first = l[verticals[0]];
+        let spread = verticals
+            .iter()
+            .fold(0.0f64, |m, &k| m.max((l[k] - first).abs()));
+        assert!(spread < 1e-6, "vertical cables differ by {spread}");
+    }
+
+    #[test]
+    fn prism_without_prestress_relaxes_to_a_stress_free_mechanism() {
+        // prism(100) prestrains its verticals by 0.3%; lengthening them by 5% removes the
+        // prestress. The energy then relaxes to zero with every member at its rest length,
+        // and 400 members cannot stiffen 594 internal freedoms: the state is unstable.
+        // The old tenfold shift schedule crawled here and ran out of iterations.
+        let s = prism(100).expect("valid prism");
+        let mut rest = s.rest_lengths();
+        for k in s.actuated_indices() {
+            rest[k] *= 1.05;
+        }
+        let settings = SolverSettings::default();
+        let mut ws = Workspace::new(&s);
+        let mut x = s.nominal_positions().to_vec();
+        let report = solve(&s, &rest, &mut x, &settings, &mut ws);
+        assert!(report.converged && !report.stable, "{report:?}");
+        for (k, (l, r)) in lengths(&s, &x).iter().zip(&rest).enumerate() {
+            assert!((l - r).abs() < 1e-6 * r, "member {k}: length {l} rest {r}");
+        }
     }
 }

@@ -111,8 +111,8 @@ impl PyStructure {
             .iter()
             .map(|m| vec![m.nodes[0] as i64, m.nodes[1] as i64])
             .collect();
-        Ok(PyArray2::from_vec2(py, &rows)
-            .map_err(|e| pyo3::exceptions::PyRuntimeError::new_err(e.to_string()))?)
+        PyArray2::from_vec2(py, &rows)
+            .map_err(|e| pyo3::exceptions::PyRuntimeError::new_err(e.to_string()))
     }
 
     #[getter]
