@@ -64,8 +64,8 @@ class Model:
         unit = d / length[..., None]
         eye = np.eye(3)
         k = self.mu[:, None, None] * (
-            (1.0 - ratio)[..., None, None] * eye + ratio[..., None, None] * unit[..., :, None]
-            * unit[..., None, :]
+            (1.0 - ratio)[..., None, None] * eye
+            + ratio[..., None, None] * unit[..., :, None] * unit[..., None, :]
         )
         b = x.shape[0]
         h = np.zeros((b, self.n, 3, self.n, 3))
@@ -104,7 +104,10 @@ def scipy_solve(
 
     # gtol bounds the largest gradient component; tol/sqrt(3) makes every node force <= tol.
     res = scipy.optimize.minimize(
-        fun, x0.ravel(), jac=True, method="L-BFGS-B",
+        fun,
+        x0.ravel(),
+        jac=True,
+        method="L-BFGS-B",
         options={"gtol": tol / np.sqrt(3), "ftol": 0.0, "maxiter": 20000, "maxcor": 20},
     )
     return res.x.reshape(-1, 3), res.nit
@@ -225,8 +228,10 @@ def main() -> None:
     rest = s.full_rest_lengths(cables)
     x0 = np.asarray(s.nominal_positions)
     name, ghz, peak = cpu_peak_gflops()
-    print(f"machine: {name}, {os.cpu_count()} cores, {ghz:.2f} GHz (rough peak {peak:.0f} "
-          "GFLOP/s double, all cores)")
+    print(
+        f"machine: {name}, {os.cpu_count()} cores, {ghz:.2f} GHz (rough peak {peak:.0f} "
+        "GFLOP/s double, all cores)"
+    )
     print(f"six-bar: {SAMPLES} samples, cables U(0.20, 0.30), seed {SEED}, tol {TOL:g}\n")
 
     tr.solve_equilibrium(s, rest[:100], threads=1)  # warm-up
@@ -252,24 +257,37 @@ def main() -> None:
         (f"ours, 2 threads, tol {TOL:g}", t2 / SAMPLES, ours2.converged, ours2.iterations),
         (f"numpy batched Newton, tol {TOL:g}", t_np / SAMPLES, np_conv, np_iter),
         (f"scipy L-BFGS-B*, tol {TOL:g}", *scipy_at[TOL][0:1], *scipy_at[TOL][2:4]),
-        (f"ours, 1 thread, tol {LOOSE:g}", t_loose / SAMPLES, ours_loose.converged,
-         ours_loose.iterations),
+        (
+            f"ours, 1 thread, tol {LOOSE:g}",
+            t_loose / SAMPLES,
+            ours_loose.converged,
+            ours_loose.iterations,
+        ),
         (f"scipy L-BFGS-B*, tol {LOOSE:g}", *scipy_at[LOOSE][0:1], *scipy_at[LOOSE][2:4]),
     ]
     print(f"{'method':<38}{'solves/s':>10}{'us/solve':>12}{'converged':>11}{'mean iter':>11}")
     for label, t, conv, it in rows:
         print(f"{label:<38}{1 / t:>10.0f}{1e6 * t:>12.1f}{conv.mean():>10.2%}{it.mean():>11.2f}")
-    print(f"* scipy on the first {SCIPY_SAMPLES} samples only (slow); at tol {TOL:g} its median"
-          f" final max node force is {np.median(scipy_at[TOL][4]):.1e}")
-    print(f"\nstable (ours): {ours.stable.mean():.2%}; converged and stable: {ours.ok.mean():.2%}"
-          " (target converged >= 99%)")
+    print(
+        f"* scipy on the first {SCIPY_SAMPLES} samples only (slow); at tol {TOL:g} its median"
+        f" final max node force is {np.median(scipy_at[TOL][4]):.1e}"
+    )
+    print(
+        f"\nstable (ours): {ours.stable.mean():.2%}; converged and stable: {ours.ok.mean():.2%}"
+        " (target converged >= 99%)"
+    )
     t_sc, t_sc_loose = scipy_at[TOL][0], scipy_at[LOOSE][0]
-    print(f"speed-up per solve, ours 1 thread vs scipy L-BFGS-B at the same tol {LOOSE:g}: "
-          f"{t_sc_loose / (t_loose / SAMPLES):.0f}x (target >= 100x)")
-    print(f"speed-up per solve, ours 1 thread at tol {TOL:g} vs scipy at tol {TOL:g} (which it "
-          f"does not reach): {t_sc / (t1 / SAMPLES):.0f}x")
-    print(f"speed-up per solve, ours 1 thread vs numpy batched Newton (tol {TOL:g}): "
-          f"{t_np / t1:.0f}x")
+    print(
+        f"speed-up per solve, ours 1 thread vs scipy L-BFGS-B at the same tol {LOOSE:g}: "
+        f"{t_sc_loose / (t_loose / SAMPLES):.0f}x (target >= 100x)"
+    )
+    print(
+        f"speed-up per solve, ours 1 thread at tol {TOL:g} vs scipy at tol {TOL:g} (which it "
+        f"does not reach): {t_sc / (t1 / SAMPLES):.0f}x"
+    )
+    print(
+        f"speed-up per solve, ours 1 thread vs numpy batched Newton (tol {TOL:g}): {t_np / t1:.0f}x"
+    )
     print(f"two threads vs one: {t1 / t2:.2f}x (target >= 1.6x)")
 
     # Agreement of the shapes in the body frame.
@@ -279,23 +297,31 @@ def main() -> None:
     d_scipy = np.abs(body_frame(x_scipy, ref) - ours.positions[sub])[both].max()
     both_np = ours.converged & np_conv
     d_np = np.abs(body_frame(x_np, ref) - ours.positions)[both_np].max()
-    print(f"max |position difference| in the body frame, ours (tol {TOL:g}) vs scipy (tol "
-          f"{LOOSE:g}): {d_scipy:.1e} ({both.sum()} samples); vs numpy Newton (tol {TOL:g}): "
-          f"{d_np:.1e} ({both_np.sum()} samples)")
+    print(
+        f"max |position difference| in the body frame, ours (tol {TOL:g}) vs scipy (tol "
+        f"{LOOSE:g}): {d_scipy:.1e} ({both.sum()} samples); vs numpy Newton (tol {TOL:g}): "
+        f"{d_np:.1e} ({both_np.sum()} samples)"
+    )
 
     # Rough FLOP count and achieved rate.
     parts = flops_per_iteration(s)
     per_iter = sum(parts.values())
     mean_it = ours.iterations.mean() + 1  # + the stability factorisation
     per_solve = per_iter * mean_it
-    print("\nrough FLOPs per Newton iteration (six-bar, dof 36): "
-          + ", ".join(f"{k} {v:.0f}" for k, v in parts.items()))
-    print(f"per solve ({mean_it:.2f} factorisations incl. the stability check): "
-          f"{per_solve / 1e3:.0f} kFLOP (failed Levenberg factorisations not counted)")
+    print(
+        "\nrough FLOPs per Newton iteration (six-bar, dof 36): "
+        + ", ".join(f"{k} {v:.0f}" for k, v in parts.items())
+    )
+    print(
+        f"per solve ({mean_it:.2f} factorisations incl. the stability check): "
+        f"{per_solve / 1e3:.0f} kFLOP (failed Levenberg factorisations not counted)"
+    )
     for label, t, cores in (("1 thread", t1, 1), ("2 threads", t2, 2)):
         rate = per_solve * SAMPLES / t / 1e9
-        print(f"achieved {label}: {rate:.2f} GFLOP/s = {rate / (peak * cores / os.cpu_count()):.1%}"
-              f" of the {cores}-core peak")
+        print(
+            f"achieved {label}: {rate:.2f} GFLOP/s = {rate / (peak * cores / os.cpu_count()):.1%}"
+            f" of the {cores}-core peak"
+        )
 
     scaling()
 
@@ -320,9 +346,11 @@ def scaling() -> None:
             out[label] = (t, eq)
         eq = out["sparse"][1]
         gap = np.abs(out["dense"][1].positions - eq.positions).max()
-        print(f"{p:>5}{2 * p:>7}{6 * p:>6}{1e3 * out['dense'][0]:>11.2f}"
-              f"{1e3 * out['sparse'][0]:>11.2f}{int(eq.iterations):>6}  {eq.status}, "
-              f"stable={bool(eq.stable)}, dense-sparse gap {gap:.0e}")
+        print(
+            f"{p:>5}{2 * p:>7}{6 * p:>6}{1e3 * out['dense'][0]:>11.2f}"
+            f"{1e3 * out['sparse'][0]:>11.2f}{int(eq.iterations):>6}  {eq.status}, "
+            f"stable={bool(eq.stable)}, dense-sparse gap {gap:.0e}"
+        )
 
 
 if __name__ == "__main__":

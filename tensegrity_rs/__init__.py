@@ -19,6 +19,18 @@ from tensegrity_rs.equilibrium import (
     stiffness_matrix,
 )
 from tensegrity_rs.kinematics import IKResult, equilibrium_jacobian, inverse_kinematics
+from tensegrity_rs.openings import (
+    BestFit,
+    PolytopeFit,
+    best_fit,
+    criterion_costs,
+    fit_polytope,
+    fits,
+    min_width_opening,
+    narrowest_along,
+    svd_opening,
+    width,
+)
 from tensegrity_rs.structure import Structure, prism, six_bar
 
 try:
@@ -27,16 +39,26 @@ except PackageNotFoundError:  # running from a source tree without an install
     __version__ = "0.0.0"
 
 __all__ = [
+    "BestFit",
     "Equilibrium",
     "IKResult",
+    "PolytopeFit",
     "Structure",
     "TensegrityInputError",
+    "best_fit",
+    "criterion_costs",
     "energy",
     "equilibrium_jacobian",
     "forces",
     "inverse_kinematics",
+    "fit_polytope",
+    "fits",
+    "min_width_opening",
+    "narrowest_along",
     "prism",
     "six_bar",
     "solve_equilibrium",
     "stiffness_matrix",
+    "svd_opening",
+    "width",
 ]

@@ -19,7 +19,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from tensegrity_rs import _core
 from tensegrity_rs.equilibrium import solve_equilibrium
-from tensegrity_rs.morphing import MorphResult, certify, unit_directions, width_along
+from tensegrity_rs.morphing import MorphResult, certify, unit_directions
+from tensegrity_rs.openings import width
 from tensegrity_rs.structure import Structure
 
 # Distance between openings in the generated scenes: room to morph between plates.
@@ -396,9 +397,10 @@ def preset_course(structure: Structure, name: str = "slots") -> Course:
     if name not in scenes:
         raise _core.TensegrityInputError(f"name: unknown scene {name!r}; known: {sorted(scenes)}")
     normals, fractions = scenes[name]
+    fractions = np.array(fractions)
     a = unit_directions(normals)
     x = structure.nominal_positions
-    h = [f * width_along(x, d) for f, d in zip(fractions, a)]
+    h = fractions * width(x, a)
     positions = [[SPACING * k, 0.0, 0.0] for k in range(len(a))]
     return Course.from_arrays(positions, a, h, name=name)
 
@@ -419,6 +421,6 @@ def random_course(structure: Structure, count: int = 6, seed: int = 0,
     angle = rng.uniform(0, np.pi, count)
     a = unit_directions(np.stack([np.zeros(count), np.cos(angle), np.sin(angle)], axis=1))
     x = structure.nominal_positions
-    h = [rng.uniform(*fraction) * width_along(x, d) for d in a]
+    h = rng.uniform(*fraction, count) * width(x, a)
     positions = [[SPACING * k, 0.0, 0.0] for k in range(count)]
     return Course.from_arrays(positions, a, h, name=f"random-{seed}")

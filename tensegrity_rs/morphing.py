@@ -75,7 +75,7 @@ def certify(
         >>> import tensegrity_rs as tr
         >>> s = tr.six_bar()
         >>> a = np.array([0.0, 0.0, 1.0])
-        >>> h = 0.9 * tr.morphing.width_along(s.nominal_positions, a)
+        >>> h = 0.9 * tr.width(s.nominal_positions, a)
         >>> out = certify(s, s.rest_lengths[None], a[None], [h])
         >>> bool(out.fitted[0]), str(out.source[0]), bool(out.clearance[0] >= 0)
         (True, 'repaired', True)
@@ -100,15 +100,3 @@ def certify(
     )  # fmt: skip
     source = np.array([re.sub(r"(?<!^)(?=[A-Z])", "_", s).lower() for s in out.pop("source")])
     return MorphResult(clearance=h - out["width"], source=source, **out)
-
-
-def width_along(positions: ArrayLike, direction: ArrayLike) -> float:
-    """Width of one configuration (n, 3) along a direction (normalised here).
-
-    Example:
-        >>> width_along([[0, 0, 0], [0, 0, 2.0]], [0, 0, -5])
-        2.0
-    """
-    a = unit_directions(direction)[0]
-    s = np.asarray(positions, dtype=np.float64) @ a
-    return float(s.max() - s.min())

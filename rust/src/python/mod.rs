@@ -1,6 +1,7 @@
 //! pyo3 bindings: conversion and errors only, no logic. Compiled as `tensegrity_rs._core`.
 
 mod equilibrium;
+mod geometry;
 mod kinematics;
 mod morph;
 mod structure;
@@ -54,5 +55,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     equilibrium::register(m)?;
     kinematics::register(m)?;
     morph::register(m)?;
+    geometry::register(m)?;
     Ok(())
 }
