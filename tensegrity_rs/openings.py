@@ -340,3 +340,80 @@ def narrowest_along(
         x, x.shape[1], d.reshape(-1, 3), _usable(usable, x.shape[0]), _threads(threads)
     )
     return float(out[0]) if d.ndim == 1 else out
+
+
+@dataclass(frozen=True)
+class RotationFit:
+    """Result of :func:`fit_with_rotation` (the paper's eq. 7, rotations allowed).
+
+    ``rotation`` (..., 3, 3) turns the configuration's narrowest direction onto ``a`` (the
+    smallest such rotation); ``rotated`` holds the turned positions, whose width along ``a``
+    is ``min_width``.
+    """
+
+    fits: NDArray[np.bool_]
+    min_width: NDArray[np.float64]
+    rotation: NDArray[np.float64]
+    rotated: NDArray[np.float64]
+
+
+def rotation_between(source: ArrayLike, target: ArrayLike) -> NDArray[np.float64]:
+    """The smallest rotation (3, 3) taking the unit axis ``source`` to ``+-target``.
+
+    An opening's normal has no sign, so the nearer of ``target`` and ``-target`` is used.
+
+    Example:
+        >>> r = rotation_between([1.0, 0, 0], [0, 0, 1.0])
+        >>> np.round(r @ [1.0, 0, 0], 12).tolist()
+        [0.0, 0.0, 1.0]
+    """
+    u = np.asarray(source, dtype=np.float64) / np.linalg.norm(source)
+    v = np.asarray(target, dtype=np.float64) / np.linalg.norm(target)
+    if u @ v < 0:
+        v = -v
+    axis = np.cross(u, v)
+    s, c = np.linalg.norm(axis), float(u @ v)
+    if s < 1e-15:
+        return np.eye(3)
+    k = axis / s
+    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + s * kx + (1 - c) * kx @ kx  # Rodrigues
+
+
+def fit_with_rotation(
+    positions: ArrayLike, direction: ArrayLike, h: float, *, threads: int | None = None
+) -> RotationFit:
+    """Whether configurations pass an opening when they may also turn (eq. 7).
+
+    A configuration passes when its exact minimum width is at most ``h``; the rotation
+    aligns its narrowest direction with the opening normal ``direction``.
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> s = tr.six_bar()
+        >>> a = np.array([0.0, 0.0, 1.0])
+        >>> fit = fit_with_rotation(s.nominal_positions, a, 0.43)
+        >>> bool(tr.fits(s.nominal_positions, a, 0.43)), bool(fit.fits)
+        (False, True)
+        >>> round(tr.width(fit.rotated, a), 4)
+        0.4226
+    """
+    x = _configurations(positions)
+    a = np.asarray(_directions(direction), dtype=np.float64)
+    if a.shape != (3,):
+        raise _error(f"direction: must have shape (3,), got {a.shape}")
+    if not (np.isfinite(h) and h > 0):
+        raise _error(f"h: must be finite and > 0, got {h}")
+    narrow, w = min_width_opening(x, threads=threads)
+    narrow, w = np.atleast_2d(narrow), np.atleast_1d(w)
+    rotations = np.array([rotation_between(d, a) for d in narrow])
+    flat = x.reshape(-1, x.shape[-2], 3)
+    centred = flat - flat.mean(axis=1, keepdims=True)
+    rotated = np.einsum("bij,bnj->bni", rotations, centred).reshape(x.shape)
+    shape = x.shape[:-2]
+    return RotationFit(
+        fits=(w <= h).reshape(shape),
+        min_width=w.reshape(shape),
+        rotation=rotations.reshape(shape + (3, 3)),
+        rotated=rotated,
+    )

@@ -288,3 +288,27 @@ def test_bad_fitting_input_names_the_argument(six_bar: tr.Structure, pool: tuple
     for call, argument in cases:
         with pytest.raises(TensegrityInputError, match=f"^{argument}:"):
             call()
+
+
+def test_rotation_fit_turns_the_narrowest_direction_onto_the_normal(robot) -> None:
+    rng = np.random.default_rng(5)
+    rest = robot.full_rest_lengths(rng.uniform(0.2, 0.3, (20, 24)))
+    x = tr.solve_equilibrium(robot, rest).positions
+    a = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
+    fit = tr.fit_with_rotation(x, a, 0.42)
+    for k in range(20):
+        r = fit.rotation[k]
+        np.testing.assert_allclose(r @ r.T, np.eye(3), atol=1e-12)
+        assert np.linalg.det(r) == pytest.approx(1.0)
+        # The turned shape is the same shape (distances kept) with min width along a.
+        d0 = np.linalg.norm(x[k][:, None] - x[k][None], axis=-1)
+        d1 = np.linalg.norm(fit.rotated[k][:, None] - fit.rotated[k][None], axis=-1)
+        np.testing.assert_allclose(d0, d1, atol=1e-12)
+        s = fit.rotated[k] @ a
+        assert s.max() - s.min() == pytest.approx(fit.min_width[k], abs=1e-12)
+    # Turning never hurts: whatever fits frozen also fits with rotation.
+    frozen = tr.fits(x, a, 0.42)
+    assert (fit.fits | ~frozen).all()
+    np.testing.assert_array_equal(fit.fits, fit.min_width <= 0.42)
+    with pytest.raises(tr.TensegrityInputError, match="h"):
+        tr.fit_with_rotation(x, a, 0.0)
