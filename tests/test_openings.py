@@ -147,9 +147,9 @@ def test_best_fit_matches_numpy_brute_force(
         costs = np.linalg.norm((x - six_bar.nominal_positions).reshape(len(x), -1), axis=1)
     np.testing.assert_allclose(tr.criterion_costs(six_bar, rest, x, criterion), costs)
     rng = np.random.default_rng(6)
-    d = rng.normal(size=(300, 3))
+    d = rng.normal(size=(1000, 3))
     narrow = np_width(x[ok], d).min(axis=0)
-    h = narrow * rng.uniform(0.97, 1.1, 300)
+    h = narrow * rng.uniform(0.97, 1.1, 1000)
     usable = ok.copy()
     usable[::7] = False
     for clearance in (0.0, 0.02):
@@ -158,7 +158,7 @@ def test_best_fit_matches_numpy_brute_force(
         )
         want = np_best_fit(costs, x, usable, d, (1 - clearance) * h)
         np.testing.assert_array_equal(fit.index, want)
-        assert 0 < fit.num_unfitted < 300
+        assert 0 < fit.num_unfitted < 1000
         assert fit.num_unfitted == int((want < 0).sum())
         np.testing.assert_array_equal(fit.fitted, want >= 0)
         hit = fit.fitted
@@ -175,7 +175,7 @@ def test_best_fit_matches_numpy_brute_force(
 
 def test_narrowest_along_matches_numpy(pool: tuple) -> None:
     _, x, ok = pool
-    d = np.random.default_rng(7).normal(size=(200, 3))
+    d = np.random.default_rng(7).normal(size=(1000, 3))
     got = tr.narrowest_along(x, d, ok, threads=2)
     np.testing.assert_allclose(got, np_width(x[ok], d).min(axis=0), rtol=1e-14)
     assert isinstance(tr.narrowest_along(x, d[0]), float)

@@ -7,7 +7,7 @@
 
 use crate::batch::map_batch;
 use crate::error::{check_finite, check_len, InputError, Result};
-use crate::geometry::{min_width_opening, width, width_up_to};
+use crate::geometry::{width, width_up_to};
 use crate::structure::Structure;
 
 /// Whether `x` passes through the opening of unit normal `a` and gap `h`: width <= h.
@@ -104,67 +104,182 @@ pub fn check_openings(directions: &[f64], widths: &[f64]) -> Result<Vec<f64>> {
     Ok(unit)
 }
 
-/// Relative slack when an exact minimum width (computed along other directions) is used as
-/// a bound for a width computed directly: rounding must never prune a true answer.
-const BOUND_SLACK: f64 = 1e-9;
+/// Relative slack on the Lipschitz bounds below, so that rounding never prunes a true
+/// answer.
+const BOUND_SLACK: f64 = 1e-12;
 
-/// A copy of the chosen pool configurations, contiguous in scan order, with their exact
-/// minimum widths.
-struct Scan {
+/// The chosen pool configurations, copied contiguously in scan order, with their
+/// diameters (largest node distance). The diameter `D` is a Lipschitz constant of the
+/// width over directions: if `r_i, r_j` span the width along `a`, then
+/// `w(a) - w(c) <= (a - c).(r_i - r_j) <= D |a - c|`, and the same with `a, c` swapped.
+struct Pool {
     order: Vec<usize>,
     positions: Vec<f64>,
-    min_width: Vec<f64>,
+    diameter: Vec<f64>,
     dof: usize,
 }
 
-impl Scan {
-    fn new(pool_positions: &[f64], dof: usize, order: Vec<usize>, threads: usize) -> Self {
+impl Pool {
+    fn new(pool_positions: &[f64], dof: usize, order: Vec<usize>) -> Self {
         let positions: Vec<f64> = order
             .iter()
             .flat_map(|&i| pool_positions[i * dof..(i + 1) * dof].iter().copied())
             .collect();
-        let min_width = map_batch(
-            order.len(),
-            threads,
-            || (),
-            |_, j| min_width_opening(&positions[j * dof..(j + 1) * dof]).1,
-        );
+        let diameter = positions
+            .chunks_exact(dof)
+            .map(|x| {
+                let mut d2 = 0.0_f64;
+                for (i, p) in x.chunks_exact(3).enumerate() {
+                    for q in x.chunks_exact(3).skip(i + 1) {
+                        d2 = d2.max((0..3).map(|a| (p[a] - q[a]).powi(2)).sum());
+                    }
+                }
+                d2.sqrt()
+            })
+            .collect();
         Self {
             order,
             positions,
-            min_width,
+            diameter,
             dof,
         }
+    }
+
+    fn len(&self) -> usize {
+        self.order.len()
     }
 
     fn config(&self, j: usize) -> &[f64] {
         &self.positions[j * self.dof..(j + 1) * self.dof]
     }
+}
 
-    /// `min_width[j]` lowered by the slack: a bound that rounding cannot push above a width.
-    fn bound(&self, j: usize) -> f64 {
-        self.min_width[j] * (1.0 - BOUND_SLACK)
+/// Nearby opening normals: all within `radius` (chord length) of the unit `center`.
+struct Cell {
+    center: [f64; 3],
+    radius: f64,
+}
+
+/// A pool configuration's standing in a cell: `lo <= w_j(a) <= hi` for every normal `a` of
+/// the cell, and `span`, the difference of the two nodes that span the width at the
+/// centre, so that `|a.span| <= w_j(a)` is a cheap bound (tight near the centre).
+#[derive(Clone, Copy)]
+struct Candidate {
+    j: usize,
+    lo: f64,
+    hi: f64,
+    span: [f64; 3],
+}
+
+impl Candidate {
+    /// Whether the width along `a` is certainly above `bound` (cheap test).
+    #[inline]
+    fn above(&self, a: &[f64; 3], bound: f64) -> bool {
+        (a[0] * self.span[0] + a[1] * self.span[1] + a[2] * self.span[2]).abs() > bound
     }
+}
 
-    /// Reorders the scan by ascending minimum width (ties by pool index).
-    fn by_min_width(self) -> Self {
-        let mut perm: Vec<usize> = (0..self.order.len()).collect();
-        perm.sort_by(|&p, &q| {
-            self.min_width[p]
-                .total_cmp(&self.min_width[q])
-                .then(self.order[p].cmp(&self.order[q]))
-        });
-        let dof = self.dof;
-        Self {
-            order: perm.iter().map(|&p| self.order[p]).collect(),
-            positions: perm
-                .iter()
-                .flat_map(|&p| self.config(p).iter().copied())
-                .collect(),
-            min_width: perm.iter().map(|&p| self.min_width[p]).collect(),
-            dof,
+impl Pool {
+    fn candidate(&self, j: usize, cell: &Cell) -> Candidate {
+        let x = self.config(j);
+        let c = &cell.center;
+        let (mut lo, mut hi, mut i_lo, mut i_hi) = (f64::INFINITY, f64::NEG_INFINITY, 0, 0);
+        for (i, p) in x.chunks_exact(3).enumerate() {
+            let d = c[0] * p[0] + c[1] * p[1] + c[2] * p[2];
+            if d < lo {
+                (lo, i_lo) = (d, i);
+            }
+            if d > hi {
+                (hi, i_hi) = (d, i);
+            }
+        }
+        let w = hi - lo;
+        let reach = self.diameter[j] * cell.radius;
+        let slack = BOUND_SLACK * (w + reach);
+        let span = [0, 1, 2].map(|a| x[3 * i_hi + a] - x[3 * i_lo + a]);
+        Candidate {
+            j,
+            lo: w - reach - slack,
+            hi: w + reach + slack,
+            span,
         }
     }
+}
+
+/// Openings grouped by normal into the cells of a cube map, about 30 a cell, after
+/// flipping each normal into the hemisphere where its largest component is positive (the
+/// width is even in the direction). Returns the cells and their opening indices.
+fn direction_cells(directions: &[f64]) -> Vec<(Cell, Vec<usize>)> {
+    let count = directions.len() / 3;
+    let grid = ((count as f64 / 90.0).sqrt().ceil() as usize).clamp(1, 128);
+    let flip = |a: [f64; 3]| {
+        let f = (0..3).fold(0, |f, i| if a[i].abs() > a[f].abs() { i } else { f });
+        (f, if a[f] < 0.0 { a.map(|v| -v) } else { a })
+    };
+    let bin = |v: f64| (((v + 1.0) * 0.5 * grid as f64) as usize).min(grid - 1);
+    let mut groups: std::collections::BTreeMap<(usize, usize, usize), Vec<usize>> =
+        Default::default();
+    for k in 0..count {
+        let (f, a) = flip(direction(directions, k));
+        let (u, v) = (a[(f + 1) % 3] / a[f], a[(f + 2) % 3] / a[f]);
+        groups.entry((f, bin(u), bin(v))).or_default().push(k);
+    }
+    groups
+        .into_values()
+        .map(|openings| {
+            let flipped: Vec<[f64; 3]> = openings
+                .iter()
+                .map(|&k| flip(direction(directions, k)).1)
+                .collect();
+            let mut sum = [0.0; 3];
+            for a in &flipped {
+                (0..3).for_each(|i| sum[i] += a[i]);
+            }
+            let norm = sum.iter().map(|v| v * v).sum::<f64>().sqrt();
+            let center = sum.map(|v| v / norm);
+            let radius = flipped
+                .iter()
+                .map(|a| {
+                    (0..3)
+                        .map(|i| (a[i] - center[i]).powi(2))
+                        .sum::<f64>()
+                        .sqrt()
+                })
+                .fold(0.0, f64::max);
+            (Cell { center, radius }, openings)
+        })
+        .collect()
+}
+
+/// For every cell of normals, `filter` picks the pool candidates that can still be the
+/// answer for some opening in it (judged by the cell's width bounds), and `answer` answers
+/// each opening from them. Cells fan out over threads; results come back in opening order,
+/// the same for every thread count.
+fn over_cells<R, F, A>(directions: &[f64], threads: usize, empty: R, filter: F, answer: A) -> Vec<R>
+where
+    R: Clone + Send,
+    F: Fn(&Cell, &[usize]) -> Vec<Candidate> + Sync,
+    A: Fn(&[Candidate], usize) -> R + Sync,
+{
+    let cells = direction_cells(directions);
+    let results = map_batch(
+        cells.len(),
+        threads,
+        || (),
+        |_, m| {
+            let (cell, openings) = &cells[m];
+            let candidates = filter(cell, openings);
+            openings
+                .iter()
+                .map(|&k| (k, answer(&candidates, k)))
+                .collect::<Vec<_>>()
+        },
+    );
+    let mut out = vec![empty; directions.len() / 3];
+    for (k, r) in results.into_iter().flatten() {
+        out[k] = r;
+    }
+    out
 }
 
 fn direction(directions: &[f64], k: usize) -> [f64; 3] {
@@ -180,10 +295,15 @@ fn direction(directions: &[f64], k: usize) -> [f64; 3] {
 /// gap, as `(pool index, its width along the normal)`; `None` when nothing fits. Ties in
 /// cost go to the lower index; configurations with a non-finite cost are never chosen.
 ///
-/// The pool is sorted by cost once; each opening scans it in that order and stops at the
-/// first fit. A configuration whose exact minimum width exceeds the gap cannot fit along
-/// any direction and is skipped without touching its positions, and a gap below every
-/// minimum width returns `None` at once. The result does not depend on `threads`.
+/// The pool is sorted by cost once. Openings are grouped into cells of nearby normals; in
+/// a cell every configuration's width lies within bounds `lo_j <= w_j(a) <= hi_j` (its
+/// width at the cell centre and the Lipschitz bound of [`Pool`]). A configuration `k` can
+/// only be the first fit in cost order if `lo_k < min_{j<k} hi_j` (otherwise an earlier
+/// `j` with `w_j(a) <= hi_j <= lo_k <= w_k(a) <= h` fits too) and `lo_k <= h` for some gap
+/// `h` of the cell, so each cell keeps just those candidates, and each opening scans them
+/// in cost order, skipping those with `lo_k > h` or whose centre-spanning node pair is
+/// already wider than `h`, until the first true fit. Exact: every decision is the width
+/// itself. The result does not depend on `threads`.
 pub fn best_fit(
     pool_positions: &[f64],
     costs: &[f64],
@@ -201,37 +321,45 @@ pub fn best_fit(
         .filter(|&i| usable[i] && costs[i].is_finite())
         .collect();
     order.sort_by(|&p, &q| costs[p].total_cmp(&costs[q]).then(p.cmp(&q)));
-    let scan = Scan::new(pool_positions, dof, order, threads);
-    let floor = (0..scan.order.len())
-        .map(|j| scan.bound(j))
-        .fold(f64::INFINITY, f64::min);
-    map_batch(
-        widths.len(),
-        threads,
-        || (),
-        |_, k| {
-            let (a, h) = (direction(directions, k), widths[k]);
-            if h.is_nan() || h < floor {
+    let pool = Pool::new(pool_positions, dof, order);
+    let filter = |cell: &Cell, openings: &[usize]| {
+        let widest = openings
+            .iter()
+            .map(|&k| widths[k])
+            .fold(f64::NEG_INFINITY, f64::max);
+        let mut running = f64::INFINITY;
+        let mut keep = Vec::new();
+        for j in 0..pool.len() {
+            let c = pool.candidate(j, cell);
+            if c.lo < running && c.lo <= widest {
+                keep.push(c);
+            }
+            running = running.min(c.hi);
+        }
+        keep
+    };
+    over_cells(directions, threads, None, filter, |candidates, k| {
+        let (a, h) = (direction(directions, k), widths[k]);
+        candidates.iter().find_map(|c| {
+            if c.lo > h || c.above(&a, h) {
                 return None;
             }
-            (0..scan.order.len()).find_map(|j| {
-                if scan.bound(j) > h {
-                    return None;
-                }
-                let w = width_up_to(scan.config(j), &a, h);
-                (w <= h).then_some((scan.order[j], w))
-            })
-        },
-    )
+            let w = width_up_to(pool.config(c.j), &a, h);
+            (w <= h).then_some((pool.order[c.j], w))
+        })
+    })
 }
 
 /// For every unit direction, the smallest width any usable pool configuration reaches
 /// along it (NaN when no configuration is usable).
 ///
-/// Exact pruning: a configuration's exact minimum width is a lower bound of its width along
-/// every direction, so the configurations are scanned in ascending order of minimum width
-/// (computed once per call) and the scan stops once that bound reaches the best width
-/// found.
+/// Exact pruning: directions are grouped into cells as in [`best_fit`]; with a cell's
+/// bounds `lo_j <= w_j(a) <= hi_j`, only configurations with `lo_j <= min_i hi_i` can be
+/// the narrowest anywhere in it. They are scanned in ascending `lo_j`, stopping once `lo_j`
+/// reaches the best width found, and skipping those whose centre-spanning node pair is
+/// already wider. (The exact minimum width over all directions is also a lower bound, but a
+/// weak one here: on a six-bar pool it still left about half the pool to scan per
+/// direction.)
 pub fn narrowest_along(
     pool_positions: &[f64],
     usable: &[bool],
@@ -239,32 +367,31 @@ pub fn narrowest_along(
     threads: usize,
 ) -> Vec<f64> {
     let count = usable.len();
-    let k_count = directions.len() / 3;
-    if count == 0 || pool_positions.is_empty() {
-        return vec![f64::NAN; k_count];
-    }
-    let dof = pool_positions.len() / count;
     let order: Vec<usize> = (0..count).filter(|&i| usable[i]).collect();
-    if order.is_empty() {
-        return vec![f64::NAN; k_count];
+    if order.is_empty() || pool_positions.is_empty() {
+        return vec![f64::NAN; directions.len() / 3];
     }
-    let scan = Scan::new(pool_positions, dof, order, threads).by_min_width();
-    map_batch(
-        k_count,
-        threads,
-        || (),
-        |_, k| {
-            let a = direction(directions, k);
-            let mut best = f64::INFINITY;
-            for j in 0..scan.order.len() {
-                if scan.bound(j) >= best {
-                    break;
-                }
-                best = best.min(width_up_to(scan.config(j), &a, best));
+    let pool = Pool::new(pool_positions, pool_positions.len() / count, order);
+    let filter = |cell: &Cell, _: &[usize]| {
+        let all: Vec<Candidate> = (0..pool.len()).map(|j| pool.candidate(j, cell)).collect();
+        let ceiling = all.iter().map(|c| c.hi).fold(f64::INFINITY, f64::min);
+        let mut keep: Vec<Candidate> = all.into_iter().filter(|c| c.lo <= ceiling).collect();
+        keep.sort_by(|p, q| p.lo.total_cmp(&q.lo).then(p.j.cmp(&q.j)));
+        keep
+    };
+    over_cells(directions, threads, f64::NAN, filter, |candidates, k| {
+        let a = direction(directions, k);
+        let mut best = f64::INFINITY;
+        for c in candidates {
+            if c.lo >= best {
+                break;
             }
-            best
-        },
-    )
+            if !c.above(&a, best) {
+                best = best.min(width_up_to(pool.config(c.j), &a, best));
+            }
+        }
+        best
+    })
 }
 
 /// The smallest translation `t` (Euclidean norm) that puts every node of `x` inside the
@@ -460,7 +587,7 @@ mod tests {
     #[test]
     fn best_fit_matches_brute_force_for_every_thread_count() {
         let mut rng = Rng(7);
-        let (count, n, k) = (60, 7, 80);
+        let (count, n, k) = (60, 7, 1500); // enough openings for cells of several sizes
         let pool = random_pool(&mut rng, count, n);
         let mut costs: Vec<f64> = (0..count).map(|_| rng.uniform(0.0, 1.0)).collect();
         costs[3] = costs[10]; // a tie: the lower index must win
@@ -500,7 +627,7 @@ mod tests {
     #[test]
     fn narrowest_along_matches_brute_force() {
         let mut rng = Rng(11);
-        let (count, n, k) = (50, 8, 40);
+        let (count, n, k) = (50, 8, 1500);
         let pool = random_pool(&mut rng, count, n);
         let usable: Vec<bool> = (0..count).map(|i| i % 5 != 0).collect();
         let dirs = random_directions(&mut rng, k);
