@@ -147,9 +147,9 @@ def test_best_fit_matches_numpy_brute_force(
         costs = np.linalg.norm((x - six_bar.nominal_positions).reshape(len(x), -1), axis=1)
     np.testing.assert_allclose(tr.criterion_costs(six_bar, rest, x, criterion), costs)
     rng = np.random.default_rng(6)
-    d = rng.normal(size=(300, 3))
+    d = rng.normal(size=(1000, 3))
     narrow = np_width(x[ok], d).min(axis=0)
-    h = narrow * rng.uniform(0.97, 1.1, 300)
+    h = narrow * rng.uniform(0.97, 1.1, 1000)
     usable = ok.copy()
     usable[::7] = False
     for clearance in (0.0, 0.02):
@@ -158,7 +158,7 @@ def test_best_fit_matches_numpy_brute_force(
         )
         want = np_best_fit(costs, x, usable, d, (1 - clearance) * h)
         np.testing.assert_array_equal(fit.index, want)
-        assert 0 < fit.num_unfitted < 300
+        assert 0 < fit.num_unfitted < 1000
         assert fit.num_unfitted == int((want < 0).sum())
         np.testing.assert_array_equal(fit.fitted, want >= 0)
         hit = fit.fitted
@@ -175,7 +175,7 @@ def test_best_fit_matches_numpy_brute_force(
 
 def test_narrowest_along_matches_numpy(pool: tuple) -> None:
     _, x, ok = pool
-    d = np.random.default_rng(7).normal(size=(200, 3))
+    d = np.random.default_rng(7).normal(size=(1000, 3))
     got = tr.narrowest_along(x, d, ok, threads=2)
     np.testing.assert_allclose(got, np_width(x[ok], d).min(axis=0), rtol=1e-14)
     assert isinstance(tr.narrowest_along(x, d[0]), float)
@@ -288,3 +288,27 @@ def test_bad_fitting_input_names_the_argument(six_bar: tr.Structure, pool: tuple
     for call, argument in cases:
         with pytest.raises(TensegrityInputError, match=f"^{argument}:"):
             call()
+
+
+def test_rotation_fit_turns_the_narrowest_direction_onto_the_normal(robot) -> None:
+    rng = np.random.default_rng(5)
+    rest = robot.full_rest_lengths(rng.uniform(0.2, 0.3, (20, 24)))
+    x = tr.solve_equilibrium(robot, rest).positions
+    a = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
+    fit = tr.fit_with_rotation(x, a, 0.42)
+    for k in range(20):
+        r = fit.rotation[k]
+        np.testing.assert_allclose(r @ r.T, np.eye(3), atol=1e-12)
+        assert np.linalg.det(r) == pytest.approx(1.0)
+        # The turned shape is the same shape (distances kept) with min width along a.
+        d0 = np.linalg.norm(x[k][:, None] - x[k][None], axis=-1)
+        d1 = np.linalg.norm(fit.rotated[k][:, None] - fit.rotated[k][None], axis=-1)
+        np.testing.assert_allclose(d0, d1, atol=1e-12)
+        s = fit.rotated[k] @ a
+        assert s.max() - s.min() == pytest.approx(fit.min_width[k], abs=1e-12)
+    # Turning never hurts: whatever fits frozen also fits with rotation.
+    frozen = tr.fits(x, a, 0.42)
+    assert (fit.fits | ~frozen).all()
+    np.testing.assert_array_equal(fit.fits, fit.min_width <= 0.42)
+    with pytest.raises(tr.TensegrityInputError, match="h"):
+        tr.fit_with_rotation(x, a, 0.0)

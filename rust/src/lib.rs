@@ -8,7 +8,10 @@ pub mod equilibrium;
 pub mod error;
 pub mod fitting;
 pub mod geometry;
+pub mod kinematics;
 pub mod linsolve;
+pub mod morph;
+pub mod sensitivity;
 pub mod structure;
 
 #[cfg(feature = "python")]

@@ -3,6 +3,8 @@
 mod dataset;
 mod equilibrium;
 mod geometry;
+mod kinematics;
+mod morph;
 mod structure;
 
 use crate::error::InputError;
@@ -53,6 +55,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     structure::register(m)?;
     equilibrium::register(m)?;
     dataset::register(m)?;
+    kinematics::register(m)?;
+    morph::register(m)?;
     geometry::register(m)?;
     Ok(())
 }
