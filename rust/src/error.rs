@@ -43,7 +43,7 @@ pub fn check_finite(argument: &str, values: &[f64]) -> Result<()> {
 
 /// Checks a flat buffer holds `count` records of `stride` values.
 pub fn check_len(argument: &str, values: &[f64], stride: usize, what: &str) -> Result<usize> {
-    if stride == 0 || values.len() % stride != 0 {
+    if stride == 0 || !values.len().is_multiple_of(stride) {
         return Err(InputError::new(
             argument,
             format!(
