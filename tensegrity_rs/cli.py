@@ -23,6 +23,7 @@ from tensegrity_rs import _core
 if TYPE_CHECKING:
     from tensegrity_rs.structure import Structure
 
+
 def _structure(name: str) -> Structure:
     from tensegrity_rs.structure import Structure
 
@@ -31,12 +32,16 @@ def _structure(name: str) -> Structure:
 
 def _job_options(p: argparse.ArgumentParser, what: str) -> None:
     p.add_argument(
-        "--seed", type=int, default=0,
+        "--seed",
+        type=int,
+        default=0,
         help="seed of the job: the same seed gives the same file whatever the threads or "
         "shards (default: 0)",
     )
     p.add_argument(
-        "--shard", metavar="I/N", default=None,
+        "--shard",
+        metavar="I/N",
+        default=None,
         help=f"make only shard I of N (0-based) of the job's {what}; the shards together "
         "equal the unsharded run",
     )
@@ -66,8 +71,14 @@ def _run_pool(args: argparse.Namespace) -> int:
 
     _check_out(args)
     pool = generate_pool(
-        _structure(args.structure), args.count, spread=args.spread, seed=args.seed,
-        shard=args.shard, threads=args.threads, tol=args.tol, max_iter=args.max_iter,
+        _structure(args.structure),
+        args.count,
+        spread=args.spread,
+        seed=args.seed,
+        shard=args.shard,
+        threads=args.threads,
+        tol=args.tol,
+        max_iter=args.max_iter,
         progress=not args.quiet,
     )
     pool.write(args.out, overwrite=args.force)
@@ -79,8 +90,13 @@ def _run_openings(args: argparse.Namespace) -> int:
 
     _check_out(args)
     labels = label_openings(
-        Pool.read(args.pool), args.count, seed=args.seed, criterion=args.criterion,
-        clearance=args.clearance, shard=args.shard, threads=args.threads,
+        Pool.read(args.pool),
+        args.count,
+        seed=args.seed,
+        criterion=args.criterion,
+        clearance=args.clearance,
+        shard=args.shard,
+        threads=args.threads,
         progress=not args.quiet,
     )
     labels.write(args.out, overwrite=args.force)
@@ -116,23 +132,32 @@ def add_generate(subparsers: argparse._SubParsersAction) -> None:
         "its converged/stable flags; unusable samples are counted and later excluded.",
     )
     pool.add_argument(
-        "--structure", default="six-bar",
+        "--structure",
+        default="six-bar",
         help="structure preset: six-bar or prism-P with P >= 3 struts (default: six-bar)",
     )
     pool.add_argument(
-        "--count", type=int, default=50_000,
+        "--count",
+        type=int,
+        default=50_000,
         help="samples in the whole job, all shards together (default: 50000)",
     )
     pool.add_argument(
-        "--spread", type=float, default=0.05,
+        "--spread",
+        type=float,
+        default=0.05,
         help="half-width of the uniform range of actuated rest lengths (default: 0.05)",
     )
     pool.add_argument(
-        "--tol", type=float, default=1e-9,
+        "--tol",
+        type=float,
+        default=1e-9,
         help="solver tolerance on the largest net node force (default: 1e-9)",
     )
     pool.add_argument(
-        "--max-iter", type=int, default=100,
+        "--max-iter",
+        type=int,
+        default=100,
         help="Newton iterations before a sample counts as not converged (default: 100)",
     )
     _job_options(pool, "samples")
@@ -149,16 +174,22 @@ def add_generate(subparsers: argparse._SubParsersAction) -> None:
     )
     openings.add_argument("--pool", type=Path, required=True, help="the pool file to label against")
     openings.add_argument(
-        "--count", type=int, default=50_000,
+        "--count",
+        type=int,
+        default=50_000,
         help="openings in the whole job, all shards together (default: 50000)",
     )
     openings.add_argument(
-        "--criterion", choices=["rest_lengths", "shape"], default="rest_lengths",
+        "--criterion",
+        choices=["rest_lengths", "shape"],
+        default="rest_lengths",
         help="best fit by actuated rest lengths closest to nominal (the authors' code) or by "
         "body-frame shape closest to nominal (the paper's text) (default: rest_lengths)",
     )
     openings.add_argument(
-        "--clearance", type=float, default=0.0,
+        "--clearance",
+        type=float,
+        default=0.0,
         help="label with the best configuration fitting (1 - clearance) x width (default: 0)",
     )
     _job_options(openings, "openings")
@@ -173,7 +204,9 @@ def add_generate(subparsers: argparse._SubParsersAction) -> None:
     )
     inverse.add_argument("--pool", type=Path, required=True, help="the pool file")
     inverse.add_argument(
-        "--method", choices=["svd", "exact"], default="svd",
+        "--method",
+        choices=["svd", "exact"],
+        default="svd",
         help="svd: direction of least spread; exact: minimum width of the convex hull "
         "(default: svd)",
     )

@@ -11,7 +11,6 @@ then the route through the nominal rest lengths is tried, and a failure is repor
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -19,14 +18,12 @@ from numpy.typing import ArrayLike, NDArray
 
 from tensegrity_rs import _core
 from tensegrity_rs.equilibrium import solve_equilibrium
-from tensegrity_rs.morphing import MorphResult, certify, unit_directions
+from tensegrity_rs.morphing import MorphResult, Proposer, certify, unit_directions
 from tensegrity_rs.openings import width
 from tensegrity_rs.structure import Structure
 
 # Distance between openings in the generated scenes: room to morph between plates.
 SPACING = 2.6
-
-Proposer = Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray[np.float64]]
 
 
 @dataclass(frozen=True)

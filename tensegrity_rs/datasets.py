@@ -341,14 +341,26 @@ def generate_pool(
             hi = min(lo + _CHUNK, stop)
             parts.append(
                 _core.generate_pool_chunk(
-                    structure._core, float(spread), int(seed), lo, hi, float(tol),
-                    int(max_iter), _threads(threads),
+                    structure._core,
+                    float(spread),
+                    int(seed),
+                    lo,
+                    hi,
+                    float(tol),
+                    int(max_iter),
+                    _threads(threads),
                 )
             )
             bar.update(hi - lo)
     columns = {name: np.concatenate([p[name] for p in parts]) for name in _POOL_COLUMNS}
     text = _core.pool_metadata(
-        structure._core, columns, float(spread), int(seed), count, shard, float(tol),
+        structure._core,
+        columns,
+        float(spread),
+        int(seed),
+        count,
+        shard,
+        float(tol),
         int(max_iter),
     )
     return Pool(_frame("pool", structure, columns), text, structure)
@@ -401,8 +413,7 @@ def label_openings(
         h = np.ascontiguousarray(widths, dtype=np.float64)
         if dirs.ndim != 2 or dirs.shape[1] != 3 or h.shape != (dirs.shape[0],):
             raise _Error(
-                f"widths: directions must be (K, 3) and widths (K,), got {dirs.shape} "
-                f"and {h.shape}"
+                f"widths: directions must be (K, 3) and widths (K,), got {dirs.shape} and {h.shape}"
             )
         start, stop = 0, dirs.shape[0]
         count = stop
@@ -425,7 +436,14 @@ def label_openings(
                     s._core, positions, usable, int(seed), lo, hi, _threads(threads)
                 )
             d, index, label_width = _core.label_openings(
-                s._core, rest, positions, usable, d, w, criterion, float(clearance),
+                s._core,
+                rest,
+                positions,
+                usable,
+                d,
+                w,
+                criterion,
+                float(clearance),
                 _threads(threads),
             )
             parts.append((np.arange(lo, hi, dtype=np.uint64), d, w, index, label_width))
@@ -448,8 +466,16 @@ def label_openings(
         for c in ("sample_id", "label_width")
     )
     text = _core.openings_metadata(
-        s._core, pool._text, count, int(seed), None if given else shard, criterion,
-        float(clearance), given, len(ids), int(fitted.sum()),
+        s._core,
+        pool._text,
+        count,
+        int(seed),
+        None if given else shard,
+        criterion,
+        float(clearance),
+        given,
+        len(ids),
+        int(fitted.sum()),
     )
     return Openings(frame, text, s)
 
@@ -486,7 +512,9 @@ def inverse_openings(
             rows = usable[lo : lo + _CHUNK]
             parts.append(
                 _core.inverse_openings(
-                    pool.structure._core, np.ascontiguousarray(positions[rows]), method,
+                    pool.structure._core,
+                    np.ascontiguousarray(positions[rows]),
+                    method,
                     _threads(threads),
                 )
             )

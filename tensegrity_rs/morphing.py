@@ -3,13 +3,21 @@
 from __future__ import annotations
 
 import re
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from tensegrity_rs import _core
 from tensegrity_rs.structure import Structure
+
+if TYPE_CHECKING:
+    from tensegrity_rs.datasets import Pool
+
+Proposer = Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray[np.float64]]
+"""Maps openings, directions (K, 3) and widths (K,), to full rest lengths (K, m)."""
 
 
 @dataclass(frozen=True)
@@ -100,3 +108,33 @@ def certify(
     )  # fmt: skip
     source = np.array([re.sub(r"(?<!^)(?=[A-Z])", "_", s).lower() for s in out.pop("source")])
     return MorphResult(clearance=h - out["width"], source=source, **out)
+
+
+def pool_proposer(
+    pool: Pool, *, clearance: float = 0.0, criterion: str = "rest_lengths"
+) -> Proposer:
+    """Proposes, for each opening, the best fitting usable pool configuration (eq. 10).
+
+    Openings that nothing in the pool fits get the nominal rest lengths (certification
+    then tries to repair them). Use it as the fallback of :func:`certify`.
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> pool = tr.generate_pool(tr.six_bar(), 64, progress=False)
+        >>> propose = pool_proposer(pool)
+        >>> propose(np.array([[0.0, 0, 1]]), np.array([0.5])).shape
+        (1, 30)
+    """
+    from tensegrity_rs.openings import best_fit
+
+    rest, positions, usable = pool.rest_lengths(), pool.positions(), pool.usable
+    structure = pool.structure
+
+    def propose(directions: NDArray[np.float64], widths: NDArray[np.float64]) -> NDArray:
+        fit = best_fit(structure, rest, positions, directions, widths, criterion=criterion,
+                       usable=usable, clearance=clearance)  # fmt: skip
+        out = np.tile(structure.rest_lengths, (len(fit.index), 1))
+        out[fit.fitted] = rest[fit.index[fit.fitted]]
+        return out
+
+    return propose

@@ -80,3 +80,18 @@ def test_bad_input(robot, kwargs, message) -> None:
     args.update(kwargs)
     with pytest.raises(tr.TensegrityInputError, match=message):
         certify(robot, **args)
+
+
+def test_pool_fallbacks_certify_every_opening_the_pool_can_fit(robot) -> None:
+    from tensegrity_rs.morphing import pool_proposer
+
+    pool = tr.generate_pool(robot, 400, seed=3, progress=False)
+    labels = tr.label_openings(pool, 120, seed=4, progress=False)
+    fitted = labels.frame["fitted"].to_numpy()
+    a, h = labels.directions()[fitted], labels.widths()[fitted]
+    fallbacks = pool_proposer(pool)(a, h)
+    out = certify(robot, np.tile(robot.rest_lengths, (len(h), 1)), a, h, fallbacks=fallbacks)
+    assert out.fitted.all()
+    again = tr.solve_equilibrium(robot, out.rest_lengths)
+    widths = np.array([numpy_width(x, d) for x, d in zip(again.positions, a)])
+    assert (widths <= h * (1 + 1e-9)).all()
