@@ -17,7 +17,7 @@ import torch
 
 import tensegrity_rs as tr
 from tensegrity_rs.evaluation import opening_widths
-from tensegrity_rs.training import get_profile, train_layout
+from tensegrity_rs.training import LAYOUTS, get_profile, train_layout
 
 
 def synthetic_arrays(structure: tr.Structure, count: int, configs: int, seed: int) -> dict:
@@ -43,9 +43,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--openings", type=int, default=40_000)
     ap.add_argument("--configs", type=int, default=1_000)
-    ap.add_argument("--layout", default="80-80-60-50")
+    ap.add_argument("--layouts", default="all", help="comma-separated names, or all")
     ap.add_argument("--repeats", type=int, default=20)
-    ap.add_argument("--epochs", type=int, default=3)
+    ap.add_argument("--epochs", type=int, default=2)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--head", default="regression", choices=["regression", "classification"])
     args = ap.parse_args()
@@ -53,22 +53,29 @@ def main() -> None:
     s = tr.six_bar()
     arrays = synthetic_arrays(s, args.openings, args.configs, 0)
     prof = get_profile("paper", epochs=args.epochs, repeats=args.repeats, head=args.head)
-    times, nets = {}, {}
-    for vectorise in (True, False):
-        t0 = time.perf_counter()
-        res = train_layout(s, arrays, args.layout, prof, vectorise=vectorise, device="cpu")
-        times[vectorise] = time.perf_counter() - t0
-        nets[vectorise] = [p.detach() for p in res.network.parameters()]
-    diff = max(float((p - q).abs().max()) for p, q in zip(nets[True], nets[False], strict=True))
+    layouts = list(LAYOUTS) if args.layouts == "all" else args.layouts.split(",")
     print(
-        f"layout [{args.layout}], {args.repeats} repeats, {args.epochs} epochs, "
-        f"{len(res.split.train)} training openings, head {args.head}, "
+        f"{args.repeats} repeats, {args.epochs} epochs, {args.openings} openings "
+        f"(5/6 train), batch {prof.batch_size}, head {args.head}, "
         f"torch threads {torch.get_num_threads()}"
     )
-    print(f"loop over repeats : {times[False]:8.2f} s")
-    print(f"vectorised        : {times[True]:8.2f} s")
-    print(f"speed-up          : {times[False] / times[True]:8.2f}x")
-    print(f"max weight difference vectorised vs loop: {diff:.2e}")
+    print(f"{'layout':>16} {'loop s':>9} {'vectorised s':>13} {'ratio':>7} {'max |dw|':>9}")
+    total = {True: 0.0, False: 0.0}
+    for layout in layouts:
+        times, nets = {}, {}
+        for vectorise in (False, True):
+            t0 = time.perf_counter()
+            res = train_layout(s, arrays, layout, prof, vectorise=vectorise, device="cpu")
+            times[vectorise] = time.perf_counter() - t0
+            nets[vectorise] = [p.detach() for p in res.network.parameters()]
+            total[vectorise] += times[vectorise]
+        diff = max(float((p - q).abs().max()) for p, q in zip(nets[True], nets[False], strict=True))
+        print(
+            f"{layout:>16} {times[False]:9.2f} {times[True]:13.2f} "
+            f"{times[False] / times[True]:7.2f} {diff:9.1e}",
+            flush=True,
+        )
+    print(f"{'all':>16} {total[False]:9.2f} {total[True]:13.2f} {total[False] / total[True]:7.2f}")
 
 
 if __name__ == "__main__":

@@ -532,12 +532,17 @@ def _concat(nets, n_in, hidden, n_out, dtype, dev) -> StackedMLP:
     return out
 
 
+def _mse(pred: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """Per-repeat mean squared error (R,); ``y`` is (R, B, D) or shared (B, D)."""
+    return torch.nn.functional.mse_loss(pred, y.expand_as(pred), reduction="none").mean(dim=(1, 2))
+
+
 def _loss(
     out: torch.Tensor, y: torch.Tensor, cls: torch.Tensor, protos: torch.Tensor, prof: Profile
 ) -> torch.Tensor:
     """Per-repeat training loss (R,) of a batch."""
     if prof.head == "regression":
-        return ((out - y) ** 2).mean(dim=(1, 2))
+        return _mse(out, y)
     c = protos.shape[0]
     cls = cls.expand(out.shape[0], -1) if cls.ndim == 1 else cls
     logits = out[..., :c]
@@ -548,7 +553,7 @@ def _loss(
     loss = (ce * valid).sum(1) / valid.sum(1).clamp(min=1)
     if prof.refine:
         residual = y - protos[cls.clamp(min=0)]
-        loss = loss + ((out[..., c:] - residual) ** 2).mean(dim=(1, 2))
+        loss = loss + _mse(out[..., c:], residual)
     return loss
 
 
@@ -595,8 +600,11 @@ def _fit(
         tot_mse = torch.zeros(r, dtype=torch.float64, device=dev)
         for start in range(0, n, prof.batch_size):
             idx = perms[:, start : start + prof.batch_size]
-            out = net(xt[idx])
-            loss = _loss(out, yt[idx], ct[idx], protos, prof)
+            flat = idx.reshape(-1)
+            xb = xt.index_select(0, flat).view(r, -1, xt.shape[1])
+            yb = yt.index_select(0, flat).view(r, -1, yt.shape[1])
+            out = net(xb)
+            loss = _loss(out, yb, ct.index_select(0, flat).view(r, -1), protos, prof)
             opt.zero_grad(set_to_none=True)
             loss.sum().backward()
             opt.step()
@@ -607,13 +615,13 @@ def _fit(
                     tot_mse += loss.detach().double() * w
                 else:
                     pred = decode(out.detach(), prof.head, protos, prof.refine)
-                    tot_mse += ((pred - yt[idx]) ** 2).mean(dim=(1, 2)).double() * w
+                    tot_mse += _mse(pred, yb).double() * w
         net.eval()
         with torch.no_grad():
             out = net(xv)
             pred = decode(out, prof.head, protos, prof.refine)
             hist["val_loss"][:, epoch] = _loss(out, yv, cv, protos, prof).double().cpu().numpy()
-            hist["val_mse"][:, epoch] = ((pred - yv) ** 2).mean(dim=(1, 2)).double().cpu().numpy()
+            hist["val_mse"][:, epoch] = _mse(pred, yv).double().cpu().numpy()
         hist["train_loss"][:, epoch] = (tot_loss / n).cpu().numpy()
         hist["train_mse"][:, epoch] = (tot_mse / n).cpu().numpy()
         if accuracy_fn is not None and (epoch + 1) % prof.eval_every == 0:

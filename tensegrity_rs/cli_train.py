@@ -1,0 +1,205 @@
+"""``tensegrity train`` and ``tensegrity evaluate``: the Table-1 grid from the command line.
+
+The lead's ``tensegrity_rs/cli.py`` calls :func:`add_subcommands`; ``python -m
+tensegrity_rs.cli_train`` runs the same two subcommands on their own.
+
+Data come either from ``--arrays`` (an ``.npz`` with the keys of
+``tensegrity_rs.datasets.training_arrays``) or are generated with the datasets module
+(``--pool-size``, ``--openings``, ``--spread``, ``--clearance``, ``--seed``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tensegrity_rs import _core
+from tensegrity_rs.structure import Structure, six_bar
+
+
+def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``train`` and ``evaluate`` to a ``tensegrity`` argument parser.
+
+    Example:
+        >>> p = argparse.ArgumentParser(); add_subcommands(p.add_subparsers(dest="cmd"))
+        >>> p.parse_args(["train", "--profile", "quick"]).profile
+        'quick'
+    """
+    train = subparsers.add_parser("train", help="train Table-1 layouts and evaluate them")
+    _data_arguments(train)
+    train.add_argument("--profile", default="default", help="paper, default or quick")
+    train.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a profile setting, e.g. --set epochs=60 (repeatable)",
+    )
+    train.add_argument("--layouts", default="80-80-60-50", help="comma-separated, or all")
+    train.add_argument("--train-fractions", default="1.0", help="e.g. 0.1,0.25,0.5,1.0")
+    train.add_argument("--label", default=None, help="protocol name in the results")
+    train.add_argument("--out", default="runs/predictor", help="results directory")
+    train.add_argument("--device", default=None, help="cpu or cuda (default: cuda if there)")
+    train.add_argument("--no-progress", action="store_true")
+    train.set_defaults(func=train_command)
+
+    ev = subparsers.add_parser("evaluate", help="FK-verified accuracy of a saved predictor")
+    ev.add_argument("model", help="checkpoint directory written by `tensegrity train`")
+    _data_arguments(ev)
+    ev.set_defaults(func=evaluate_command)
+
+
+def _data_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--arrays", default=None, help=".npz of training arrays")
+    p.add_argument("--pool-size", type=int, default=20_000)
+    p.add_argument("--openings", type=int, default=40_000)
+    p.add_argument("--spread", type=float, default=0.1)
+    p.add_argument("--clearance", type=float, default=0.03)
+    p.add_argument("--seed", type=int, default=0)
+
+
+def load_arrays(args: argparse.Namespace, structure: Structure) -> tuple[dict, dict[str, Any]]:
+    """Training arrays and their provenance from ``--arrays`` or the datasets module."""
+    if args.arrays:
+        path = Path(args.arrays)
+        if not path.is_file():
+            raise _core.TensegrityInputError(f"arrays: {path} does not exist")
+        with np.load(path) as f:
+            arrays = {k: f[k] for k in f.files}
+        return arrays, {"source": str(path)}
+    from tensegrity_rs import datasets
+
+    pool = datasets.generate_pool(structure, args.pool_size, spread=args.spread, seed=args.seed)
+    openings = datasets.label_openings(
+        pool, args.openings, seed=args.seed + 1, clearance=args.clearance
+    )
+    provenance = {
+        "pool_size": args.pool_size,
+        "openings": args.openings,
+        "spread": args.spread,
+        "clearance": args.clearance,
+        "seed": args.seed,
+    }
+    return datasets.training_arrays(openings, pool), provenance
+
+
+def _overrides(pairs: list[str]) -> dict[str, Any]:
+    from tensegrity_rs.training import Profile
+
+    types = {f.name: f.type for f in dataclasses.fields(Profile)}
+    out: dict[str, Any] = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or key not in types:
+            raise _core.TensegrityInputError(
+                f"--set: expected KEY=VALUE with KEY one of {sorted(types)}, got {pair!r}"
+            )
+        kind = str(types[key])
+        if kind == "bool":
+            out[key] = value.lower() in ("1", "true", "yes")
+        elif kind == "int":
+            out[key] = int(value)
+        elif kind == "float":
+            out[key] = float(value)
+        else:
+            out[key] = value
+    return out
+
+
+def train_command(args: argparse.Namespace) -> int:
+    """Train the chosen layouts, save the best predictor of each, write the results table."""
+    import polars as pl
+
+    from tensegrity_rs.evaluation import evaluate, history_frame, table1, write_results
+    from tensegrity_rs.training import LAYOUTS, get_layout, get_profile, train_layout
+
+    structure = six_bar()
+    profile = get_profile(args.profile, **_overrides(args.set))
+    layouts = list(LAYOUTS) if args.layouts == "all" else args.layouts.split(",")
+    layouts = [get_layout(name)[0] for name in layouts]
+    fractions = [float(f) for f in args.train_fractions.split(",")]
+    arrays, provenance = load_arrays(args, structure)
+    out = Path(args.out)
+    label = args.label or profile.name
+    runs, hist = [], []
+    for fraction in fractions:
+        for name in layouts:
+            t0 = time.perf_counter()
+            res = train_layout(
+                structure,
+                arrays,
+                name,
+                profile,
+                train_fraction=fraction,
+                device=args.device,
+                progress=not args.no_progress,
+                provenance=provenance,
+            )
+            run = evaluate([res], arrays, label)
+            runs.append(run)
+            hist.append(history_frame([res], label))
+            suffix = "" if fraction == 1.0 else f"-{fraction:g}"
+            res.predictor().save(out / "models" / f"{label}-{name}{suffix}")
+            print(
+                f"{label} [{name}] share {fraction:g}: accuracy "
+                f"{run['accuracy'].mean():.4f} +/- {run['accuracy'].std() or 0:.4f}, "
+                f"mse {run['mse'].mean():.4f} ({time.perf_counter() - t0:.0f} s)",
+                flush=True,
+            )
+    all_runs, all_hist = pl.concat(runs), pl.concat(hist)
+    paths = write_results(all_runs, all_hist, out / label)
+    (out / label / "profile.json").write_text(
+        json.dumps({"profile": dataclasses.asdict(profile), "dataset": provenance}, indent=1)
+    )
+    print(table1(all_runs))
+    print(f"results: {paths['runs']}, {paths['history']}, {paths['table']}")
+    return 0
+
+
+def evaluate_command(args: argparse.Namespace) -> int:
+    """FK-verified accuracy of a saved predictor on a set of labelled openings."""
+    from tensegrity_rs.evaluation import fk_verify, opening_widths
+    from tensegrity_rs.predictor import Predictor
+
+    pred = Predictor.load(args.model)
+    arrays, _ = load_arrays(args, pred.structure)
+    if np.shape(arrays["rest_lengths"])[1:] != (len(pred.structure.actuated_indices),):
+        raise _core.TensegrityInputError(
+            "arrays: the dataset is not from the structure of this predictor"
+        )
+    a, h = arrays["directions"], arrays["widths"]
+    rest, pos = pred.predict(a, h)
+    chk = fk_verify(pred.structure, rest, a, h)
+    labels_fit = opening_widths(arrays["positions"], a) <= h
+    shape_err = np.sqrt(((chk.positions - pos) ** 2).sum(-1).mean())
+    print("| openings | FK-verified accuracy | labels that fit | converged | stable | "
+          "predicted-vs-FK shape RMS |")
+    print("|---|---|---|---|---|---|")
+    print(
+        f"| {len(h)} | {chk.accurate.mean():.4f} | {labels_fit.mean():.4f} "
+        f"| {chk.converged.mean():.4f} | {chk.stable.mean():.4f} | {shape_err:.2e} |"
+    )
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run ``train`` or ``evaluate`` without the rest of the ``tensegrity`` command."""
+    parser = argparse.ArgumentParser(prog="tensegrity", description=__doc__.splitlines()[0])
+    add_subcommands(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except _core.TensegrityInputError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
