@@ -179,8 +179,10 @@ def evaluate_command(args: argparse.Namespace) -> int:
     chk = fk_verify(pred.structure, rest, a, h)
     labels_fit = opening_widths(arrays["positions"], a) <= h
     shape_err = np.sqrt(((chk.positions - pos) ** 2).sum(-1).mean())
-    print("| openings | FK-verified accuracy | labels that fit | converged | stable | "
-          "predicted-vs-FK shape RMS |")
+    print(
+        "| openings | FK-verified accuracy | labels that fit | converged | stable | "
+        "predicted-vs-FK shape RMS |"
+    )
     print("|---|---|---|---|---|---|")
     print(
         f"| {len(h)} | {chk.accurate.mean():.4f} | {labels_fit.mean():.4f} "

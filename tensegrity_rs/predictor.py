@@ -337,10 +337,11 @@ class Predictor:
             >>> p = Predictor(tr.six_bar(), StackedMLP([0], 4, (3,), 60),
             ...               OutputCodec(*(np.zeros(4), np.ones(4), np.zeros(60), np.ones(60))),
             ...               "raw", "regression")
-            >>> p.check_structure(tr.prism(3))
-            Traceback (most recent call last):
-            ...
-            tensegrity_rs.TensegrityInputError: structure: ...
+            >>> try:
+            ...     p.check_structure(tr.prism(3))
+            ... except tr.TensegrityInputError as e:
+            ...     print(str(e)[:52])
+            structure: not the structure this predictor was trai
         """
         other = structure_description(structure)
         if other["fingerprint"] != self._structure_desc["fingerprint"]:

@@ -94,8 +94,10 @@ class Profile:
     results are reported on (otherwise the validation split, as in the paper). ``classes``
     0 means one class per distinct training label configuration; a positive number
     clusters the labels into that many classes (k-means), and ``refine`` adds a regression
-    head for the residual from the class centre. ``eval_every`` is how often (epochs) the
-    FK-verified validation accuracy is measured (0: never during training);
+    head for the residual from the class centre. ``target="fit_set"`` trains the classifier
+    on every class that fits the opening with a ``fit_margin`` clearance (plus the label):
+    the loss is ``-log`` of the probability mass on that set. ``eval_every`` is how often
+    (epochs) the FK-verified validation accuracy is measured (0: never during training);
     ``early_stopping="accuracy"`` keeps, per repeat, the weights with the best validation
     accuracy and stops once no repeat improved for ``patience`` epochs.
     """
@@ -112,6 +114,8 @@ class Profile:
     head: Literal["regression", "classification"] = "regression"
     classes: int = 0
     refine: bool = False
+    target: Literal["label", "fit_set"] = "label"
+    fit_margin: float = 0.03
     early_stopping: Literal["none", "accuracy"] = "none"
     patience: int = 0
     eval_every: int = 0
@@ -130,6 +134,13 @@ class Profile:
             (self.head in ("regression", "classification"), "head", "regression/classification"),
             (self.classes >= 0, "classes", "0 or more"),
             (not self.refine or self.head == "classification", "refine", "classification only"),
+            (
+                self.target == "label"
+                or (self.head == "classification" and self.classes == 0 and not self.refine),
+                "target",
+                "label, or fit_set with one class per label configuration",
+            ),
+            (0 <= self.fit_margin < 1, "fit_margin", "in [0, 1)"),
             (self.early_stopping in ("none", "accuracy"), "early_stopping", "none or accuracy"),
             (
                 self.early_stopping == "none" or self.eval_every >= 1,
@@ -246,10 +257,11 @@ def check_arrays(arrays: Mapping[str, NDArray], structure: Structure) -> dict[st
 
     Example:
         >>> import tensegrity_rs as tr
-        >>> check_arrays({"directions": np.ones((2, 3))}, tr.six_bar())
-        Traceback (most recent call last):
-        ...
-        tensegrity_rs.TensegrityInputError: arrays: missing widths, rest_lengths, positions
+        >>> try:
+        ...     check_arrays({"directions": np.ones((2, 3))}, tr.six_bar())
+        ... except tr.TensegrityInputError as e:
+        ...     print(e)
+        arrays: missing widths, rest_lengths, positions
     """
     missing = [k for k in ("directions", "widths", "rest_lengths", "positions") if k not in arrays]
     if missing:
@@ -335,6 +347,32 @@ def make_codec(
 def _safe_std(v: NDArray) -> NDArray:
     s = v.std(axis=0)
     return np.where(s > 1e-12, s, 1.0)
+
+
+def fit_sets(
+    codec: OutputCodec, arrays: dict[str, NDArray], cls: NDArray, k: int, margin: float
+) -> NDArray[np.bool_]:
+    """(K, C) mask: class c's configuration fits opening i with clearance ``margin``
+    (width along a_i at most (1 - margin) h_i), and every opening's own label class.
+
+    Example:
+        >>> codec = OutputCodec(np.zeros(1), np.ones(1), np.zeros(4), np.ones(4),
+        ...     np.array([[0.0, 0, 0, 0], [0.0, 0, 0, 1]]))
+        >>> arr = {"directions": np.array([[0, 0, 1.0]]), "widths": np.array([0.5])}
+        >>> fit_sets(codec, arr, np.array([1]), 1, 0.0).tolist()
+        [[True, True]]
+    """
+    protos = codec.prototypes * codec.out_std + codec.out_mean
+    shapes = protos[:, k:].reshape(len(protos), -1, 3).astype(np.float32)
+    a = arrays["directions"].astype(np.float32)
+    limit = (1 - margin) * arrays["widths"]
+    mask = np.zeros((len(a), len(protos)), dtype=bool)
+    for s in range(0, len(a), 2048):
+        proj = np.einsum("cnd,kd->kcn", shapes, a[s : s + 2048])
+        mask[s : s + 2048] = proj.max(-1) - proj.min(-1) <= limit[s : s + 2048, None]
+    rows = np.flatnonzero(cls >= 0)
+    mask[rows, cls[rows]] = True
+    return mask
 
 
 # Training ---------------------------------------------------------------------------------
@@ -485,13 +523,28 @@ def train_layout(
             rest = (pred[..., :k] * codec.out_std[:k]) + codec.out_mean[:k]
             return fk_accuracy(structure, rest, data["directions"][val], data["widths"][val])
 
+    fit = None
+    if prof.target == "fit_set":
+        fit = fit_sets(codec, data, cls, len(structure.actuated_indices), prof.fit_margin)
     t0 = time.perf_counter()
     groups = [seeds] if vectorise else [[s] for s in seeds]
     parts = []
     for group in tqdm(groups, desc=f"{name} repeats", disable=not progress or vectorise):
         net = StackedMLP(group, xs.shape[1], hidden, n_out, dtype).to(dev)
         parts.append(
-            _fit(net, xs, ys, cls, codec, split, prof, group, accuracy_fn, progress and vectorise)
+            _fit(
+                net,
+                xs,
+                ys,
+                cls,
+                codec,
+                split,
+                prof,
+                group,
+                accuracy_fn,
+                progress and vectorise,
+                fit,
+            )
         )
     seconds = time.perf_counter() - t0
     nets, hists, best = zip(*parts, strict=True)
@@ -538,14 +591,23 @@ def _mse(pred: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
 
 
 def _loss(
-    out: torch.Tensor, y: torch.Tensor, cls: torch.Tensor, protos: torch.Tensor, prof: Profile
+    out: torch.Tensor,
+    y: torch.Tensor,
+    cls: torch.Tensor,
+    protos: torch.Tensor,
+    prof: Profile,
+    fit: torch.Tensor | None = None,
 ) -> torch.Tensor:
-    """Per-repeat training loss (R,) of a batch."""
+    """Per-repeat training loss (R,) of a batch; ``fit`` (R, B, C) masks the fit sets."""
     if prof.head == "regression":
         return _mse(out, y)
     c = protos.shape[0]
     cls = cls.expand(out.shape[0], -1) if cls.ndim == 1 else cls
     logits = out[..., :c]
+    if fit is not None:
+        fit = fit.expand(out.shape[0], -1, -1) if fit.ndim == 2 else fit
+        inside = torch.logsumexp(logits.masked_fill(~fit, float("-inf")), dim=-1)
+        return (torch.logsumexp(logits, dim=-1) - inside).mean(dim=1)
     ce = torch.nn.functional.cross_entropy(
         logits.reshape(-1, c), cls.reshape(-1), reduction="none", ignore_index=-1
     ).reshape(cls.shape)
@@ -568,6 +630,7 @@ def _fit(
     seeds: list[int],
     accuracy_fn: AccuracyFn | None,
     progress: bool,
+    fit: NDArray[np.bool_] | None = None,
 ) -> tuple[StackedMLP, dict[str, NDArray], NDArray[np.int64]]:
     p0 = next(net.parameters())
     dev, dt = p0.device, p0.dtype
@@ -582,6 +645,10 @@ def _fit(
     xt, yt, ct = tensors(split.train)
     xv, yv, cv = tensors(split.validation)
     protos = torch.as_tensor(codec.prototypes, dtype=dt, device=dev)
+    ft = fv = None
+    if fit is not None:
+        ft = torch.as_tensor(fit[split.train], device=dev)
+        fv = torch.as_tensor(fit[split.validation], device=dev)
     opt_cls = torch.optim.RMSprop if prof.optimizer == "rmsprop" else torch.optim.Adam
     opt = opt_cls(net.parameters(), lr=prof.learning_rate)
     gens = [torch.Generator().manual_seed(s + SHUFFLE_SEED_OFFSET) for s in seeds]
@@ -604,7 +671,8 @@ def _fit(
             xb = xt.index_select(0, flat).view(r, -1, xt.shape[1])
             yb = yt.index_select(0, flat).view(r, -1, yt.shape[1])
             out = net(xb)
-            loss = _loss(out, yb, ct.index_select(0, flat).view(r, -1), protos, prof)
+            fb = None if ft is None else ft.index_select(0, flat).view(r, -1, ft.shape[1])
+            loss = _loss(out, yb, ct.index_select(0, flat).view(r, -1), protos, prof, fb)
             opt.zero_grad(set_to_none=True)
             loss.sum().backward()
             opt.step()
@@ -620,7 +688,7 @@ def _fit(
         with torch.no_grad():
             out = net(xv)
             pred = decode(out, prof.head, protos, prof.refine)
-            hist["val_loss"][:, epoch] = _loss(out, yv, cv, protos, prof).double().cpu().numpy()
+            hist["val_loss"][:, epoch] = _loss(out, yv, cv, protos, prof, fv).double().cpu().numpy()
             hist["val_mse"][:, epoch] = _mse(pred, yv).double().cpu().numpy()
         hist["train_loss"][:, epoch] = (tot_loss / n).cpu().numpy()
         hist["train_mse"][:, epoch] = (tot_mse / n).cpu().numpy()

@@ -57,6 +57,7 @@ def tiny(**kw):
         {"head": "regression", "encoding": "raw", "early_stopping": "none", "eval_every": 0},
         {"head": "classification"},
         {"head": "classification", "classes": 8, "refine": True, "optimizer": "adam"},
+        {"head": "classification", "target": "fit_set"},
     ],
 )
 def test_vectorised_training_equals_the_loop_over_repeats(structure, arrays, settings):
