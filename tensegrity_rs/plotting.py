@@ -206,3 +206,50 @@ def plot_overfitting(
     axes[0].set_title("against depth")
     axes[1].set_title("against training-set size")
     return _save(fig, path)
+
+
+def render_study(
+    results: str | Path,
+    out: str | Path,
+    curve_layouts: Sequence[str] = ("10", "80-80", "80-80-60-50"),
+) -> dict[str, Path]:
+    """Read every ``*/runs.parquet`` and ``*/history.parquet`` under ``results`` (the
+    ``--out`` of ``tensegrity train``) and write the three study figures as PNGs into ``out``.
+
+    ``python -m tensegrity_rs.plotting RESULTS OUT`` does the same.
+
+    Example:
+        >>> import tempfile
+        >>> render_study(tempfile.mkdtemp(), tempfile.mkdtemp())
+        {}
+    """
+    results = Path(results)
+    runs_files = sorted(results.glob("*/runs.parquet"))
+    if not runs_files:
+        return {}
+    runs = pl.concat([pl.read_parquet(f) for f in runs_files], how="diagonal_relaxed")
+    history = pl.concat(
+        [pl.read_parquet(f.with_name("history.parquet")) for f in runs_files],
+        how="diagonal_relaxed",
+    )
+    out = Path(out)
+    paths = {
+        "accuracy": out / "predictor_accuracy.png",
+        "overfitting": out / "predictor_overfitting.png",
+    }
+    plot_accuracy_per_layout(runs, paths["accuracy"])
+    plot_overfitting(runs, history, paths["overfitting"])
+    for proto in dict.fromkeys(history["protocol"]):
+        present = set(history.filter(pl.col("protocol") == proto)["layout"])
+        layouts = [name for name in curve_layouts if name in present]
+        if layouts:
+            paths[f"curves-{proto}"] = out / f"predictor_curves_{proto}.png"
+            plot_learning_curves(history, layouts, paths[f"curves-{proto}"], protocol=proto)
+    return paths
+
+
+if __name__ == "__main__":
+    import sys
+
+    for name, file in render_study(sys.argv[1], sys.argv[2]).items():
+        print(f"{name}: {file}")

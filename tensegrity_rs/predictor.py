@@ -226,7 +226,7 @@ def decode(out: torch.Tensor, head: Head, prototypes: torch.Tensor, refine: bool
     if head == "regression":
         return out
     c = prototypes.shape[0]
-    pred = prototypes[out[..., :c].argmax(-1)]
+    pred = prototypes[out[..., :c].max(dim=-1).indices]  # max() is faster than argmax()
     if refine:
         pred = pred + out[..., c:]
     return pred
