@@ -18,6 +18,22 @@ from tensegrity_rs.equilibrium import (
     solve_equilibrium,
     stiffness_matrix,
 )
+from tensegrity_rs.kinematics import IKResult, equilibrium_jacobian, inverse_kinematics
+from tensegrity_rs.openings import (
+    BestFit,
+    PolytopeFit,
+    RotationFit,
+    best_fit,
+    criterion_costs,
+    fit_polytope,
+    fit_with_rotation,
+    fits,
+    min_width_opening,
+    narrowest_along,
+    rotation_between,
+    svd_opening,
+    width,
+)
 from tensegrity_rs.structure import Structure, prism, six_bar
 
 try:
@@ -26,13 +42,29 @@ except PackageNotFoundError:  # running from a source tree without an install
     __version__ = "0.0.0"
 
 __all__ = [
+    "BestFit",
     "Equilibrium",
+    "IKResult",
+    "PolytopeFit",
+    "RotationFit",
     "Structure",
     "TensegrityInputError",
+    "best_fit",
+    "criterion_costs",
     "energy",
+    "equilibrium_jacobian",
     "forces",
+    "inverse_kinematics",
+    "fit_polytope",
+    "fit_with_rotation",
+    "fits",
+    "min_width_opening",
+    "narrowest_along",
     "prism",
+    "rotation_between",
     "six_bar",
     "solve_equilibrium",
     "stiffness_matrix",
+    "svd_opening",
+    "width",
 ]

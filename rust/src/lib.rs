@@ -5,8 +5,12 @@ pub mod batch;
 pub mod energy;
 pub mod equilibrium;
 pub mod error;
+pub mod fitting;
 pub mod geometry;
+pub mod kinematics;
 pub mod linsolve;
+pub mod morph;
+pub mod sensitivity;
 pub mod structure;
 
 #[cfg(feature = "python")]

@@ -1,6 +1,9 @@
 //! pyo3 bindings: conversion and errors only, no logic. Compiled as `tensegrity_rs._core`.
 
 mod equilibrium;
+mod geometry;
+mod kinematics;
+mod morph;
 mod structure;
 
 use crate::error::InputError;
@@ -50,5 +53,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     )?;
     structure::register(m)?;
     equilibrium::register(m)?;
+    kinematics::register(m)?;
+    morph::register(m)?;
+    geometry::register(m)?;
     Ok(())
 }

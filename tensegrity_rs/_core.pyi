@@ -1,0 +1,136 @@
+"""Type stubs of the compiled module ``tensegrity_rs._core`` (rust/src/python/)."""
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+class TensegrityInputError(ValueError):
+    """Bad input: the message names the argument and what is wrong with it."""
+
+class Structure:
+    def __init__(
+        self,
+        members: NDArray[np.int64],
+        is_rod: NDArray[np.bool_],
+        stiffness: NDArray[np.float64],
+        rest_lengths: NDArray[np.float64],
+        actuated: NDArray[np.bool_],
+        initial_guess: NDArray[np.float64],
+    ) -> None: ...
+    @property
+    def num_nodes(self) -> int: ...
+    @property
+    def num_members(self) -> int: ...
+    @property
+    def members(self) -> NDArray[np.int64]: ...
+    @property
+    def is_rod(self) -> NDArray[np.bool_]: ...
+    @property
+    def actuated(self) -> NDArray[np.bool_]: ...
+    @property
+    def stiffness(self) -> NDArray[np.float64]: ...
+    @property
+    def rest_lengths(self) -> NDArray[np.float64]: ...
+    @property
+    def nominal_positions(self) -> NDArray[np.float64]: ...
+    def with_actuated(self, actuated: NDArray[np.bool_]) -> Structure: ...
+
+def six_bar() -> Structure: ...
+def prism(p: int) -> Structure: ...
+def energy(
+    structure: Structure, positions: NDArray[np.float64], rest_lengths: NDArray[np.float64]
+) -> float: ...
+def forces(
+    structure: Structure, positions: NDArray[np.float64], rest_lengths: NDArray[np.float64]
+) -> NDArray[np.float64]: ...
+def stiffness_matrix(
+    structure: Structure, positions: NDArray[np.float64], rest_lengths: NDArray[np.float64]
+) -> NDArray[np.float64]: ...
+def solve_equilibrium(
+    structure: Structure,
+    rest_lengths: NDArray[np.float64],
+    initial: NDArray[np.float64] | None,
+    tol: float,
+    max_iter: int,
+    threads: int | None,
+    frame: str,
+    dense_max_nodes: int,
+) -> dict[str, Any]: ...
+def equilibrium_jacobian(
+    structure: Structure,
+    rest_lengths: NDArray[np.float64],
+    positions: NDArray[np.float64],
+    members: list[int],
+) -> NDArray[np.float64]: ...
+def inverse_kinematics(
+    structure: Structure,
+    target: NDArray[np.float64],
+    output_matrix: NDArray[np.float64],
+    initial_rest_lengths: NDArray[np.float64],
+    tol: float,
+    max_iter: int,
+    min_rest_length: float,
+) -> dict[str, Any]: ...
+def certify(
+    structure: Structure,
+    proposals: NDArray[np.float64],
+    fallbacks: NDArray[np.float64] | None,
+    directions: NDArray[np.float64],
+    widths: NDArray[np.float64],
+    margin: float,
+    max_iter: int,
+    bounds: tuple[float, float],
+    threads: int | None,
+) -> dict[str, Any]: ...
+def widths(
+    positions: NDArray[np.float64],
+    num_nodes: int,
+    directions: NDArray[np.float64],
+    threads: int | None,
+) -> NDArray[np.float64]:
+    """(B, D) widths of (B, n, 3) positions along (D, 3) directions (normalised)."""
+
+def svd_openings(
+    positions: NDArray[np.float64], num_nodes: int, threads: int | None
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """((B, 3) directions, (B,) widths) of the SVD openings of (B, n, 3) positions."""
+
+def min_width_openings(
+    positions: NDArray[np.float64], num_nodes: int, threads: int | None
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """((B, 3) directions, (B,) widths) of the exact minimum-width openings."""
+
+def fit_polytope(
+    positions: NDArray[np.float64], a: NDArray[np.float64], b: NDArray[np.float64]
+) -> NDArray[np.float64] | None:
+    """Shortest translation (3,) placing every node in ``A y <= b``, or None."""
+
+def criterion_costs(
+    structure: Structure,
+    pool_rest_lengths: NDArray[np.float64],
+    pool_positions: NDArray[np.float64],
+    criterion: str,
+) -> NDArray[np.float64]:
+    """(N,) best-fit costs ('rest_lengths' or 'shape')."""
+
+def best_fit(
+    structure: Structure,
+    pool_rest_lengths: NDArray[np.float64],
+    pool_positions: NDArray[np.float64],
+    directions: NDArray[np.float64],
+    widths: NDArray[np.float64],
+    criterion: str,
+    usable: NDArray[np.bool_] | None,
+    threads: int | None,
+) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """((K,) pool index or -1, (K,) width along the normal or NaN) for K openings."""
+
+def narrowest_along(
+    pool_positions: NDArray[np.float64],
+    num_nodes: int,
+    directions: NDArray[np.float64],
+    usable: NDArray[np.bool_] | None,
+    threads: int | None,
+) -> NDArray[np.float64]:
+    """(K,) smallest width any usable pool configuration reaches along each direction."""
