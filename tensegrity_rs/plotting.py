@@ -437,7 +437,7 @@ def plot_overfitting(
 def render_study(
     results: str | Path,
     out: str | Path,
-    curve_layouts: Sequence[str] = ("10", "80-80", "80-80-60-50"),
+    curve_layouts: Sequence[str] = ("80", "80-80", "80-80-80-80"),
 ) -> dict[str, Path]:
     """Read every ``*/runs.parquet`` and ``*/history.parquet`` under ``results`` (the
     ``--out`` of ``tensegrity train``) and write the three study figures as PNGs into ``out``.
@@ -467,7 +467,7 @@ def render_study(
     plot_overfitting(runs, history, paths["overfitting"])
     for proto in dict.fromkeys(history["protocol"]):
         present = set(history.filter(pl.col("protocol") == proto)["layout"])
-        layouts = [name for name in curve_layouts if name in present]
+        layouts = [name for name in curve_layouts if name in present] or sorted(present)[:3]
         if layouts:
             paths[f"curves-{proto}"] = out / f"predictor_curves_{proto}.png"
             plot_learning_curves(history, layouts, paths[f"curves-{proto}"], protocol=proto)

@@ -186,3 +186,20 @@ def test_bad_inputs_raise_named_errors(structure, arrays):
     with pytest.raises(tr.TensegrityInputError, match="another|not from this structure"):
         train_layout(tr.prism(3), arrays, "10", tiny())
     assert len(LAYOUTS) == 16
+
+
+def test_cli_train_and_evaluate(arrays, tmp_path, capsys):
+    from tensegrity_rs.cli_train import main
+
+    data = tmp_path / "arrays.npz"
+    np.savez(data, **arrays)
+    out = tmp_path / "runs"
+    args = ["train", "--arrays", str(data), "--profile", "quick", "--set", "epochs=2"]
+    assert main([*args, "--layouts", "10,20-20", "--out", str(out), "--no-progress"]) == 0
+    table = capsys.readouterr().out
+    assert "| quick | [10] |" in table and "| quick | [20 20] |" in table
+    assert (out / "quick" / "runs.parquet").is_file()
+    assert main(["evaluate", str(out / "models" / "quick-10"), "--arrays", str(data)]) == 0
+    assert "FK-verified accuracy" in capsys.readouterr().out
+    assert main([*args, "--layouts", "7-7", "--out", str(out)]) == 2
+    assert "layout" in capsys.readouterr().err
