@@ -321,9 +321,9 @@ class Predictor:
         x = encode(directions, widths, self.encoding)
         c = self.codec
         xs = torch.as_tensor((x - c.in_mean) / c.in_std, dtype=self.network.weights[0].dtype)
-        protos = torch.as_tensor(c.prototypes, dtype=xs.dtype)
+        protos = torch.as_tensor(c.prototypes, dtype=torch.float64)  # exact configurations
         with torch.no_grad():
-            ys = decode(self.network(xs)[0], self.head, protos, self.refine).double().numpy()
+            ys = decode(self.network(xs)[0].double(), self.head, protos, self.refine).numpy()
         y = ys * c.out_std + c.out_mean
         k = self._structure_desc["num_actuated"]
         rest, pos = y[:, :k], y[:, k:].reshape(len(y), -1, 3)
@@ -437,6 +437,10 @@ class Predictor:
             raise _core.TensegrityInputError(
                 f"path: {weights_file} is not a valid predictor weights file ({exc!r})"
             ) from exc
+        if structure_description(structure)["fingerprint"] != desc.get("fingerprint"):
+            raise _core.TensegrityInputError(
+                f"path: {meta_file} describes a structure that does not match its fingerprint"
+            )
         if codec.out_mean.shape[0] != desc["num_actuated"] + 3 * desc["num_nodes"]:
             raise _core.TensegrityInputError(f"path: {weights_file} does not match its metadata")
         extra = {k: v for k, v in meta.items() if k not in _RESERVED}

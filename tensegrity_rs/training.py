@@ -455,9 +455,10 @@ class LayoutResult:
 def _forward(net: StackedMLP, codec: OutputCodec, profile: Profile, x: NDArray) -> NDArray:
     p = next(net.parameters())
     xs = torch.as_tensor((x - codec.in_mean) / codec.in_std, dtype=p.dtype, device=p.device)
-    protos = torch.as_tensor(codec.prototypes, dtype=p.dtype, device=p.device)
+    # Float64 prototypes: a class decodes to its configuration exactly, not float32-rounded.
+    protos = torch.as_tensor(codec.prototypes, dtype=torch.float64, device=p.device)
     with torch.no_grad():
-        return decode(net(xs), profile.head, protos, profile.refine).double().cpu().numpy()
+        return decode(net(xs).double(), profile.head, protos, profile.refine).cpu().numpy()
 
 
 def default_device() -> torch.device:
