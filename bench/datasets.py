@@ -84,8 +84,10 @@ def main() -> None:
     pool_count = int(sys.argv[1]) if len(sys.argv) > 1 else 50_000
     openings_count = int(sys.argv[2]) if len(sys.argv) > 2 else 50_000
     s = tr.six_bar()
-    print(f"machine: {os.cpu_count()} cores; six-bar; pool {pool_count}, openings "
-          f"{openings_count}; ours with threads=2\n")
+    print(
+        f"machine: {os.cpu_count()} cores; six-bar; pool {pool_count}, openings "
+        f"{openings_count}; ours with threads=2\n"
+    )
 
     tr.generate_pool(s, 200, progress=False)  # warm-up
     t = time.perf_counter()
@@ -95,14 +97,18 @@ def main() -> None:
     numpy_pool(s, NUMPY_POOL, 0.05, 0)
     t_np_pool = (time.perf_counter() - t) * pool_count / NUMPY_POOL
     print(f"pool of {pool_count}: ours {t_pool:.2f} s (target <= 10 s), counts {pool.counts}")
-    print(f"  numpy (sampling + batched damped Newton + body frame; {NUMPY_POOL} samples, "
-          f"extrapolated): {t_np_pool:.1f} s; ratio numpy/ours {t_np_pool / t_pool:.1f}x")
+    print(
+        f"  numpy (sampling + batched damped Newton + body frame; {NUMPY_POOL} samples, "
+        f"extrapolated): {t_np_pool:.1f} s; ratio numpy/ours {t_np_pool / t_pool:.1f}x"
+    )
 
     t = time.perf_counter()
     labels = tr.label_openings(pool, openings_count, seed=0, threads=2, progress=False)
     t_label = time.perf_counter() - t
-    print(f"\nlabelling {openings_count} openings: ours {t_label:.2f} s (target <= 30 s), "
-          f"counts {labels.counts}")
+    print(
+        f"\nlabelling {openings_count} openings: ours {t_label:.2f} s (target <= 30 s), "
+        f"counts {labels.counts}"
+    )
 
     # numpy on the first openings, with ours' directions and width fractions (the fraction
     # is recovered from ours' gap; the numpy timing then redoes the whole step).
@@ -116,10 +122,12 @@ def main() -> None:
     ours_rows = np.searchsorted(pool.sample_id, sub["sample_id"].fill_null(0).to_numpy())
     ours_rows = np.where(sub["fitted"].to_numpy(), ours_rows, -1)
     agree = (np_labels == ours_rows).mean()
-    print(f"  numpy (widths of every configuration per opening, batches of {BATCH}; "
-          f"{NUMPY_OPENINGS} openings, extrapolated): {t_np_label:.1f} s; ratio numpy/ours "
-          f"{t_np_label / t_label:.1f}x; labels equal to ours on the subset: {agree:.2%}; "
-          f"max gap difference {np.abs(gaps - sub['width'].to_numpy()).max():.1e}")
+    print(
+        f"  numpy (widths of every configuration per opening, batches of {BATCH}; "
+        f"{NUMPY_OPENINGS} openings, extrapolated): {t_np_label:.1f} s; ratio numpy/ours "
+        f"{t_np_label / t_label:.1f}x; labels equal to ours on the subset: {agree:.2%}; "
+        f"max gap difference {np.abs(gaps - sub['width'].to_numpy()).max():.1e}"
+    )
 
 
 if __name__ == "__main__":

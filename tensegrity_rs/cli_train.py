@@ -48,12 +48,12 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     train.add_argument("--out", default="runs/predictor", help="results directory")
     train.add_argument("--device", default=None, help="cpu or cuda (default: cuda if there)")
     train.add_argument("--no-progress", action="store_true")
-    train.set_defaults(func=train_command)
+    train.set_defaults(run=train_command)
 
     ev = subparsers.add_parser("evaluate", help="FK-verified accuracy of a saved predictor")
     ev.add_argument("model", help="checkpoint directory written by `tensegrity train`")
     _data_arguments(ev)
-    ev.set_defaults(func=evaluate_command)
+    ev.set_defaults(run=evaluate_command)
 
 
 def _data_arguments(p: argparse.ArgumentParser) -> None:
@@ -197,7 +197,7 @@ def main(argv: list[str] | None = None) -> int:
     add_subcommands(parser.add_subparsers(dest="command", required=True))
     args = parser.parse_args(argv)
     try:
-        return int(args.func(args))
+        return int(args.run(args))
     except _core.TensegrityInputError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -18,8 +18,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from tensegrity_rs import _core
 from tensegrity_rs.equilibrium import solve_equilibrium
-from tensegrity_rs.morphing import MorphResult, Proposer, certify, unit_directions
-from tensegrity_rs.openings import width
+from tensegrity_rs.morphing import MorphResult, Proposer, certify
+from tensegrity_rs.openings import unit_directions, width
 from tensegrity_rs.structure import Structure
 
 # Distance between openings in the generated scenes: room to morph between plates.

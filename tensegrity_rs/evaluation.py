@@ -25,7 +25,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from tensegrity_rs import _core
 from tensegrity_rs.equilibrium import solve_equilibrium
-from tensegrity_rs.predictor import check_openings
+from tensegrity_rs.openings import check_openings
 from tensegrity_rs.structure import Structure
 
 if TYPE_CHECKING:

@@ -11,6 +11,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from tensegrity_rs import _core
+from tensegrity_rs.openings import check_openings
 from tensegrity_rs.structure import Structure
 
 if TYPE_CHECKING:
@@ -36,25 +37,6 @@ class MorphResult:
     stable: NDArray[np.bool_]
     source: NDArray[np.str_]
     iterations: NDArray[np.int64]
-
-
-def unit_directions(directions: ArrayLike) -> NDArray[np.float64]:
-    """Normalised (K, 3) directions; a zero or non-finite direction is an error.
-
-    Example:
-        >>> unit_directions([[0, 0, 2.0]]).tolist()
-        [[0.0, 0.0, 1.0]]
-    """
-    a = np.atleast_2d(np.asarray(directions, dtype=np.float64))
-    if a.ndim != 2 or a.shape[1] != 3:
-        raise _core.TensegrityInputError(f"directions: must have shape (K, 3), got {a.shape}")
-    norm = np.linalg.norm(a, axis=1)
-    bad = ~np.isfinite(norm) | (norm == 0)
-    if bad.any():
-        raise _core.TensegrityInputError(
-            f"directions: entry {int(np.flatnonzero(bad)[0])} is zero or not finite"
-        )
-    return np.ascontiguousarray(a / norm[:, None])
 
 
 def certify(
@@ -92,11 +74,10 @@ def certify(
     rest = np.ascontiguousarray(np.atleast_2d(proposals), dtype=np.float64)
     if rest.ndim != 2 or rest.shape[1] != m:
         raise _core.TensegrityInputError(f"proposals: must have shape (K, {m}), got {rest.shape}")
-    a = unit_directions(directions)
-    h = np.ascontiguousarray(np.atleast_1d(widths), dtype=np.float64)
-    if a.shape[0] != rest.shape[0] or h.shape != (rest.shape[0],):
+    a, h = check_openings(directions, widths)
+    if a.shape[0] != rest.shape[0]:
         raise _core.TensegrityInputError(
-            f"directions/widths: need {rest.shape[0]} of each, got {a.shape[0]} and {h.shape}"
+            f"widths: need one opening per proposal ({rest.shape[0]}), got {a.shape[0]}"
         )
     back = None
     if fallbacks is not None:

@@ -46,6 +46,49 @@ def _directions(direction: ArrayLike, name: str = "direction") -> NDArray[np.flo
     return d
 
 
+def unit_directions(directions: ArrayLike) -> NDArray[np.float64]:
+    """Normalised (K, 3) directions; a zero or non-finite direction is an error.
+
+    Example:
+        >>> unit_directions([[0, 0, 2.0]]).tolist()
+        [[0.0, 0.0, 1.0]]
+    """
+    a = np.atleast_2d(np.asarray(directions, dtype=np.float64))
+    if a.ndim != 2 or a.shape[1] != 3:
+        raise _core.TensegrityInputError(f"directions: must have shape (K, 3), got {a.shape}")
+    norm = np.linalg.norm(a, axis=1)
+    bad = ~np.isfinite(norm) | (norm == 0)
+    if bad.any():
+        raise _core.TensegrityInputError(
+            f"directions: entry {int(np.flatnonzero(bad)[0])} is zero or not finite"
+        )
+    return np.ascontiguousarray(a / norm[:, None])
+
+
+def check_openings(
+    directions: ArrayLike, widths: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Validated openings: unit normals (K, 3) and widths (K,) from (K, 3)|(3,) and (K,)|().
+
+    A zero or non-finite normal or a non-finite or non-positive width raises
+    :class:`TensegrityInputError`.
+
+    Example:
+        >>> a, h = check_openings([[0.0, 0.0, 2.0]], [0.4])
+        >>> a.tolist(), h.tolist()
+        ([[0.0, 0.0, 1.0]], [0.4])
+    """
+    a = unit_directions(directions)
+    h = np.atleast_1d(np.asarray(widths, dtype=np.float64))
+    if h.shape != (a.shape[0],):
+        raise _error(f"widths: must have shape ({a.shape[0]},) to match directions, got {h.shape}")
+    bad = ~np.isfinite(h) | (h <= 0)
+    if bad.any():
+        k = int(np.flatnonzero(bad)[0])
+        raise _error(f"widths: entry {k} is {h[k]} (must be finite and > 0)")
+    return a, h
+
+
 def width(
     positions: ArrayLike, direction: ArrayLike, *, threads: int | None = None
 ) -> float | NDArray[np.float64]:

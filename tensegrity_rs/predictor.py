@@ -14,7 +14,7 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 import torch
@@ -22,48 +22,18 @@ from numpy.typing import ArrayLike, NDArray
 from torch import nn
 
 from tensegrity_rs import _core
+from tensegrity_rs.openings import check_openings
 from tensegrity_rs.structure import Structure
+
+if TYPE_CHECKING:
+    from tensegrity_rs.datasets import Pool
+    from tensegrity_rs.morphing import MorphResult
 
 Encoding = Literal["raw", "sign_invariant"]
 Head = Literal["regression", "classification"]
 ENCODINGS: tuple[str, ...] = ("raw", "sign_invariant")
 HEADS: tuple[str, ...] = ("regression", "classification")
 CHECKPOINT_VERSION = 1
-
-
-def check_openings(
-    directions: ArrayLike, widths: ArrayLike
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Validated openings: unit normals (K, 3) and widths (K,) from (K, 3)|(3,) and (K,)|().
-
-    Normals are scaled to unit length; a zero, non-finite normal or a non-positive width
-    raises :class:`TensegrityInputError`.
-
-    Example:
-        >>> a, h = check_openings([[0.0, 0.0, 2.0]], [0.4])
-        >>> a.tolist(), h.tolist()
-        ([[0.0, 0.0, 1.0]], [0.4])
-    """
-    a = np.atleast_2d(np.asarray(directions, dtype=np.float64))
-    h = np.atleast_1d(np.asarray(widths, dtype=np.float64))
-    if a.ndim != 2 or a.shape[1] != 3:
-        raise _core.TensegrityInputError(
-            f"directions: must have shape (K, 3) or (3,), got {np.shape(directions)}"
-        )
-    if h.shape != (a.shape[0],):
-        raise _core.TensegrityInputError(
-            f"widths: must have shape ({a.shape[0]},) to match directions, got {h.shape}"
-        )
-    if not np.isfinite(a).all():
-        raise _core.TensegrityInputError("directions: must be finite")
-    norm = np.linalg.norm(a, axis=1)
-    if (norm < 1e-12).any():
-        raise _core.TensegrityInputError(
-            f"directions: row {int(np.argmax(norm < 1e-12))} is zero; an opening needs a normal"
-        )
-    if not np.isfinite(h).all() or (h <= 0).any():
-        raise _core.TensegrityInputError("widths: must be finite and positive")
-    return a / norm[:, None], h
 
 
 def encode(directions: ArrayLike, widths: ArrayLike, encoding: Encoding) -> NDArray[np.float64]:
@@ -353,6 +323,40 @@ class Predictor:
                 f"{other['num_members']} members, {other['num_actuated']} actuated, or "
                 "different stiffness/rest lengths)"
             )
+
+    def morph(
+        self,
+        directions: ArrayLike,
+        widths: ArrayLike,
+        *,
+        pool: Pool | None = None,
+        margin: float = 0.01,
+        bounds: tuple[float, float] | None = None,
+        threads: int | None = None,
+    ) -> MorphResult:
+        """Certified morphing: network proposal, FK, check, repair, pool fallback.
+
+        The network's rest lengths are solved from the nominal shape and checked (converged,
+        stable, width along ``a`` at most ``h``); a failed check is repaired with the
+        equilibrium's sensitivity to the rest lengths, and, with a ``pool``, retried from
+        the nearest fitting pool configuration. Every returned configuration with
+        ``fitted`` True is verified; otherwise the result says "cannot fit" with the
+        narrowest width reached. See :func:`tensegrity_rs.morphing.certify`.
+
+        Example: see ``tests/test_predictor.py``.
+        """
+        from tensegrity_rs.morphing import certify, pool_proposer
+
+        a, h = check_openings(directions, widths)
+        rest, _ = self.predict(a, h)
+        fallbacks = None
+        if pool is not None:
+            self.check_structure(pool.structure, "pool")
+            fallbacks = pool_proposer(pool)(a, h)
+        return certify(
+            self.structure, self.structure.full_rest_lengths(rest), a, h,
+            fallbacks=fallbacks, margin=margin, bounds=bounds, threads=threads,
+        )  # fmt: skip
 
     # Checkpoints ------------------------------------------------------------------------
     def save(self, path: str | Path) -> Path:

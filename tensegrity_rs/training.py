@@ -276,7 +276,7 @@ def check_arrays(arrays: Mapping[str, NDArray], structure: Structure) -> dict[st
             f" rest_lengths {out['rest_lengths'].shape}, positions {out['positions'].shape}"
             f" for {count} openings"
         )
-    from tensegrity_rs.predictor import check_openings
+    from tensegrity_rs.openings import check_openings
 
     out["directions"], out["widths"] = check_openings(a, h)
     if "sample_id" in arrays:

@@ -39,15 +39,15 @@ def gen() -> Path:
     """The Rust CLI, built (incrementally) for this session."""
     subprocess.run(
         ["cargo", "build", "--release", "--features", "cli", "--bin", "tensegrity-gen"],
-        cwd=ROOT, check=True, capture_output=True,
+        cwd=ROOT,
+        check=True,
+        capture_output=True,
     )
     return ROOT / "target" / "release" / "tensegrity-gen"
 
 
 def run_gen(gen: Path, *args: object) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [str(gen), *map(str, args), "--quiet"], capture_output=True, text=True
-    )
+    return subprocess.run([str(gen), *map(str, args), "--quiet"], capture_output=True, text=True)
 
 
 def leftovers(directory: Path) -> list[str]:
@@ -90,8 +90,13 @@ def test_metadata_records_the_provenance(pool, labels, structure):
     assert s["actuated"] == structure.actuated.tolist()
     np.testing.assert_allclose(s["nominal_positions"], structure.nominal_positions.ravel())
     assert meta["sampling"] | {"distribution": None} == {
-        "distribution": None, "spread": 0.05, "seed": 5, "count": N_POOL, "shard": None,
-        "start": 0, "stop": N_POOL,
+        "distribution": None,
+        "spread": 0.05,
+        "seed": 5,
+        "count": N_POOL,
+        "shard": None,
+        "start": 0,
+        "stop": N_POOL,
     }
     assert meta["solver"]["tol"] == 1e-9 and meta["solver"]["max_iter"] == 100
     c = meta["counts"]
@@ -113,8 +118,9 @@ def test_pool_rows_are_equilibria_in_the_body_frame(pool, structure):
     nominal = structure.rest_lengths
     act = structure.actuated_indices
     assert np.all(np.abs(rest[:, act] - nominal[act]) <= 0.05)
-    np.testing.assert_array_equal(np.delete(rest, act, axis=1), np.delete(
-        np.broadcast_to(nominal, rest.shape), act, axis=1))
+    np.testing.assert_array_equal(
+        np.delete(rest, act, axis=1), np.delete(np.broadcast_to(nominal, rest.shape), act, axis=1)
+    )
     for b in np.flatnonzero(ok)[:20]:
         assert np.abs(tr.forces(structure, x[b], rest[b])).max() < 1e-8
         np.testing.assert_allclose(x[b].mean(axis=0), 0.0, atol=1e-12)
@@ -160,18 +166,34 @@ def test_rust_cli_writes_the_same_tables_as_the_python_api(gen, pool, labels, tm
     assert tr.Pool.read(out).frame.equals(pool.frame)
     # Labelling the Python-written pool with the CLI gives the Python labels.
     py_pool = pool.write(tmp_path / "py_pool.parquet")
-    r = run_gen(gen, "openings", "--pool", py_pool, "--count", N_OPEN, "--seed", 7,
-                tmp_path / "o.parquet")
+    r = run_gen(
+        gen, "openings", "--pool", py_pool, "--count", N_OPEN, "--seed", 7, tmp_path / "o.parquet"
+    )
     assert r.returncode == 0, r.stderr
     assert pl.read_parquet(tmp_path / "o.parquet").equals(labels.frame)
     back = tr.Openings.read(tmp_path / "o.parquet", pool=pool)
     assert back._text == labels._text
-    r = run_gen(gen, "openings", "--pool", out, "--count", N_OPEN, "--seed", 7,
-                "--criterion", "shape", "--clearance", 0.05, "--shard", "1/2",
-                tmp_path / "s.parquet")
+    r = run_gen(
+        gen,
+        "openings",
+        "--pool",
+        out,
+        "--count",
+        N_OPEN,
+        "--seed",
+        7,
+        "--criterion",
+        "shape",
+        "--clearance",
+        0.05,
+        "--shard",
+        "1/2",
+        tmp_path / "s.parquet",
+    )
     assert r.returncode == 0, r.stderr
-    shape = tr.label_openings(pool, N_OPEN, seed=7, criterion="shape", clearance=0.05,
-                              shard="1/2", progress=False)
+    shape = tr.label_openings(
+        pool, N_OPEN, seed=7, criterion="shape", clearance=0.05, shard="1/2", progress=False
+    )
     assert pl.read_parquet(tmp_path / "s.parquet").equals(shape.frame)
     for method in ("svd", "exact"):
         r = run_gen(gen, "inverse", "--pool", out, "--method", method, tmp_path / f"{method}.pq")
@@ -183,11 +205,28 @@ def test_rust_cli_writes_the_same_tables_as_the_python_api(gen, pool, labels, tm
 
 def test_python_cli_mirrors_the_api(pool, labels, tmp_path, capsys):
     out = tmp_path / "pool.parquet"
-    assert cli_main(["generate", "pool", "--count", str(N_POOL), "--seed", "5", "--quiet",
-                     str(out)]) == 0
+    assert (
+        cli_main(["generate", "pool", "--count", str(N_POOL), "--seed", "5", "--quiet", str(out)])
+        == 0
+    )
     assert tr.Pool.read(out).frame.equals(pool.frame)
-    assert cli_main(["generate", "openings", "--pool", str(out), "--count", str(N_OPEN),
-                     "--seed", "7", "--quiet", str(tmp_path / "o.parquet")]) == 0
+    assert (
+        cli_main(
+            [
+                "generate",
+                "openings",
+                "--pool",
+                str(out),
+                "--count",
+                str(N_OPEN),
+                "--seed",
+                "7",
+                "--quiet",
+                str(tmp_path / "o.parquet"),
+            ]
+        )
+        == 0
+    )
     assert tr.Openings.read(tmp_path / "o.parquet").frame.equals(labels.frame)
     assert cli_main(["generate", "pool", "--shard", "3/2", str(tmp_path / "x.parquet")]) == 2
     assert "shard" in capsys.readouterr().err
@@ -201,8 +240,9 @@ def test_python_cli_mirrors_the_api(pool, labels, tmp_path, capsys):
 
 @pytest.mark.parametrize(("criterion", "clearance"), [("rest_lengths", 0.0), ("shape", 0.1)])
 def test_labels_are_the_best_fitting_usable_configuration(pool, structure, criterion, clearance):
-    lab = tr.label_openings(pool, N_OPEN, seed=3, criterion=criterion, clearance=clearance,
-                            progress=False)
+    lab = tr.label_openings(
+        pool, N_OPEN, seed=3, criterion=criterion, clearance=clearance, progress=False
+    )
     f = lab.frame
     d, h = lab.directions(), lab.widths()
     x, ok = pool.positions(), pool.usable
@@ -381,8 +421,11 @@ def test_reading_rejects_mismatched_or_damaged_files(pool, labels, structure, tm
         tr.Pool.read(path, other)
     with raises(r"pool\.parquet.*another structure"):
         tr.Pool.read(path, tr.prism(3))
-    edited = rewrite(path, tmp_path / "edited.parquet",
-                     edit_frame=lambda f: f.with_columns(energy=pl.col("energy") * 2))
+    edited = rewrite(
+        path,
+        tmp_path / "edited.parquet",
+        edit_frame=lambda f: f.with_columns(energy=pl.col("energy") * 2),
+    )
     with raises(r"edited\.parquet.*digest"):
         tr.Pool.read(edited)
     cut = tmp_path / "cut.parquet"
@@ -404,8 +447,9 @@ def test_reading_rejects_mismatched_or_damaged_files(pool, labels, structure, tm
         tr.Pool.read(lab)
     with raises(r"pool\.parquet.*expected a \"openings\""):
         tr.Openings.read(path)
-    renamed = rewrite(lab, tmp_path / "renamed.parquet",
-                      edit_frame=lambda f: f.rename({"width": "gap"}))
+    renamed = rewrite(
+        lab, tmp_path / "renamed.parquet", edit_frame=lambda f: f.rename({"width": "gap"})
+    )
     with raises(r"renamed\.parquet.*columns"):
         tr.Openings.read(renamed)
     another = tr.generate_pool(structure, 20, seed=99, progress=False)
