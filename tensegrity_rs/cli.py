@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from tensegrity_rs import _core
+from tensegrity_rs.cli_train import add_subcommands as add_train_commands
 
 if TYPE_CHECKING:
     from tensegrity_rs.structure import Structure
@@ -214,8 +215,69 @@ def add_generate(subparsers: argparse._SubParsersAction) -> None:
     inverse.set_defaults(run=_run_inverse)
 
 
-COMMANDS: list[Callable[..., None]] = [add_generate]
-"""Subcommand registrars, in --help order; later subcommands (train, evaluate, course) append."""
+def _run_course(args: argparse.Namespace) -> int:
+    from tensegrity_rs.course import preset_course, random_course, run_course
+    from tensegrity_rs.datasets import Pool
+    from tensegrity_rs.morphing import pool_proposer
+    from tensegrity_rs.plotting import animate_course, plot_course, plot_opening
+
+    structure = _structure("six-bar")
+    course = (
+        random_course(structure, args.count, args.seed)
+        if args.scene == "random"
+        else preset_course(structure, args.scene)
+    )
+    proposer = fallbacks = None
+    if args.predictor is not None:
+        from tensegrity_rs.predictor import Predictor
+
+        predictor = Predictor.load(args.predictor)
+        predictor.check_structure(structure)
+        proposer = lambda a, h: structure.full_rest_lengths(predictor.predict(a, h)[0])  # noqa: E731
+    if args.pool is not None:
+        fallbacks = pool_proposer(Pool.read(args.pool, structure))
+    bounds = (0.25 - args.spread, 0.25 + args.spread)
+    result = run_course(structure, course, proposer, fallbacks=fallbacks, bounds=bounds)
+    args.out.mkdir(parents=True, exist_ok=True)
+    print(result.table())
+    figures = [plot_course(result, args.out / f"{course.name}.png")]
+    figures += [plot_opening(result, k, args.out / f"{course.name}-opening-{k}.png")
+                for k in range(len(course.openings))]  # fmt: skip
+    if not args.no_animation:
+        figures.append(animate_course(result, args.out / f"{course.name}.gif"))
+    print("\n".join(f"wrote {f}" for f in figures), file=sys.stderr)
+    return 0 if result.passed else 1
+
+
+def add_course(subparsers: argparse._SubParsersAction) -> None:
+    """``tensegrity course``: run the six-bar robot through an obstacle course."""
+    course = subparsers.add_parser(
+        "course",
+        help="run the robot through a course of plate pairs; figures and an animation",
+        description="Certify a configuration for every opening of a course (network proposal "
+        "with --predictor, else the nominal rest lengths; repair; nearest fitting --pool "
+        "configuration as the fallback), morph quasi-statically between them, check every "
+        "frame against every plate, and write the figures. Exit code 1 when the robot does "
+        "not get through.",
+    )
+    course.add_argument("--scene", default="slots", help="slots (preset) or random")
+    course.add_argument("--count", type=int, default=6, help="openings of a random scene")
+    course.add_argument("--seed", type=int, default=0, help="seed of a random scene")
+    course.add_argument("--predictor", type=Path, default=None, help="checkpoint directory")
+    course.add_argument("--pool", type=Path, default=None, help="pool file for fallbacks")
+    course.add_argument(
+        "--spread",
+        type=float,
+        default=0.1,
+        help="actuator range: cable rest lengths within 0.25 +/- spread (default: 0.1)",
+    )
+    course.add_argument("--no-animation", action="store_true", help="skip the GIF")
+    course.add_argument("--out", type=Path, default=Path("runs/course"), help="output folder")
+    course.set_defaults(run=_run_course)
+
+
+COMMANDS: list[Callable[..., None]] = [add_generate, add_train_commands, add_course]
+"""Subcommand registrars, in --help order."""
 
 
 def build_parser() -> argparse.ArgumentParser:

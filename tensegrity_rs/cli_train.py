@@ -57,12 +57,24 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _data_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--arrays", default=None, help=".npz of training arrays")
-    p.add_argument("--pool-size", type=int, default=20_000)
-    p.add_argument("--openings", type=int, default=40_000)
-    p.add_argument("--spread", type=float, default=0.1)
-    p.add_argument("--clearance", type=float, default=0.03)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--arrays",
+        default=None,
+        help=".npz of training arrays (the keys of tensegrity_rs.training_arrays); without it "
+        "the data are generated from the options below",
+    )
+    p.add_argument("--pool-size", type=int, default=20_000, help="pool size (default: 20000)")
+    p.add_argument("--openings", type=int, default=40_000, help="openings (default: 40000)")
+    p.add_argument(
+        "--spread", type=float, default=0.1, help="cables 0.25 +/- spread (default: 0.1)"
+    )
+    p.add_argument(
+        "--clearance",
+        type=float,
+        default=0.03,
+        help="label with the best configuration fitting (1 - clearance) h (default: 0.03)",
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of pool and openings (default: 0)")
 
 
 def load_arrays(args: argparse.Namespace, structure: Structure) -> tuple[dict, dict[str, Any]]:

@@ -1,7 +1,9 @@
 """The main job end to end on a small but real default (``make demo``).
 
-Run as ``python -m tensegrity_rs.demo [--name NAME] [--samples N]``; writes
-``runs/<name>/report.md`` and its figures.
+Dataset (pool of equilibria, labelled openings, Parquet), training (the paper's protocol as
+a baseline row and ours), FK-verified evaluation, certified morphing, rotation-aware
+fitting, two obstacle courses, figures, and ``runs/<name>/report.md`` with every number.
+Run as ``python -m tensegrity_rs.demo [--name NAME] [--pool N] [--openings K] [--epochs E]``.
 """
 
 from __future__ import annotations
@@ -13,7 +15,33 @@ from pathlib import Path
 import numpy as np
 
 import tensegrity_rs as tr
-from tensegrity_rs.plotting import plot_configuration
+from tensegrity_rs.course import preset_course, random_course, run_course
+from tensegrity_rs.morphing import pool_proposer
+
+
+def _fk_section(robot: tr.Structure, samples: int, seed: int) -> list[str]:
+    nominal = tr.solve_equilibrium(robot, robot.rest_lengths)
+    rest = robot.full_rest_lengths(np.random.default_rng(seed).uniform(0.2, 0.3, (samples, 24)))
+    start = time.perf_counter()
+    batch = tr.solve_equilibrium(robot, rest)
+    seconds = time.perf_counter() - start
+    x = nominal.positions
+    lengths = np.linalg.norm(x[robot.members[:, 0]] - x[robot.members[:, 1]], axis=1)
+    return [
+        "## Forward kinematics",
+        "",
+        f"- nominal equilibrium: converged={bool(nominal.converged)}, stable="
+        f"{bool(nominal.stable)}, residual {float(nominal.residual):.1e}; cables "
+        f"{lengths[:24].mean():.4f}, rods {lengths[24:].mean():.4f}; exact minimum width "
+        f"{tr.min_width_opening(x)[1]:.4f}",
+        f"- {samples} random equilibria (cables uniform in 0.25 +/- 0.05): "
+        f"{batch.converged.mean():.2%} converged, {batch.stable.mean():.2%} stable, "
+        f"{batch.iterations.mean():.2f} Newton iterations on average, "
+        f"{samples / seconds:,.0f} solves/s on all cores",
+        "",
+        "![nominal](nominal.png)",
+        "",
+    ]
 
 
 def main(argv: list[str] | None = None) -> Path:
@@ -21,53 +49,179 @@ def main(argv: list[str] | None = None) -> Path:
 
     Example:
         >>> import tempfile
-        >>> report = main(["--out", tempfile.mkdtemp(), "--samples", "200"])  # doctest: +ELLIPSIS
-        ## Forward kinematics
-        ...
+        >>> report = main(["--out", tempfile.mkdtemp(), "--pool", "300", "--openings", "600",
+        ...                "--epochs", "2", "--no-animation", "--quiet"])
         >>> report.name
         'report.md'
     """
     parser = argparse.ArgumentParser(prog="python -m tensegrity_rs.demo", description=__doc__)
     parser.add_argument("--name", default="demo", help="run name: output goes to OUT/NAME")
     parser.add_argument("--out", default="runs", help="output folder (default: runs)")
-    parser.add_argument("--samples", type=int, default=20_000, help="random equilibria to solve")
+    parser.add_argument("--pool", type=int, default=20_000, help="pool size (default 20000)")
+    parser.add_argument("--openings", type=int, default=40_000, help="labelled openings")
+    parser.add_argument("--spread", type=float, default=0.1, help="cables 0.25 +/- spread")
+    parser.add_argument("--epochs", type=int, default=200, help="epochs per training run")
+    parser.add_argument("--repeats", type=int, default=3, help="repeats per protocol")
+    parser.add_argument("--layout", default="80-80-60-50", help="hidden layout (Table 1)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--no-animation", action="store_true", help="skip the GIF")
+    parser.add_argument("--quiet", action="store_true", help="no progress bars or echo")
     args = parser.parse_args(argv)
     run = Path(args.out) / args.name
     run.mkdir(parents=True, exist_ok=True)
+    progress = not args.quiet
+    clock = time.perf_counter()
+
+    from tensegrity_rs.evaluation import evaluate, history_frame, table1, write_results
+    from tensegrity_rs.plotting import (
+        animate_course,
+        plot_accuracy_per_layout,
+        plot_configuration,
+        plot_course,
+        plot_learning_curves,
+        plot_opening,
+    )
+    from tensegrity_rs.training import get_profile, train_layout
 
     robot = tr.six_bar()
-    nominal = tr.solve_equilibrium(robot, robot.rest_lengths)
-    rng = np.random.default_rng(args.seed)
-    rest = robot.full_rest_lengths(rng.uniform(0.20, 0.30, (args.samples, 24)))
-    start = time.perf_counter()
-    batch = tr.solve_equilibrium(robot, rest)
-    seconds = time.perf_counter() - start
-    figure = plot_configuration(
-        robot, nominal.positions, run / "nominal.png", title="six-bar robot at nominal rest lengths"
-    )
-    x = nominal.positions
-    lengths = np.linalg.norm(x[robot.members[:, 0]] - x[robot.members[:, 1]], axis=1)
-    lines = [
-        f"# tensegrity_rs demo: {args.name}",
+    lines = [f"# tensegrity_rs demo: {args.name}", ""]
+    lines += _fk_section(robot, 20_000, args.seed)
+    plot_configuration(robot, robot.nominal_positions, run / "nominal.png",
+                       title="six-bar robot at nominal rest lengths")  # fmt: skip
+
+    # Dataset -----------------------------------------------------------------------------
+    t0 = time.perf_counter()
+    pool = tr.generate_pool(robot, args.pool, spread=args.spread, seed=args.seed,
+                            progress=progress)  # fmt: skip
+    pool.write(run / "pool.parquet", overwrite=True)
+    t_pool = time.perf_counter() - t0
+    datasets = {}
+    for clearance in (0.0, 0.03):
+        t0 = time.perf_counter()
+        labels = tr.label_openings(pool, args.openings, seed=args.seed + 1, clearance=clearance,
+                                   progress=progress)  # fmt: skip
+        labels.write(run / f"openings-c{clearance:.2f}.parquet", overwrite=True)
+        datasets[clearance] = (labels, tr.training_arrays(labels, pool), time.perf_counter() - t0)
+    counts = pool.counts
+    lines += [
+        "## Dataset",
         "",
-        "## Forward kinematics",
+        f"- pool: {len(pool)} configurations, cables 0.25 +/- {args.spread}; {counts} "
+        f"({t_pool:.1f} s)",
+    ]
+    for clearance, (labels, arrays, seconds) in datasets.items():
+        lines.append(
+            f"- {len(labels)} direct-fitting openings labelled with clearance {clearance:.0%}: "
+            f"{len(arrays['widths'])} fitted, {len(np.unique(arrays['sample_id']))} distinct "
+            f"label configurations ({seconds:.1f} s)"
+        )
+    lines.append("")
+
+    # Training: the paper's protocol as the baseline row, then ours --------------------------
+    common = dict(epochs=args.epochs, repeats=args.repeats, test_fraction=0.1)
+    protocols = {
+        "paper": (0.0, get_profile("paper", **common)),
+        "ours": (0.03, get_profile("default", patience=max(5, args.epochs // 4), **common)),
+    }
+    results, runs, history = {}, [], []
+    for label, (clearance, profile) in protocols.items():
+        arrays = datasets[clearance][1]
+        res = train_layout(robot, arrays, args.layout, profile, progress=progress)
+        results[label] = (res, arrays)
+        runs.append(evaluate([res], arrays, label))
+        history.append(history_frame([res], label))
+    import polars as pl
+
+    all_runs, all_history = pl.concat(runs), pl.concat(history)
+    write_results(all_runs, all_history, run / "training")
+    plot_learning_curves(all_history, [results["paper"][0].layout], run / "learning_curves.png")
+    plot_accuracy_per_layout(all_runs, run / "accuracy.png")
+    best, arrays = results["ours"]
+    predictor = best.predictor()
+    predictor.save(run / "predictor")
+    lines += [
+        "## Predictor (FK-verified accuracy on the held-out test split)",
         "",
-        f"- nominal equilibrium: converged={bool(nominal.converged)}, "
-        f"stable={bool(nominal.stable)}, residual={float(nominal.residual):.2e}, "
-        f"cable length {lengths[:24].mean():.4f}, rod length {lengths[24:].mean():.4f}",
-        f"- {args.samples} random equilibria (cables uniform in 0.25 +/- 0.05): "
-        f"{batch.converged.mean():.2%} converged, {batch.stable.mean():.2%} stable, "
-        f"{batch.iterations.mean():.2f} Newton iterations on average, "
-        f"{args.samples / seconds:,.0f} solves/s on all cores",
+        f"Layout [{args.layout.replace('-', ' ')}], {args.epochs} epochs, {args.repeats} repeats. "
+        "`paper`: raw normal, regression on clearance-0 labels (the paper's protocol, fewer "
+        "epochs and repeats); `ours`: sign-invariant encoding, classification over the label "
+        "configurations, 3% clearance labels, early stopping on validation accuracy.",
         "",
-        f"![nominal]({figure.name})",
+        table1(all_runs),
+        "",
+        "![learning curves](learning_curves.png) ![accuracy](accuracy.png)",
         "",
     ]
+
+    # Certified morphing on held-out openings ------------------------------------------------
+    test = best.split.report
+    a, h = arrays["directions"][test], arrays["widths"][test]
+    t0 = time.perf_counter()
+    morph = predictor.morph(a, h, pool=pool, bounds=(0.25 - args.spread, 0.25 + args.spread))
+    per_opening = (time.perf_counter() - t0) / len(h)
+    names, numbers = np.unique(morph.source, return_counts=True)
+    sources = ", ".join(f"{n}: {c}" for n, c in zip(names.tolist(), numbers.tolist()))
+    network_alone = float(np.mean(morph.source == "proposal"))
+    clear = morph.clearance[morph.fitted]
+    lines += [
+        "## Certified morphing (held-out openings that the pool can fit)",
+        "",
+        f"- {len(h)} openings: network alone {network_alone:.2%}, certified "
+        f"{morph.fitted.mean():.3%} (target 99.9%); sources: {sources}",
+        f"- {per_opening * 1e3:.3f} ms per opening (batched, all cores, including the network)",
+        f"- clearance h - width of the certified configurations: min {clear.min():.4f}, "
+        f"median {np.median(clear):.4f}",
+        "",
+    ]
+
+    # Rotation-aware fitting (eq. 7) on the same openings with widths below the frozen limit --
+    rng = np.random.default_rng(args.seed + 7)
+    dirs = rng.standard_normal((2000, 3))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    gaps = rng.uniform(0.30, 0.45, 2000)
+    frozen = tr.best_fit(robot, pool.rest_lengths(), pool.positions(), dirs, gaps,
+                         usable=pool.usable).fitted  # fmt: skip
+    narrowest = tr.min_width_opening(pool.positions()[pool.usable])[1].min()
+    turning = gaps >= narrowest
+    lines += [
+        "## Rotation-aware fitting",
+        "",
+        f"- 2000 random openings, gaps uniform in [0.30, 0.45]: passable with the orientation "
+        f"frozen {frozen.mean():.2%}, with rotations allowed {turning.mean():.2%} (the "
+        f"narrowest pool configuration has exact minimum width {narrowest:.4f})",
+        "",
+    ]
+
+    # Obstacle courses ------------------------------------------------------------------------
+    def proposer(d, w):
+        return robot.full_rest_lengths(predictor.predict(d, w)[0])
+
+    bounds = (0.25 - args.spread, 0.25 + args.spread)
+    lines += ["## Obstacle courses", ""]
+    for course in (preset_course(robot, "slots"), random_course(robot, 6, args.seed)):
+        result = run_course(robot, course, proposer, fallbacks=pool_proposer(pool), bounds=bounds)
+        plot_course(result, run / f"course-{course.name}.png")
+        for k in range(len(course.openings)):
+            plot_opening(result, k, run / f"course-{course.name}-opening-{k}.png")
+        gif = ""
+        if not args.no_animation:
+            animate_course(result, run / f"course-{course.name}.gif")
+            gif = f" ![animation](course-{course.name}.gif)"
+        lines += [
+            f"### {course.name}: passed={result.passed}",
+            "",
+            result.table(),
+            "",
+            f"![course](course-{course.name}.png) "
+            f"![opening 0](course-{course.name}-opening-0.png){gif}",
+            "",
+        ]
+    lines += [f"Total time {time.perf_counter() - clock:.0f} s.", ""]
     report = run / "report.md"
     report.write_text("\n".join(lines))
-    print("\n".join(lines[2:-3]))
-    print(f"report: {report}")
+    if not args.quiet:
+        print("\n".join(lines))
+        print(f"report: {report}")
     return report
 
 
