@@ -158,7 +158,7 @@ def plot_course(result, path: str | Path) -> Path:
     from matplotlib.patches import Polygon
 
     course = result.course
-    fig, axes = plt.subplots(2, 1, figsize=(12, 4.2), sharex=True)
+    fig, axes = plt.subplots(2, 1, figsize=(12, 3.4), sharex=True, layout="constrained")
     for ax, (u, v), label in zip(
         axes, [(0, 1), (0, 2)], ["from above (x-y)", "from the side (x-z)"]
     ):
