@@ -902,17 +902,13 @@ pub fn structure_from_json(v: &Value) -> Result<Structure> {
         let (Some(i), Some(j)) = (node(0), node(1)) else {
             return Err(bad("members"));
         };
-        members.push(Member {
-            nodes: [i, j],
-            kind: if is_rod[k] {
-                MemberKind::Rod
-            } else {
-                MemberKind::Cable
-            },
-            stiffness: stiffness[k],
-            rest_length: rest[k],
-            actuated: actuated[k],
-        });
+        members.push(Member::from_flags(
+            [i, j],
+            is_rod[k],
+            stiffness[k],
+            rest[k],
+            actuated[k],
+        ));
     }
     check_finite("structure.nominal_positions", &nominal)?;
     Structure::with_nominal(num_nodes, members, &nominal)

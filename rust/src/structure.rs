@@ -21,6 +21,30 @@ pub struct Member {
     pub actuated: bool,
 }
 
+impl Member {
+    /// A member from the flat arrays that files and Python use (`is_rod` as a flag).
+    pub fn from_flags(
+        nodes: [usize; 2],
+        is_rod: bool,
+        stiffness: f64,
+        rest_length: f64,
+        actuated: bool,
+    ) -> Self {
+        let kind = if is_rod {
+            MemberKind::Rod
+        } else {
+            MemberKind::Cable
+        };
+        Self {
+            nodes,
+            kind,
+            stiffness,
+            rest_length,
+            actuated,
+        }
+    }
+}
+
 /// A validated tensegrity and its nominal equilibrium (centroid at the origin).
 #[derive(Clone, Debug)]
 pub struct Structure {

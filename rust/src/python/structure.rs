@@ -75,17 +75,13 @@ impl PyStructure {
                 )
                 .into());
             }
-            list.push(Member {
-                nodes: [i as usize, j as usize],
-                kind: if is_rod[k] {
-                    MemberKind::Rod
-                } else {
-                    MemberKind::Cable
-                },
-                stiffness: stiffness[k],
-                rest_length: rest[k],
-                actuated: actuated[k],
-            });
+            list.push(Member::from_flags(
+                [i as usize, j as usize],
+                is_rod[k],
+                stiffness[k],
+                rest[k],
+                actuated[k],
+            ));
         }
         let flat: Vec<f64> = guess.iter().copied().collect();
         Ok(Self {
