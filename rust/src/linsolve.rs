@@ -1,7 +1,8 @@
 //! Factorisations of the pinned, shifted tangent stiffness used by the Newton solver.
 //!
-//! Both paths factor the same matrix: `H + shift I`, with the rows and columns of the six
-//! pinned gauge coordinates replaced by those of `scale I`.
+//! Both paths solve the same system: `H + shift I` on the free coordinates, the six pinned
+//! gauge coordinates held at zero (the sparse path keeps them as rows and columns of
+//! `scale I` to keep its pattern fixed; the dense path drops them).
 
 use crate::energy::{hessian_dense, member_block};
 use crate::structure::Structure;
@@ -53,10 +54,21 @@ impl Tangent {
     }
 }
 
-/// Dense Cholesky (faer, in place, preallocated scratch).
+/// Dense Cholesky (faer, in place, preallocated scratch) of the free coordinates only.
+///
+/// The pinned rows and columns are identity rows, so dropping them gives the same solution
+/// and the same positive-definiteness verdict; the factor is then `(dof - 6)^3 / 3` flops
+/// instead of `dof^3 / 3` (0.58 of it for the six-bar).
 pub struct DenseTangent {
     dof: usize,
+    /// The full Hessian, column-major, as assembled.
     matrix: Vec<f64>,
+    /// The free-coordinate block, column-major, factored in place.
+    reduced: Vec<f64>,
+    /// Coordinates that the last factor call left free, in order.
+    free: Vec<usize>,
+    /// The free part of a right-hand side.
+    rhs: Vec<f64>,
     scratch: MemBuffer,
 }
 
@@ -67,6 +79,9 @@ impl DenseTangent {
         Self {
             dof,
             matrix: vec![0.0; dof * dof],
+            reduced: vec![0.0; dof * dof],
+            free: Vec::with_capacity(dof),
+            rhs: vec![0.0; dof],
             scratch: MemBuffer::new(req),
         }
     }
@@ -78,32 +93,39 @@ impl DenseTangent {
         rest: &[f64],
         pins: &[usize; 6],
         shift: f64,
-        scale: f64,
+        _scale: f64,
     ) -> bool {
         let n = self.dof;
         hessian_dense(structure, x, rest, &mut self.matrix);
-        for k in 0..n {
-            self.matrix[k * n + k] += shift;
-        }
-        for &p in pins {
-            for k in 0..n {
-                self.matrix[p * n + k] = 0.0;
-                self.matrix[k * n + p] = 0.0;
+        self.free.clear();
+        self.free.extend((0..n).filter(|k| !pins.contains(k)));
+        let r = self.free.len();
+        for (c, &fc) in self.free.iter().enumerate() {
+            for (row, &fr) in self.free.iter().enumerate() {
+                self.reduced[c * r + row] = self.matrix[fc * n + fr];
             }
-            self.matrix[p * n + p] = scale;
+            self.reduced[c * r + c] += shift;
         }
-        let a = MatMut::from_column_major_slice_mut(&mut self.matrix, n, n);
+        let a = MatMut::from_column_major_slice_mut(&mut self.reduced[..r * r], r, r);
         let stack = MemStack::new(&mut self.scratch);
         llt::factor::cholesky_in_place(a, Default::default(), Par::Seq, stack, Default::default())
             .is_ok()
     }
 
+    /// Solves for the free coordinates; pinned entries of `rhs` come back zero.
     fn solve_in_place(&mut self, rhs: &mut [f64]) {
-        let n = self.dof;
-        let l = MatRef::from_column_major_slice(&self.matrix, n, n);
-        let b = MatMut::from_column_major_slice_mut(rhs, n, 1);
+        let r = self.free.len();
+        for (k, &f) in self.free.iter().enumerate() {
+            self.rhs[k] = rhs[f];
+        }
+        let l = MatRef::from_column_major_slice(&self.reduced[..r * r], r, r);
+        let b = MatMut::from_column_major_slice_mut(&mut self.rhs[..r], r, 1);
         let stack = MemStack::new(&mut self.scratch);
         llt::solve::solve_in_place(l, b, Par::Seq, stack);
+        rhs.fill(0.0);
+        for (k, &f) in self.free.iter().enumerate() {
+            rhs[f] = self.rhs[k];
+        }
     }
 }
 
@@ -288,7 +310,16 @@ mod tests {
         let ok_sparse = sparse.factor(structure, x, rest, &pins, shift, scale);
         assert_eq!(ok_dense, ok_sparse, "definiteness verdicts differ");
         if ok_dense {
-            let rhs: Vec<f64> = (0..x.len()).map(|k| ((k * 7) as f64).sin()).collect();
+            // Callers zero the pinned entries (the gauge keeps them at zero).
+            let rhs: Vec<f64> = (0..x.len())
+                .map(|k| {
+                    if pins.contains(&k) {
+                        0.0
+                    } else {
+                        ((k * 7) as f64).sin()
+                    }
+                })
+                .collect();
             let (mut a, mut b) = (rhs.clone(), rhs);
             dense.solve_in_place(&mut a);
             sparse.solve_in_place(&mut b);
