@@ -209,12 +209,16 @@ def cpu_peak_gflops() -> tuple[str, float, float]:
 
 
 def flops_per_iteration(s: tr.Structure) -> dict[str, float]:
-    """Rough floating-point operations of one Newton iteration of our solver."""
+    """Rough floating-point operations of one Newton iteration of our solver.
+
+    The dense path factors only the free coordinates: dof minus the six pinned by the gauge.
+    """
     dof, m = 3 * s.num_nodes, s.num_members
+    free = dof - 6
     return {
         "hessian assembly": m * (30 + 27),  # block (about 30) + scatter of 27 entries
-        "cholesky": dof**3 / 3,
-        "triangular solves": 2 * dof**2,
+        "cholesky (free coordinates)": free**3 / 3,
+        "triangular solves": 2 * free**2,
         "energy + gradient": m * 30,
         "line-search energies (1.2 per iteration)": 1.2 * m * 15,
     }

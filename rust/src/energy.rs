@@ -82,18 +82,43 @@ pub fn member_block(
 
 /// Dense Hessian, column-major `3n x 3n`, overwritten.
 pub fn hessian_dense(structure: &Structure, x: &[f64], rest: &[f64], h: &mut [f64]) {
-    let dof = structure.dof();
+    let index: Vec<usize> = (0..structure.dof()).collect();
+    hessian_dense_mapped(structure, x, rest, &index, structure.dof(), h);
+}
+
+/// Dense Hessian of the coordinates that `index` maps into `0..r` (`usize::MAX` drops a
+/// coordinate), column-major `r x r`, overwritten: the solver assembles only the free
+/// coordinates of its gauge this way.
+pub fn hessian_dense_mapped(
+    structure: &Structure,
+    x: &[f64],
+    rest: &[f64],
+    index: &[usize],
+    r: usize,
+    h: &mut [f64],
+) {
+    let h = &mut h[..r * r];
     h.fill(0.0);
+    let mut add = |row: usize, col: usize, v: f64| {
+        if row != usize::MAX && col != usize::MAX {
+            h[col * r + row] += v;
+        }
+    };
     for k in 0..structure.num_members() {
         let ([i, j], block) = member_block(structure, x, rest, k);
         for a in 0..3 {
             for b in 0..3 {
                 let v = block[a][b];
-                // Column-major: entry (row, col) at col * dof + row.
-                h[(3 * i + b) * dof + 3 * i + a] += v;
-                h[(3 * j + b) * dof + 3 * j + a] += v;
-                h[(3 * j + b) * dof + 3 * i + a] -= v;
-                h[(3 * i + b) * dof + 3 * j + a] -= v;
+                let (ia, ib, ja, jb) = (
+                    index[3 * i + a],
+                    index[3 * i + b],
+                    index[3 * j + a],
+                    index[3 * j + b],
+                );
+                add(ia, ib, v);
+                add(ja, jb, v);
+                add(ia, jb, -v);
+                add(ja, ib, -v);
             }
         }
     }

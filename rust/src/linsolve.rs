@@ -4,7 +4,7 @@
 //! gauge coordinates held at zero (the sparse path keeps them as rows and columns of
 //! `scale I` to keep its pattern fixed; the dense path drops them).
 
-use crate::energy::{hessian_dense, member_block};
+use crate::energy::{hessian_dense_mapped, member_block};
 use crate::structure::Structure;
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt;
@@ -61,12 +61,12 @@ impl Tangent {
 /// instead of `dof^3 / 3` (0.58 of it for the six-bar).
 pub struct DenseTangent {
     dof: usize,
-    /// The full Hessian, column-major, as assembled.
-    matrix: Vec<f64>,
-    /// The free-coordinate block, column-major, factored in place.
+    /// The free-coordinate block of the Hessian, column-major, factored in place.
     reduced: Vec<f64>,
     /// Coordinates that the last factor call left free, in order.
     free: Vec<usize>,
+    /// Each coordinate's place among the free ones (`usize::MAX` when pinned).
+    index: Vec<usize>,
     /// The free part of a right-hand side.
     rhs: Vec<f64>,
     scratch: MemBuffer,
@@ -78,9 +78,9 @@ impl DenseTangent {
             .or(llt::solve::solve_in_place_scratch::<f64>(dof, 1, Par::Seq));
         Self {
             dof,
-            matrix: vec![0.0; dof * dof],
             reduced: vec![0.0; dof * dof],
             free: Vec::with_capacity(dof),
+            index: vec![0; dof],
             rhs: vec![0.0; dof],
             scratch: MemBuffer::new(req),
         }
@@ -95,15 +95,16 @@ impl DenseTangent {
         shift: f64,
         _scale: f64,
     ) -> bool {
-        let n = self.dof;
-        hessian_dense(structure, x, rest, &mut self.matrix);
         self.free.clear();
-        self.free.extend((0..n).filter(|k| !pins.contains(k)));
+        self.free
+            .extend((0..self.dof).filter(|k| !pins.contains(k)));
+        self.index.fill(usize::MAX);
+        for (place, &f) in self.free.iter().enumerate() {
+            self.index[f] = place;
+        }
         let r = self.free.len();
-        for (c, &fc) in self.free.iter().enumerate() {
-            for (row, &fr) in self.free.iter().enumerate() {
-                self.reduced[c * r + row] = self.matrix[fc * n + fr];
-            }
+        hessian_dense_mapped(structure, x, rest, &self.index, r, &mut self.reduced);
+        for c in 0..r {
             self.reduced[c * r + c] += shift;
         }
         let a = MatMut::from_column_major_slice_mut(&mut self.reduced[..r * r], r, r);
