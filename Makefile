@@ -36,10 +36,12 @@ demo: install
 bench: install
 	$(PY) bench/fk.py
 	$(PY) bench/datasets.py
+	$(PY) bench/openings.py
+	$(PY) bench/training.py
 
 lint: install
 	cargo fmt --all -- --check
-	cargo clippy --all-targets -- -D warnings
+	cargo clippy --all-features --all-targets -- -D warnings
 	$(VENV)/bin/ruff check .
 
 clean:
