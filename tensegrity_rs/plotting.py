@@ -69,7 +69,7 @@ def plot_configuration(
     Example:
         >>> import tempfile, tensegrity_rs as tr
         >>> s = tr.six_bar()
-        >>> out = plot_configuration(s, s.nominal_positions, tempfile.mktemp(suffix=".png"))
+        >>> out = plot_configuration(s, s.nominal_positions, tempfile.mkdtemp() + "/figure.png")
         >>> out.exists()
         True
     """
@@ -117,7 +117,7 @@ def plot_opening(result, k: int, path: str | Path) -> Path:
         >>> from tensegrity_rs.course import preset_course, run_course
         >>> s = tr.six_bar()
         >>> r = run_course(s, preset_course(s), steps=4, frames_per_segment=4)
-        >>> plot_opening(r, 0, tempfile.mktemp(suffix=".png")).exists()
+        >>> plot_opening(r, 0, tempfile.mkdtemp() + "/figure.png").exists()
         True
     """
     o = result.course.openings[k]
@@ -152,7 +152,7 @@ def plot_course(result, path: str | Path) -> Path:
         >>> from tensegrity_rs.course import preset_course, run_course
         >>> s = tr.six_bar()
         >>> r = run_course(s, preset_course(s), steps=4, frames_per_segment=4)
-        >>> plot_course(r, tempfile.mktemp(suffix=".png")).exists()
+        >>> plot_course(r, tempfile.mkdtemp() + "/figure.png").exists()
         True
     """
     from matplotlib.patches import Polygon
@@ -212,7 +212,7 @@ def animate_course(result, path: str | Path, *, fps: int = 12) -> Path:
         >>> from tensegrity_rs.course import preset_course, run_course
         >>> s = tr.six_bar()
         >>> r = run_course(s, preset_course(s), steps=2, frames_per_segment=2)
-        >>> animate_course(r, tempfile.mktemp(suffix=".gif")).exists()
+        >>> animate_course(r, tempfile.mkdtemp() + "/course.gif").exists()
         True
     """
     from matplotlib.animation import FuncAnimation, PillowWriter
