@@ -1,7 +1,7 @@
 """``tensegrity train`` and ``tensegrity evaluate``: the Table-1 grid from the command line.
 
-The lead's ``tensegrity_rs/cli.py`` calls :func:`add_subcommands`; ``python -m
-tensegrity_rs.cli_train`` runs the same two subcommands on their own.
+``tensegrity_rs/cli.py`` registers them through :func:`add_subcommands`; run them as
+``tensegrity train ...`` or ``python -m tensegrity_rs.cli train ...``.
 
 Data come either from ``--arrays`` (an ``.npz`` with the keys of
 ``tensegrity_rs.datasets.training_arrays``) or are generated with the datasets module
@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -201,19 +200,3 @@ def evaluate_command(args: argparse.Namespace) -> int:
         f"| {chk.converged.mean():.4f} | {chk.stable.mean():.4f} | {shape_err:.2e} |"
     )
     return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Run ``train`` or ``evaluate`` without the rest of the ``tensegrity`` command."""
-    parser = argparse.ArgumentParser(prog="tensegrity", description=__doc__.splitlines()[0])
-    add_subcommands(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(argv)
-    try:
-        return int(args.run(args))
-    except _core.TensegrityInputError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-
-
-if __name__ == "__main__":
-    sys.exit(main())

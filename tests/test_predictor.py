@@ -191,7 +191,7 @@ def test_bad_inputs_raise_named_errors(structure, arrays):
 
 
 def test_cli_train_and_evaluate(arrays, tmp_path, capsys):
-    from tensegrity_rs.cli_train import main
+    from tensegrity_rs.cli import main
 
     data = tmp_path / "arrays.npz"
     np.savez(data, **arrays)
