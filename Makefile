@@ -15,9 +15,11 @@ install: $(EXT_STAMP)
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PIP) install --quiet --upgrade "pip>=24"
-	$(PIP) install --quiet "torch>=2.3,<3" "numpy>=1.26,<3" "scipy>=1.11,<2" "polars>=1.0,<3" \
-		"tqdm>=4.66,<5" "matplotlib>=3.8,<4" "pillow>=10,<13" "pytest>=8,<10" "ruff>=0.5,<1" \
-		"nbclient>=0.10,<1" "nbformat>=5.9,<6" "ipykernel>=6.29,<8" "maturin>=1.5,<2"
+	# The dependency list lives in pyproject.toml only: every extra, one per line.
+	$(PY) -c 'import tomllib; p = tomllib.load(open("pyproject.toml", "rb"))["project"]; \
+		print("\n".join(p["dependencies"] + sum(p["optional-dependencies"].values(), [])))' \
+		> $(VENV)/requirements.txt
+	$(PIP) install --quiet -r $(VENV)/requirements.txt
 	touch $@
 
 # The compiled extension, rebuilt when Rust sources change.

@@ -2,7 +2,10 @@
 
 Same work both ways: the same data, layout, seeds, epochs and batches; the stacked model
 trains all repeats with batched matmuls, the loop trains them one after another. The
-script checks that both give the same weights, then prints both times and the ratio.
+script checks that both give the same weights (to float32 round-off), then prints both
+times, the ratio, the arithmetic rate of each (GFLOP/s of the matmuls in the forward and
+backward passes) beside this machine's dense-matmul peak measured in the same run, and the
+ratio that vectorising could reach at most if the stacked run went at that peak.
 
     PYTHONPATH=. python bench/training.py --repeats 20 --epochs 5 --threads 2
 """
@@ -39,6 +42,25 @@ def synthetic_arrays(structure: tr.Structure, count: int, configs: int, seed: in
     }
 
 
+def matmul_flops(hidden: tuple[int, ...], n_in: int, n_out: int, train: int, val: int) -> float:
+    """Matmul FLOPs of one epoch of one repeat: forward, and backward (weight and input
+    gradients) on the training split, then a forward pass over the validation split."""
+    sizes = [n_in, *hidden, n_out]
+    macs = sum(a * b for a, b in zip(sizes, sizes[1:], strict=False))
+    return 2.0 * macs * (3 * train + val)
+
+
+def matmul_peak() -> float:
+    """GFLOP/s of a large float32 matmul on this machine: the rate no training step beats."""
+    a, b = torch.randn(2048, 2048), torch.randn(2048, 2048)
+    for _ in range(3):
+        a @ b
+    t0, count = time.perf_counter(), 10
+    for _ in range(count):
+        a @ b
+    return 2 * 2048**3 * count / (time.perf_counter() - t0) / 1e9
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--openings", type=int, default=40_000)
@@ -59,8 +81,15 @@ def main() -> None:
         f"(5/6 train), batch {prof.batch_size}, head {args.head}, "
         f"torch threads {torch.get_num_threads()}"
     )
-    print(f"{'layout':>16} {'loop s':>9} {'vectorised s':>13} {'ratio':>7} {'max |dw|':>9}")
+    peak = matmul_peak()
+    print(f"dense matmul peak (2048 x 2048, float32): {peak:.1f} GFLOP/s")
+    print(
+        f"{'layout':>16} {'loop s':>9} {'vectorised s':>13} {'ratio':>7} {'rel |dw|':>9} "
+        f"{'loop GF/s':>10} {'vec GF/s':>9} {'ceiling':>8}"
+    )
     total = {True: 0.0, False: 0.0}
+    total_flops = 0.0
+    n_train = round(args.openings * 5 / 6)
     for layout in layouts:
         times, nets = {}, {}
         for vectorise in (False, True):
@@ -69,13 +98,28 @@ def main() -> None:
             times[vectorise] = time.perf_counter() - t0
             nets[vectorise] = [p.detach() for p in res.network.parameters()]
             total[vectorise] += times[vectorise]
-        diff = max(float((p - q).abs().max()) for p, q in zip(nets[True], nets[False], strict=True))
+        diff = max(
+            float((p - q).abs().max() / q.abs().max())
+            for p, q in zip(nets[True], nets[False], strict=True)
+        )
+        n_in, n_out = res.network.weights[0].shape[1], res.network.weights[-1].shape[2]
+        flops = (
+            args.repeats
+            * args.epochs
+            * matmul_flops(LAYOUTS[layout], n_in, n_out, n_train, args.openings - n_train)
+        )
+        total_flops += flops
         print(
             f"{layout:>16} {times[False]:9.2f} {times[True]:13.2f} "
-            f"{times[False] / times[True]:7.2f} {diff:9.1e}",
+            f"{times[False] / times[True]:7.2f} {diff:9.1e} {flops / times[False] / 1e9:10.1f} "
+            f"{flops / times[True] / 1e9:9.1f} {times[False] / (flops / peak / 1e9):8.1f}",
             flush=True,
         )
-    print(f"{'all':>16} {total[False]:9.2f} {total[True]:13.2f} {total[False] / total[True]:7.2f}")
+    print(
+        f"{'all':>16} {total[False]:9.2f} {total[True]:13.2f} "
+        f"{total[False] / total[True]:7.2f} {'':>9} {total_flops / total[False] / 1e9:10.1f} "
+        f"{total_flops / total[True] / 1e9:9.1f} {total[False] / (total_flops / peak / 1e9):8.1f}"
+    )
 
 
 if __name__ == "__main__":

@@ -87,9 +87,12 @@ def load_arrays(args: argparse.Namespace, structure: Structure) -> tuple[dict, d
         return arrays, {"source": str(path)}
     from tensegrity_rs import datasets
 
-    pool = datasets.generate_pool(structure, args.pool_size, spread=args.spread, seed=args.seed)
+    progress = not getattr(args, "no_progress", False)
+    pool = datasets.generate_pool(
+        structure, args.pool_size, spread=args.spread, seed=args.seed, progress=progress
+    )
     openings = datasets.label_openings(
-        pool, args.openings, seed=args.seed + 1, clearance=args.clearance
+        pool, args.openings, seed=args.seed + 1, clearance=args.clearance, progress=progress
     )
     provenance = {
         "pool_size": args.pool_size,

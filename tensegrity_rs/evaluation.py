@@ -237,6 +237,52 @@ def table1(runs: pl.DataFrame) -> str:
     return "\n".join(lines)
 
 
+def stopping_table(history: pl.DataFrame) -> str:
+    """Early stopping on validation MSE against stopping on FK-verified validation accuracy,
+    as markdown: per protocol and layout, the mean over repeats of the accuracy at the last
+    epoch, at the epoch of least validation MSE, and at the epoch of best accuracy, each with
+    the mean number of epochs trained to get there (only the epochs where the accuracy was
+    measured count; histories without any are skipped).
+
+    Example:
+        >>> h = pl.DataFrame({"protocol": ["p"] * 3, "layout": ["10"] * 3, "repeat": [0] * 3,
+        ...     "train_fraction": [1.0] * 3, "epoch": [9, 19, 29], "val_mse": [.5, .3, .4],
+        ...     "val_accuracy": [.7, .6, .5]})
+        >>> print(stopping_table(h).splitlines()[2])
+        | p | [10] | 1.00 | 1 | 50.0 (30) | 60.0 (20) | 70.0 (10) |
+    """
+    per_run = (
+        history.filter(pl.col("val_accuracy").is_not_nan())
+        .group_by(["protocol", "layout", "train_fraction", "repeat"], maintain_order=True)
+        .agg(
+            pl.col("val_accuracy").sort_by("epoch").last().alias("last"),
+            (pl.col("epoch").max() + 1).alias("last_epoch"),
+            pl.col("val_accuracy").sort_by("val_mse").first().alias("at_mse"),
+            (pl.col("epoch").sort_by("val_mse").first() + 1).alias("mse_epoch"),
+            pl.col("val_accuracy").max().alias("best"),
+            (pl.col("epoch").sort_by("val_accuracy", descending=True).first() + 1).alias(
+                "best_epoch"
+            ),
+        )
+    )
+    rows = per_run.group_by(["protocol", "layout", "train_fraction"], maintain_order=True).agg(
+        pl.len().alias("runs"), pl.all().exclude("repeat").mean()
+    )
+    lines = [
+        "| protocol | layout | train share | runs | last epoch: acc. (%) (epochs) "
+        "| least val. MSE: acc. (%) (epochs) | best val. acc. (%) (epochs) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in rows.iter_rows(named=True):
+        lines.append(
+            f"| {r['protocol']} | [{r['layout'].replace('-', ' ')}] | {r['train_fraction']:.2f} "
+            f"| {r['runs']} | {100 * r['last']:.1f} ({r['last_epoch']:.0f}) "
+            f"| {100 * r['at_mse']:.1f} ({r['mse_epoch']:.0f}) "
+            f"| {100 * r['best']:.1f} ({r['best_epoch']:.0f}) |"
+        )
+    return "\n".join(lines)
+
+
 def write_results(
     runs: pl.DataFrame, history: pl.DataFrame, directory: str | Path
 ) -> dict[str, Path]:

@@ -304,39 +304,58 @@ def plot_learning_curves(
     return _save(fig, path)
 
 
+PAPER_BEST_ACCURACY = 0.923  # the paper's Table 1, [80 80 60 50]
+
+
 def plot_accuracy_per_layout(runs: pl.DataFrame, path: str | Path | None = None) -> Figure:
-    """FK-verified accuracy per layout, mean +/- std over repeats, one series per protocol.
+    """FK-verified accuracy, mean +/- std over repeats, full training sets only. Left: per
+    layout, for every protocol that trained several layouts (the Table-1 grid). Right: every
+    protocol at the layout most of them share, sorted, beside the paper's best (92.3%).
 
     Example:
-        >>> r = pl.DataFrame({"protocol": ["p", "p"], "layout": ["10", "20"],
-        ...     "train_fraction": [1.0, 1.0], "accuracy": [0.8, 0.9]})
-        >>> len(plot_accuracy_per_layout(r).axes)
-        1
+        >>> r = pl.DataFrame({"protocol": ["p", "p", "q"], "layout": ["10", "20", "20"],
+        ...     "train_fraction": [1.0, 1.0, 1.0], "accuracy": [0.8, 0.9, 0.95]})
+        >>> len(plot_accuracy_per_layout(r).axes), len(plot_accuracy_per_layout(r[1:]).axes)
+        (2, 1)
     """
     from tensegrity_rs.training import LAYOUTS
 
     data = runs.filter(pl.col("train_fraction") == 1.0)
-    present = set(data["layout"])
-    layouts = [name for name in LAYOUTS if name in present]
-    protocols = list(dict.fromkeys(data["protocol"]))
-    fig, (ax,) = _figure(max(6.0, 0.6 * len(layouts) + 3), 3.8)
-    width = 0.8 / len(protocols)
-    for i, proto in enumerate(protocols):
-        g = (
-            data.filter(pl.col("protocol") == proto)
-            .group_by("layout")
-            .agg(pl.col("accuracy").mean().alias("m"), pl.col("accuracy").std().alias("s"))
+    stats = data.group_by(["protocol", "layout"], maintain_order=True).agg(
+        (100 * pl.col("accuracy").mean()).alias("m"),
+        (100 * pl.col("accuracy").std()).fill_null(0.0).alias("s"),
+    )
+    grids = sorted(p for p, n in stats.group_by("protocol").len().iter_rows() if n > 1)
+    shared = stats.group_by("layout").len().sort("len", descending=True)["layout"][0]
+    fig, axes = _figure(16 if grids else 7, 4.4, 1, 2 if grids else 1)
+    if grids:  # one panel per layout only where a protocol trained several layouts
+        present = set(stats.filter(pl.col("protocol").is_in(grids))["layout"])
+        layouts = [name for name in LAYOUTS if name in present]
+        width = 0.8 / len(grids)
+        for i, proto in enumerate(grids):
+            rows = stats.filter(pl.col("protocol") == proto).iter_rows(named=True)
+            by = {r["layout"]: r for r in rows}
+            xs = [j + (i - (len(grids) - 1) / 2) * width for j in range(len(layouts))]
+            means = [by[n]["m"] if n in by else np.nan for n in layouts]
+            stds = [by[n]["s"] if n in by else 0.0 for n in layouts]
+            axes[0].bar(xs, means, width, yerr=stds, capsize=2, label=proto)
+        axes[0].set_xticks(
+            range(len(layouts)), [f"[{n.replace('-', ' ')}]" for n in layouts], rotation=45
         )
-        stats = {row["layout"]: row for row in g.iter_rows(named=True)}
-        xs = [j + (i - (len(protocols) - 1) / 2) * width for j, name in enumerate(layouts)]
-        means = [100 * stats[n]["m"] if n in stats else np.nan for n in layouts]
-        stds = [100 * (stats[n]["s"] or 0.0) if n in stats else 0.0 for n in layouts]
-        ax.bar(xs, means, width, yerr=stds, capsize=2, label=proto)
-    ax.set_xticks(range(len(layouts)), [f"[{n.replace('-', ' ')}]" for n in layouts], rotation=45)
-    ax.set(ylabel="FK-verified accuracy (%)", title="Accuracy per hidden layout")
-    lo = np.nanmin(100 * data["accuracy"].to_numpy())
-    ax.set_ylim(max(0.0, lo - 5), 100)
-    ax.grid(axis="y", alpha=0.3)
+        axes[0].set(ylabel="FK-verified accuracy (%)", title="Accuracy per hidden layout")
+        axes[0].grid(axis="y", alpha=0.3)
+        axes[0].legend(fontsize=8)
+    at = stats.filter(pl.col("layout") == shared).sort("m")
+    ax = axes[-1]
+    ax.barh(range(len(at)), at["m"].to_numpy(), xerr=at["s"].to_numpy(), capsize=3)
+    ax.set_yticks(range(len(at)), at["protocol"].to_list())
+    ax.axvline(100 * PAPER_BEST_ACCURACY, color="k", ls="--", lw=1, label="paper's best")
+    ax.set(
+        xlabel="FK-verified accuracy (%)",
+        title=f"Protocols at [{shared.replace('-', ' ')}]",
+        xlim=(max(0.0, float(at["m"].min()) - 10), 100),
+    )
+    ax.grid(axis="x", alpha=0.3)
     ax.legend(fontsize=8)
     return _save(fig, path)
 
@@ -434,6 +453,26 @@ def plot_overfitting(
     return _save(fig, path)
 
 
+def load_study(results: str | Path) -> tuple[pl.DataFrame, pl.DataFrame] | None:
+    """Every run and every history under ``results`` (the ``--out`` of ``tensegrity train``:
+    ``*/runs.parquet`` and ``*/history.parquet``), or None when there are none.
+
+    Example:
+        >>> import tempfile
+        >>> load_study(tempfile.mkdtemp()) is None
+        True
+    """
+    runs_files = sorted(Path(results).glob("*/runs.parquet"))
+    if not runs_files:
+        return None
+    runs = pl.concat([pl.read_parquet(f) for f in runs_files], how="diagonal_relaxed")
+    history = pl.concat(
+        [pl.read_parquet(f.with_name("history.parquet")) for f in runs_files],
+        how="diagonal_relaxed",
+    )
+    return runs, history
+
+
 def render_study(
     results: str | Path,
     out: str | Path,
@@ -442,22 +481,18 @@ def render_study(
     """Read every ``*/runs.parquet`` and ``*/history.parquet`` under ``results`` (the
     ``--out`` of ``tensegrity train``) and write the three study figures as PNGs into ``out``.
 
-    ``python -m tensegrity_rs.plotting RESULTS OUT`` does the same.
+    ``python -m tensegrity_rs.plotting RESULTS OUT`` does the same, then prints Table 1 of
+    every run and the early-stopping comparison (:func:`~tensegrity_rs.evaluation.stopping_table`).
 
     Example:
         >>> import tempfile
         >>> render_study(tempfile.mkdtemp(), tempfile.mkdtemp())
         {}
     """
-    results = Path(results)
-    runs_files = sorted(results.glob("*/runs.parquet"))
-    if not runs_files:
+    study = load_study(results)
+    if study is None:
         return {}
-    runs = pl.concat([pl.read_parquet(f) for f in runs_files], how="diagonal_relaxed")
-    history = pl.concat(
-        [pl.read_parquet(f.with_name("history.parquet")) for f in runs_files],
-        how="diagonal_relaxed",
-    )
+    runs, history = study
     out = Path(out)
     paths = {
         "accuracy": out / "predictor_accuracy.png",
@@ -477,5 +512,10 @@ def render_study(
 if __name__ == "__main__":
     import sys
 
+    from tensegrity_rs.evaluation import stopping_table, table1
+
     for name, file in render_study(sys.argv[1], sys.argv[2]).items():
         print(f"{name}: {file}")
+    study = load_study(sys.argv[1])
+    if study is not None:
+        print(table1(study[0]), "", stopping_table(study[1]), sep="\n")

@@ -130,14 +130,22 @@ class StackedMLP(nn.Module):
         """Number of stacked repeats R."""
         return int(self.weights[0].shape[0])
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, chunk: int = 0) -> torch.Tensor:
+        """(R, B, out) from (R, B, in) or shared (B, in) inputs. ``chunk`` > 0 runs the
+        samples in pieces of that many, so that a large evaluation batch keeps each
+        layer's activations in cache (the same numbers up to round-off).
+        """
         if x.ndim == 2:
             x = x.expand(self.repeats, -1, -1)
+        if 0 < chunk < x.shape[1]:
+            return torch.cat([self(x[:, s : s + chunk]) for s in range(0, x.shape[1], chunk)], 1)
         last = len(self.weights) - 1
         for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-            x = torch.bmm(x, w) + b
+            # Fused bias and in-place ReLU: baddbmm's backward needs its inputs, not its
+            # output, so overwriting the output is safe and saves two passes over memory.
+            x = torch.baddbmm(b, x, w)
             if i < last:
-                x = torch.relu(x)
+                x = torch.relu_(x)
         return x
 
     def select(self, repeat: int) -> StackedMLP:

@@ -458,7 +458,8 @@ def _forward(net: StackedMLP, codec: OutputCodec, profile: Profile, x: NDArray) 
     # Float64 prototypes: a class decodes to its configuration exactly, not float32-rounded.
     protos = torch.as_tensor(codec.prototypes, dtype=torch.float64, device=p.device)
     with torch.no_grad():
-        return decode(net(xs).double(), profile.head, protos, profile.refine).cpu().numpy()
+        out = net(xs, chunk=4096).double()
+        return decode(out, profile.head, protos, profile.refine).cpu().numpy()
 
 
 def default_device() -> torch.device:
@@ -687,7 +688,7 @@ def _fit(
                     tot_mse += _mse(pred, yb).double() * w
         net.eval()
         with torch.no_grad():
-            out = net(xv)
+            out = net(xv, chunk=prof.batch_size)
             pred = decode(out, prof.head, protos, prof.refine)
             hist["val_loss"][:, epoch] = _loss(out, yv, cv, protos, prof, fv).double().cpu().numpy()
             hist["val_mse"][:, epoch] = _mse(pred, yv).double().cpu().numpy()

@@ -10,7 +10,7 @@ import torch
 
 import tensegrity_rs as tr
 from tensegrity_rs.evaluation import evaluate, fk_accuracy, history_frame, opening_widths, table1
-from tensegrity_rs.predictor import Predictor, encode
+from tensegrity_rs.predictor import Predictor, StackedMLP, encode
 from tensegrity_rs.training import (
     LAYOUTS,
     check_arrays,
@@ -76,6 +76,22 @@ def test_vectorised_training_equals_the_loop_over_repeats(structure, arrays, set
     # The repeats really differ (different seeds), so the comparison is not trivial.
     w = runs[0].network.weights[0].detach()
     assert not torch.allclose(w[0], w[1])
+
+
+def test_stacked_network_matches_each_repeat_alone_and_in_chunks():
+    # Each repeat of the stack is the plain dense ReLU net with its own weights, whether the
+    # samples go through in one piece or in chunks.
+    net = StackedMLP([3, 4, 5], 7, (20, 10), 6, torch.float64)
+    x = torch.randn(3, 50, 7, dtype=torch.float64)
+    with torch.no_grad():
+        out = net(x)
+        torch.testing.assert_close(net(x, chunk=16), out, rtol=1e-13, atol=1e-13)
+        for r in range(3):
+            h = x[r]
+            for i, (w, b) in enumerate(zip(net.weights, net.biases)):
+                h = h @ w[r] + b[r, 0]
+                h = h.clamp(min=0) if i < 2 else h
+            torch.testing.assert_close(out[r], h, rtol=1e-12, atol=1e-12)
 
 
 def test_sign_invariant_encoding_gives_identical_predictions_for_a_and_minus_a(structure, arrays):
