@@ -82,7 +82,7 @@ def test_stacked_network_matches_each_repeat_alone_and_in_chunks():
     # Each repeat of the stack is the plain dense ReLU net with its own weights, whether the
     # samples go through in one piece or in chunks.
     net = StackedMLP([3, 4, 5], 7, (20, 10), 6, torch.float64)
-    x = torch.randn(3, 50, 7, dtype=torch.float64)
+    x = torch.randn(3, 50, 7, dtype=torch.float64, generator=torch.Generator().manual_seed(0))
     with torch.no_grad():
         out = net(x)
         torch.testing.assert_close(net(x, chunk=16), out, rtol=1e-13, atol=1e-13)
