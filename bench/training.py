@@ -43,8 +43,10 @@ def synthetic_arrays(structure: tr.Structure, count: int, configs: int, seed: in
 
 
 def matmul_flops(hidden: tuple[int, ...], n_in: int, n_out: int, train: int, val: int) -> float:
-    """Matmul FLOPs of one epoch of one repeat: forward, and backward (weight and input
-    gradients) on the training split, then a forward pass over the validation split."""
+    """Matmul FLOPs of one epoch of one repeat: forward and backward (weight and input
+    gradients) on the training split, then a forward pass over the validation split. The
+    first layer's input gradient, which autograd skips, is counted too: an over-count of
+    under 1% for the 80-wide layouts and 6% for [10], so the ceilings err low."""
     sizes = [n_in, *hidden, n_out]
     macs = sum(a * b for a, b in zip(sizes, sizes[1:], strict=False))
     return 2.0 * macs * (3 * train + val)
@@ -89,7 +91,6 @@ def main() -> None:
     )
     total = {True: 0.0, False: 0.0}
     total_flops = 0.0
-    n_train = round(args.openings * 5 / 6)
     for layout in layouts:
         times, nets = {}, {}
         for vectorise in (False, True):
@@ -103,10 +104,9 @@ def main() -> None:
             for p, q in zip(nets[True], nets[False], strict=True)
         )
         n_in, n_out = res.network.weights[0].shape[1], res.network.weights[-1].shape[2]
+        n_train, n_val = len(res.split.train), len(res.split.validation)
         flops = (
-            args.repeats
-            * args.epochs
-            * matmul_flops(LAYOUTS[layout], n_in, n_out, n_train, args.openings - n_train)
+            args.repeats * args.epochs * matmul_flops(LAYOUTS[layout], n_in, n_out, n_train, n_val)
         )
         total_flops += flops
         print(

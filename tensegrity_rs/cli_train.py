@@ -52,6 +52,7 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     ev = subparsers.add_parser("evaluate", help="FK-verified accuracy of a saved predictor")
     ev.add_argument("model", help="checkpoint directory written by `tensegrity train`")
     _data_arguments(ev)
+    ev.add_argument("--no-progress", action="store_true")
     ev.set_defaults(run=evaluate_command)
 
 
@@ -87,7 +88,7 @@ def load_arrays(args: argparse.Namespace, structure: Structure) -> tuple[dict, d
         return arrays, {"source": str(path)}
     from tensegrity_rs import datasets
 
-    progress = not getattr(args, "no_progress", False)
+    progress = not args.no_progress
     pool = datasets.generate_pool(
         structure, args.pool_size, spread=args.spread, seed=args.seed, progress=progress
     )

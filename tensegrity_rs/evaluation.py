@@ -237,6 +237,50 @@ def table1(runs: pl.DataFrame) -> str:
     return "\n".join(lines)
 
 
+def final_errors(history: pl.DataFrame) -> pl.DataFrame:
+    """Training and validation MSE at the last epoch of every run (one row per protocol,
+    layout, training share and repeat, with the layout's depth).
+
+    Example: see :func:`overfitting_table`.
+    """
+    return history.group_by(
+        ["protocol", "layout", "train_fraction", "repeat"], maintain_order=True
+    ).agg(
+        pl.col("depth").first(),
+        pl.col("train_mse").sort_by("epoch").last(),
+        pl.col("val_mse").sort_by("epoch").last(),
+    )
+
+
+def overfitting_table(history: pl.DataFrame) -> str:
+    """Training and validation MSE at the last epoch and their gap (validation minus
+    training), mean over repeats, per protocol, layout and training share, as markdown.
+
+    Example:
+        >>> h = pl.DataFrame({"protocol": ["p"] * 2, "layout": ["10"] * 2, "depth": [1, 1],
+        ...     "repeat": [0, 0], "train_fraction": [1.0] * 2, "epoch": [0, 1],
+        ...     "train_mse": [.5, .4], "val_mse": [.6, .45]})
+        >>> print(overfitting_table(h).splitlines()[2])
+        | p | [10] | 1.00 | 1 | 0.4000 | 0.4500 | 0.0500 |
+    """
+    rows = (
+        final_errors(history)
+        .group_by(["protocol", "layout", "train_fraction"], maintain_order=True)
+        .agg(pl.len().alias("runs"), pl.col("train_mse").mean(), pl.col("val_mse").mean())
+    )
+    lines = [
+        "| protocol | layout | train share | runs | train MSE | val. MSE | gap |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in rows.iter_rows(named=True):
+        lines.append(
+            f"| {r['protocol']} | [{r['layout'].replace('-', ' ')}] | {r['train_fraction']:.2f} "
+            f"| {r['runs']} | {r['train_mse']:.4f} | {r['val_mse']:.4f} "
+            f"| {r['val_mse'] - r['train_mse']:.4f} |"
+        )
+    return "\n".join(lines)
+
+
 def stopping_table(history: pl.DataFrame) -> str:
     """Early stopping on validation MSE against stopping on FK-verified validation accuracy,
     as markdown: per protocol and layout, the mean over repeats of the accuracy at the last

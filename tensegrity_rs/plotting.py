@@ -382,11 +382,9 @@ def plot_overfitting(
         >>> len(plot_overfitting(r, h).axes)
         4
     """
-    last = history.group_by(["protocol", "layout", "train_fraction", "repeat"]).agg(
-        pl.col("depth").first(),
-        pl.col("train_mse").sort_by("epoch").last(),
-        pl.col("val_mse").sort_by("epoch").last(),
-    )
+    from tensegrity_rs.evaluation import final_errors
+
+    last = final_errors(history)
     in_family = pl.col("layout").is_in(list(depth_layouts)) & (pl.col("train_fraction") == 1.0)
     study = sorted(set(runs.filter(pl.col("train_fraction") < 1.0)["layout"]))
     in_study = pl.col("layout").is_in(study)
@@ -474,25 +472,30 @@ def load_study(results: str | Path) -> tuple[pl.DataFrame, pl.DataFrame] | None:
 
 
 def render_study(
-    results: str | Path,
+    runs: pl.DataFrame,
+    history: pl.DataFrame,
     out: str | Path,
     curve_layouts: Sequence[str] = ("80", "80-80", "80-80-80-80"),
 ) -> dict[str, Path]:
-    """Read every ``*/runs.parquet`` and ``*/history.parquet`` under ``results`` (the
-    ``--out`` of ``tensegrity train``) and write the three study figures as PNGs into ``out``.
+    """Write the study figures of a set of runs and histories (see :func:`load_study`) as
+    PNGs into ``out``: accuracy per layout and protocol, overfitting, and learning curves
+    per protocol. Returns the paths by name.
 
-    ``python -m tensegrity_rs.plotting RESULTS OUT`` does the same, then prints Table 1 of
-    every run and the early-stopping comparison (:func:`~tensegrity_rs.evaluation.stopping_table`).
+    ``python -m tensegrity_rs.plotting RESULTS OUT`` loads ``RESULTS`` (the ``--out`` of
+    ``tensegrity train``), renders into ``OUT``, then prints Table 1 of every run, the
+    early-stopping comparison and the final training and validation errors.
 
     Example:
         >>> import tempfile
-        >>> render_study(tempfile.mkdtemp(), tempfile.mkdtemp())
-        {}
+        >>> r = pl.DataFrame({"protocol": ["p"] * 2, "layout": ["80", "80-80"],
+        ...     "depth": [1, 2], "repeat": [0, 0], "train_fraction": [1.0] * 2,
+        ...     "accuracy": [0.8, 0.9]})
+        >>> h = pl.DataFrame({"protocol": ["p"] * 2, "layout": ["80", "80-80"],
+        ...     "depth": [1, 2], "repeat": [0, 0], "epoch": [0, 0], "train_fraction": [1.0] * 2,
+        ...     "train_mse": [.5, .4], "val_mse": [.6, .5]})
+        >>> sorted(render_study(r, h, tempfile.mkdtemp()))
+        ['accuracy', 'curves-p', 'overfitting']
     """
-    study = load_study(results)
-    if study is None:
-        return {}
-    runs, history = study
     out = Path(out)
     paths = {
         "accuracy": out / "predictor_accuracy.png",
@@ -512,10 +515,11 @@ def render_study(
 if __name__ == "__main__":
     import sys
 
-    from tensegrity_rs.evaluation import stopping_table, table1
+    from tensegrity_rs.evaluation import overfitting_table, stopping_table, table1
 
-    for name, file in render_study(sys.argv[1], sys.argv[2]).items():
-        print(f"{name}: {file}")
     study = load_study(sys.argv[1])
-    if study is not None:
-        print(table1(study[0]), "", stopping_table(study[1]), sep="\n")
+    if study is None:
+        sys.exit(f"no */runs.parquet under {sys.argv[1]}")
+    for name, file in render_study(*study, sys.argv[2]).items():
+        print(f"{name}: {file}")
+    print(table1(study[0]), stopping_table(study[1]), overfitting_table(study[1]), sep="\n\n")

@@ -458,7 +458,7 @@ def _forward(net: StackedMLP, codec: OutputCodec, profile: Profile, x: NDArray) 
     # Float64 prototypes: a class decodes to its configuration exactly, not float32-rounded.
     protos = torch.as_tensor(codec.prototypes, dtype=torch.float64, device=p.device)
     with torch.no_grad():
-        out = net(xs, chunk=4096).double()
+        out = net(xs, chunk=profile.batch_size).double()
         return decode(out, profile.head, protos, profile.refine).cpu().numpy()
 
 
