@@ -174,6 +174,26 @@ def sample_openings(
     stop: int,
     threads: int | None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]: ...
+def openings_settings(
+    distribution: str,
+    count: int,
+    width_range: tuple[float, float] | None = None,
+    max_draws: int | None = None,
+) -> tuple[tuple[float, float], int] | None: ...
+def parse_width_range(text: str) -> tuple[float, float]: ...
+def sample_authors_openings(
+    structure: Structure,
+    pool_positions: NDArray[np.float64],
+    usable: NDArray[np.bool_],
+    seed: int,
+    width_range: tuple[float, float],
+    max_draws: int,
+    clearance: float,
+    cursor: tuple[int, int],
+    start: int,
+    stop: int,
+    threads: int | None,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], int, tuple[int, int]]: ...
 def label_openings(
     structure: Structure,
     pool_rest_lengths: NDArray[np.float64],
@@ -196,8 +216,11 @@ def openings_metadata(
     shard_spec: str | None,
     criterion: str,
     clearance: float,
-    given: bool,
+    distribution: str,
     openings: int,
     fitted: int,
+    width_range: tuple[float, float] | None = None,
+    max_draws: int | None = None,
+    candidates: tuple[int, int] | None = None,
 ) -> str: ...
 def inverse_metadata(structure: Structure, pool_metadata: str, method: str, count: int) -> str: ...

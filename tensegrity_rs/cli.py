@@ -90,10 +90,14 @@ def _run_openings(args: argparse.Namespace) -> int:
     from tensegrity_rs.datasets import Pool, label_openings
 
     _check_out(args)
+    width_range = None if args.width_range is None else _core.parse_width_range(args.width_range)
     labels = label_openings(
         Pool.read(args.pool),
         args.count,
         seed=args.seed,
+        distribution=args.distribution,
+        width_range=width_range,
+        max_draws=args.max_draws,
         criterion=args.criterion,
         clearance=args.clearance,
         shard=args.shard,
@@ -168,17 +172,40 @@ def add_generate(subparsers: argparse._SubParsersAction) -> None:
     openings = kinds.add_parser(
         "openings",
         help="direct fitting: random openings labelled with the best-fitting configuration",
-        description="Sample openings (directions uniform on the sphere, widths uniform between "
-        "the narrowest width any usable pool configuration reaches along the direction and "
-        "the nominal width) and label each with the best usable configuration that fits; "
-        "openings nothing fits are kept with fitted=false.",
+        description="Sample openings (directions uniform on the sphere; tight: widths uniform "
+        "between the narrowest width any usable pool configuration reaches along the direction "
+        "and the nominal width, openings nothing fits kept with fitted=false; authors: widths "
+        "uniform in --width-range, only openings the pool fits kept) and label each with the "
+        "best usable configuration that fits.",
     )
     openings.add_argument("--pool", type=Path, required=True, help="the pool file to label against")
     openings.add_argument(
         "--count",
         type=int,
         default=50_000,
-        help="openings in the whole job, all shards together (default: 50000)",
+        help="openings in the whole job, all shards together; with --distribution authors, the "
+        "kept (fitted) openings (default: 50000)",
+    )
+    openings.add_argument(
+        "--distribution",
+        default="tight",
+        help="tight: widths between the pool's narrowest width along the direction and the "
+        "nominal width, every opening kept; authors (the paper's authors' code): widths "
+        "uniform in --width-range, only openings some pool configuration fits kept "
+        "(default: tight)",
+    )
+    openings.add_argument(
+        "--width-range",
+        metavar="LO,HI",
+        default=None,
+        help="widths of --distribution authors (default: 0.05,1.05)",
+    )
+    openings.add_argument(
+        "--max-draws",
+        type=int,
+        default=None,
+        help="candidates --distribution authors may draw for the whole job before it fails "
+        "(default: max(10000, 100 x count))",
     )
     openings.add_argument(
         "--criterion",

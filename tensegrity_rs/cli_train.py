@@ -60,8 +60,8 @@ def _data_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--arrays",
         default=None,
-        help=".npz of training arrays (the keys of tensegrity_rs.training_arrays); without it "
-        "the data are generated from the options below",
+        help=".npz of training arrays (the keys of tensegrity_rs.training_arrays, optionally "
+        "tightest_width); without it the data are generated from the options below",
     )
     p.add_argument("--pool-size", type=int, default=20_000, help="pool size (default: 20000)")
     p.add_argument("--openings", type=int, default=40_000, help="openings (default: 40000)")
@@ -74,26 +74,60 @@ def _data_arguments(p: argparse.ArgumentParser) -> None:
         default=0.03,
         help="label with the best configuration fitting (1 - clearance) h (default: 0.03)",
     )
+    p.add_argument(
+        "--distribution",
+        choices=("tight", "authors"),
+        default="tight",
+        help="how openings are drawn: tight (widths between the narrowest pool width and the "
+        "nominal width) or authors (widths uniform in --width-range, kept when the pool fits "
+        "them); default: tight",
+    )
+    p.add_argument(
+        "--width-range",
+        type=_width_range,
+        default=None,
+        metavar="LO,HI",
+        help="width range of --distribution authors (default: 0.05,1.05)",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of pool and openings (default: 0)")
 
 
+def _width_range(text: str) -> tuple[float, float]:
+    lo, sep, hi = text.partition(",")
+    try:
+        return float(lo), float(hi)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected LO,HI (two numbers), got {text!r}") from None
+
+
 def load_arrays(args: argparse.Namespace, structure: Structure) -> tuple[dict, dict[str, Any]]:
-    """Training arrays and their provenance from ``--arrays`` or the datasets module."""
+    """Training arrays and their provenance from ``--arrays`` or the datasets module.
+
+    Generated arrays carry ``tightest_width``: the narrowest width of any usable pool
+    configuration along each opening's normal (for accuracy by tightness).
+    """
     if args.arrays:
         path = Path(args.arrays)
         if not path.is_file():
             raise _core.TensegrityInputError(f"arrays: {path} does not exist")
         with np.load(path) as f:
             arrays = {k: f[k] for k in f.files}
-        return arrays, {"source": str(path)}
+        return arrays, {"source": str(path), "distribution": "given"}
     from tensegrity_rs import datasets
+    from tensegrity_rs.openings import narrowest_along
 
     progress = not args.no_progress
     pool = datasets.generate_pool(
         structure, args.pool_size, spread=args.spread, seed=args.seed, progress=progress
     )
     openings = datasets.label_openings(
-        pool, args.openings, seed=args.seed + 1, clearance=args.clearance, progress=progress
+        pool,
+        args.openings,
+        seed=args.seed + 1,
+        clearance=args.clearance,
+        distribution=args.distribution,
+        width_range=args.width_range,
+        progress=progress,
     )
     provenance = {
         "pool_size": args.pool_size,
@@ -101,8 +135,16 @@ def load_arrays(args: argparse.Namespace, structure: Structure) -> tuple[dict, d
         "spread": args.spread,
         "clearance": args.clearance,
         "seed": args.seed,
+        "distribution": args.distribution,
+        "sampling": openings.metadata["sampling"],
+        "pool_counts": pool.counts,
+        "openings_counts": openings.counts,
     }
-    return datasets.training_arrays(openings, pool), provenance
+    arrays = datasets.training_arrays(openings, pool)
+    arrays["tightest_width"] = np.asarray(
+        narrowest_along(pool.positions(), arrays["directions"], pool.usable)
+    )
+    return arrays, provenance
 
 
 def _overrides(pairs: list[str]) -> dict[str, Any]:
@@ -129,20 +171,54 @@ def _overrides(pairs: list[str]) -> dict[str, Any]:
 
 
 def train_command(args: argparse.Namespace) -> int:
-    """Train the chosen layouts, save the best predictor of each, write the results table."""
+    """Train the chosen layouts, save the best predictor of each, write the results table.
+
+    The estimated training time is printed before training starts, and the results
+    (``runs.parquet``, ``history.parquet``, ``table1.md``) are rewritten after every layout,
+    so a long grid (``--layouts all`` with the paper profile, ``--device cuda``) leaves
+    its finished layouts behind if it is stopped. Every protocol's table carries the
+    baselines (always nominal, nearest neighbour, the label itself) on the same split.
+    """
     import polars as pl
 
-    from tensegrity_rs.evaluation import evaluate, history_frame, table1, write_results
-    from tensegrity_rs.training import LAYOUTS, get_layout, get_profile, train_layout
+    from tensegrity_rs.evaluation import (
+        baseline_runs,
+        evaluate,
+        headline_table,
+        history_frame,
+        table1,
+        write_results,
+    )
+    from tensegrity_rs.training import (
+        LAYOUTS,
+        estimate_seconds,
+        get_layout,
+        get_profile,
+        resolve_device,
+        train_layout,
+    )
 
     structure = six_bar()
     profile = get_profile(args.profile, **_overrides(args.set))
     layouts = list(LAYOUTS) if args.layouts == "all" else args.layouts.split(",")
     layouts = [get_layout(name)[0] for name in layouts]
     fractions = [float(f) for f in args.train_fractions.split(",")]
+    device = resolve_device(args.device)
     arrays, provenance = load_arrays(args, structure)
     out = Path(args.out)
     label = args.label or profile.name
+    estimate = sum(estimate_seconds(structure, arrays, layouts, profile, device=device).values())
+    print(
+        f"{label}: {len(layouts)} layout(s) x {len(fractions)} training share(s), "
+        f"{profile.repeats} repeats, {profile.epochs} epochs on {device}: about "
+        f"{estimate * len(fractions) / 60:.1f} min of training, measured from a few steps "
+        "(early stopping may end it sooner)",
+        flush=True,
+    )
+    (out / label).mkdir(parents=True, exist_ok=True)
+    (out / label / "profile.json").write_text(
+        json.dumps({"profile": dataclasses.asdict(profile), "dataset": provenance}, indent=1)
+    )
     runs, hist = [], []
     for fraction in fractions:
         for name in layouts:
@@ -153,34 +229,36 @@ def train_command(args: argparse.Namespace) -> int:
                 name,
                 profile,
                 train_fraction=fraction,
-                device=args.device,
+                device=device,
                 progress=not args.no_progress,
                 provenance=provenance,
             )
+            if name == layouts[0]:  # the split does not depend on the layout
+                runs.append(baseline_runs(res, arrays, label))
             run = evaluate([res], arrays, label)
             runs.append(run)
             hist.append(history_frame([res], label))
             suffix = "" if fraction == 1.0 else f"-{fraction:g}"
             res.predictor().save(out / "models" / f"{label}-{name}{suffix}")
+            paths = write_results(pl.concat(runs), pl.concat(hist), out / label)
             print(
                 f"{label} [{name}] share {fraction:g}: accuracy "
                 f"{run['accuracy'].mean():.4f} +/- {run['accuracy'].std() or 0:.4f}, "
                 f"mse {run['mse'].mean():.4f} ({time.perf_counter() - t0:.0f} s)",
                 flush=True,
             )
-    all_runs, all_hist = pl.concat(runs), pl.concat(hist)
-    paths = write_results(all_runs, all_hist, out / label)
-    (out / label / "profile.json").write_text(
-        json.dumps({"profile": dataclasses.asdict(profile), "dataset": provenance}, indent=1)
-    )
+    all_runs = pl.concat(runs)
     print(table1(all_runs))
+    print(headline_table(all_runs, layouts[-1] if "80-80-60-50" not in layouts else "80-80-60-50"))
     print(f"results: {paths['runs']}, {paths['history']}, {paths['table']}")
     return 0
 
 
 def evaluate_command(args: argparse.Namespace) -> int:
-    """FK-verified accuracy of a saved predictor on a set of labelled openings."""
-    from tensegrity_rs.evaluation import fk_verify, opening_widths
+    """FK-verified accuracy of a saved predictor on a set of labelled openings, overall and
+    on the openings that need morphing (slack h / w_nominal < 1), beside the always-nominal
+    baseline (which passes exactly the openings with slack >= 1)."""
+    from tensegrity_rs.evaluation import difficulty, fk_verify, opening_widths
     from tensegrity_rs.predictor import Predictor
 
     pred = Predictor.load(args.model)
@@ -192,15 +270,18 @@ def evaluate_command(args: argparse.Namespace) -> int:
     a, h = arrays["directions"], arrays["widths"]
     rest, pos = pred.predict(a, h)
     chk = fk_verify(pred.structure, rest, a, h)
+    morph = difficulty(pred.structure, a, h)["slack"] < 1
     labels_fit = opening_widths(arrays["positions"], a) <= h
     shape_err = np.sqrt(((chk.positions - pos) ** 2).sum(-1).mean())
+    on_morph = f"{chk.accurate[morph].mean():.4f}" if morph.any() else "-"
     print(
-        "| openings | FK-verified accuracy | labels that fit | converged | stable | "
-        "predicted-vs-FK shape RMS |"
+        "| openings | FK-verified accuracy | need morphing (slack < 1) | accuracy on those "
+        "| always nominal | labels that fit | converged | stable | predicted-vs-FK shape RMS |"
     )
-    print("|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|")
     print(
-        f"| {len(h)} | {chk.accurate.mean():.4f} | {labels_fit.mean():.4f} "
+        f"| {len(h)} | {chk.accurate.mean():.4f} | {morph.mean():.4f} | {on_morph} "
+        f"| {1 - morph.mean():.4f} | {labels_fit.mean():.4f} "
         f"| {chk.converged.mean():.4f} | {chk.stable.mean():.4f} | {shape_err:.2e} |"
     )
     return 0

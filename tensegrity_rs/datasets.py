@@ -371,6 +371,9 @@ def label_openings(
     count: int = 50_000,
     *,
     seed: int = 0,
+    distribution: Literal["tight", "authors"] = "tight",
+    width_range: tuple[float, float] | None = None,
+    max_draws: int | None = None,
     criterion: Literal["rest_lengths", "shape"] = "rest_lengths",
     clearance: float = 0.0,
     shard: str | None = None,
@@ -381,14 +384,21 @@ def label_openings(
 ) -> Openings:
     """Direct fitting (eq. 10): openings labelled with the best usable pool configuration.
 
-    Directions are uniform on the sphere; each width h is uniform between the narrowest
-    width any usable pool configuration reaches along the direction and the nominal
-    configuration's width along it, so the narrowest openings are just passable and the
-    widest are passable undeformed. The label is the configuration that fits
-    ``width <= (1 - clearance) h`` and is best by ``criterion``: ``"rest_lengths"``
+    Directions are uniform on the sphere. With ``distribution="tight"`` each width h is
+    uniform between the narrowest width any usable pool configuration reaches along the
+    direction and the nominal configuration's width along it, so the narrowest openings
+    are just passable and the widest are passable undeformed. ``"authors"`` is the paper's
+    authors' distribution (their MATLAB code): h uniform in ``width_range`` (default
+    ``(0.05, 1.05)``, the six-bar's units, rods 0.5), and only openings some usable
+    configuration fits at the labelling limit are kept, so every opening is fitted and
+    ``count`` counts kept openings; sampling draws candidates until ``count`` fit and fails
+    after ``max_draws`` candidates (default ``max(10_000, 100 * count)``), or at once when
+    none of the first 10,000 fits. (The authors normalise a Gaussian vector; that is the
+    same uniform distribution on the sphere as ours.) The label is the configuration that
+    fits ``width <= (1 - clearance) h`` and is best by ``criterion``: ``"rest_lengths"``
     (actuated rest lengths closest to nominal, as in the authors' code) or ``"shape"``
-    (body-frame positions closest to the nominal shape, as in the paper's text). Openings
-    nothing fits are kept with ``fitted=False``. Pass ``directions`` (K, 3) and
+    (body-frame positions closest to the nominal shape, as in the paper's text). Tight
+    openings nothing fits are kept with ``fitted=False``. Pass ``directions`` (K, 3) and
     ``widths`` (K,) to label given openings instead of sampled ones.
 
     Example:
@@ -397,6 +407,9 @@ def label_openings(
         >>> labels = tr.label_openings(pool, 16, seed=1, progress=False)
         >>> bool((labels.frame["label_width"] <= labels.frame["width"]).all())
         True
+        >>> wide = tr.label_openings(pool, 16, distribution="authors", progress=False)
+        >>> wide.counts["fitted"], wide.metadata["sampling"]["width_range"]
+        (16, [0.05, 1.05])
     """
     usable = np.ascontiguousarray(pool.usable)
     if not usable.any():
@@ -406,7 +419,14 @@ def label_openings(
     s = pool.structure
     rest, positions = pool.rest_lengths(), pool._array("positions")
     given = directions is not None or widths is not None
+    if width_range is not None:
+        width_range = _pair(width_range, "width_range")
+    if max_draws is not None:
+        max_draws = _positive_int(max_draws, "max_draws")
     if given:
+        if distribution != "tight":
+            raise _Error("distribution: does not apply to given openings (directions, widths)")
+        _core.openings_settings("tight", 1, width_range, max_draws)
         if directions is None or widths is None:
             raise _Error("directions: directions and widths must be given together")
         dirs = np.ascontiguousarray(directions, dtype=np.float64)
@@ -417,8 +437,10 @@ def label_openings(
             )
         start, stop = 0, dirs.shape[0]
         count = stop
+        authors = None
     else:
         count = _positive_int(count, "count")
+        authors = _core.openings_settings(str(distribution), count, width_range, max_draws)
         start, stop = _core.shard_range(count, shard)
         if start == stop:
             raise _Error(f"shard: {shard!r} of a job of {count} is empty")
@@ -426,15 +448,30 @@ def label_openings(
     # labelling goes in at most four steps (the CLI does the same).
     chunk = max(_CHUNK, -(-(stop - start) // 4))
     parts: list[tuple[NDArray, ...]] = []
+    cursor, first = (0, 0), None
     with _bar(stop - start, "openings", progress) as bar:
         for lo in range(start, stop, chunk):
             hi = min(lo + chunk, stop)
             if given:
                 d, w = dirs[lo:hi], h[lo:hi]
-            else:
+            elif authors is None:
                 d, w = _core.sample_openings(
                     s._core, positions, usable, int(seed), lo, hi, _threads(threads)
                 )
+            else:
+                d, w, begin, cursor = _core.sample_authors_openings(
+                    s._core,
+                    positions,
+                    usable,
+                    int(seed),
+                    *authors,
+                    float(clearance),
+                    cursor,
+                    lo,
+                    hi,
+                    _threads(threads),
+                )
+                first = begin if first is None else first
             d, index, label_width = _core.label_openings(
                 s._core,
                 rest,
@@ -473,9 +510,11 @@ def label_openings(
         None if given else shard,
         criterion,
         float(clearance),
-        given,
+        "given" if given else str(distribution),
         len(ids),
         int(fitted.sum()),
+        *(authors or (None, None)),
+        None if authors is None else (first, cursor[0]),
     )
     return Openings(frame, text, s)
 
@@ -569,6 +608,14 @@ def _positive_int(value: int, name: str) -> int:
     if int(value) != value or int(value) < 1:
         raise _Error(f"{name}: must be a positive integer, got {value!r}")
     return int(value)
+
+
+def _pair(value: tuple[float, float], name: str) -> tuple[float, float]:
+    try:
+        lo, hi = (float(v) for v in value)
+    except (TypeError, ValueError):
+        raise _Error(f"{name}: must be two numbers (lo, hi), got {value!r}") from None
+    return lo, hi
 
 
 def _threads(threads: int | None) -> int | None:

@@ -72,7 +72,14 @@ def main(argv: list[str] | None = None) -> Path:
     progress = not args.quiet
     clock = time.perf_counter()
 
-    from tensegrity_rs.evaluation import evaluate, history_frame, table1, write_results
+    from tensegrity_rs.evaluation import (
+        baseline_runs,
+        difficulty_table,
+        evaluate,
+        history_frame,
+        table1,
+        write_results,
+    )
     from tensegrity_rs.plotting import (
         animate_course,
         plot_accuracy_per_layout,
@@ -128,7 +135,7 @@ def main(argv: list[str] | None = None) -> Path:
         arrays = datasets[clearance][1]
         res = train_layout(robot, arrays, args.layout, profile, progress=progress)
         results[label] = (res, arrays)
-        runs.append(evaluate([res], arrays, label))
+        runs += [evaluate([res], arrays, label), baseline_runs(res, arrays, label)]
         history.append(history_frame([res], label))
     import polars as pl
 
@@ -148,6 +155,10 @@ def main(argv: list[str] | None = None) -> Path:
         "configurations, 3% clearance labels, early stopping on validation accuracy.",
         "",
         table1(all_runs),
+        "",
+        "Accuracy (%) by slack h / w_nominal (below 1 the opening needs morphing):",
+        "",
+        difficulty_table(all_runs, "slack", args.layout),
         "",
         "![learning curves](learning_curves.png) ![accuracy](accuracy.png)",
         "",

@@ -46,8 +46,9 @@ def _directions(direction: ArrayLike, name: str = "direction") -> NDArray[np.flo
     return d
 
 
-def unit_directions(directions: ArrayLike) -> NDArray[np.float64]:
-    """Normalised (K, 3) directions; a zero or non-finite direction is an error.
+def unit_directions(directions: ArrayLike, name: str = "directions") -> NDArray[np.float64]:
+    """Normalised (K, 3) directions; a zero or non-finite direction is an error naming
+    the argument ``name``.
 
     Example:
         >>> unit_directions([[0, 0, 2.0]]).tolist()
@@ -55,12 +56,12 @@ def unit_directions(directions: ArrayLike) -> NDArray[np.float64]:
     """
     a = np.atleast_2d(np.asarray(directions, dtype=np.float64))
     if a.ndim != 2 or a.shape[1] != 3:
-        raise _core.TensegrityInputError(f"directions: must have shape (K, 3), got {a.shape}")
+        raise _core.TensegrityInputError(f"{name}: must have shape (K, 3), got {a.shape}")
     norm = np.linalg.norm(a, axis=1)
     bad = ~np.isfinite(norm) | (norm == 0)
     if bad.any():
         raise _core.TensegrityInputError(
-            f"directions: entry {int(np.flatnonzero(bad)[0])} is zero or not finite"
+            f"{name}: entry {int(np.flatnonzero(bad)[0])} is zero or not finite"
         )
     return np.ascontiguousarray(a / norm[:, None])
 
@@ -400,6 +401,14 @@ class RotationFit:
     rotated: NDArray[np.float64]
 
 
+def _axis(value: ArrayLike, name: str) -> NDArray[np.float64]:
+    """One unit (3,) direction; any other shape, zero or non-finite is an error."""
+    a = np.asarray(value, dtype=np.float64)
+    if a.shape != (3,):
+        raise _error(f"{name}: must have shape (3,), got {a.shape}")
+    return unit_directions(a, name)[0]
+
+
 def rotation_between(source: ArrayLike, target: ArrayLike) -> NDArray[np.float64]:
     """The smallest rotation (3, 3) taking the unit axis ``source`` to ``+-target``.
 
@@ -410,8 +419,7 @@ def rotation_between(source: ArrayLike, target: ArrayLike) -> NDArray[np.float64
         >>> np.round(r @ [1.0, 0, 0], 12).tolist()
         [0.0, 0.0, 1.0]
     """
-    u = np.asarray(source, dtype=np.float64) / np.linalg.norm(source)
-    v = np.asarray(target, dtype=np.float64) / np.linalg.norm(target)
+    u, v = (_axis(value, name) for value, name in ((source, "source"), (target, "target")))
     if u @ v < 0:
         v = -v
     axis = np.cross(u, v)
@@ -442,9 +450,7 @@ def fit_with_rotation(
         0.4226
     """
     x = _configurations(positions)
-    a = np.asarray(_directions(direction), dtype=np.float64)
-    if a.shape != (3,):
-        raise _error(f"direction: must have shape (3,), got {a.shape}")
+    a = _axis(direction, "direction")
     if not (np.isfinite(h) and h > 0):
         raise _error(f"h: must be finite and > 0, got {h}")
     narrow, w = min_width_opening(x, threads=threads)

@@ -318,9 +318,12 @@ def plot_accuracy_per_layout(runs: pl.DataFrame, path: str | Path | None = None)
         >>> len(plot_accuracy_per_layout(r).axes), len(plot_accuracy_per_layout(r[1:]).axes)
         (2, 1)
     """
+    from tensegrity_rs.evaluation import with_run_defaults
     from tensegrity_rs.training import LAYOUTS
 
-    data = runs.filter(pl.col("train_fraction") == 1.0)
+    data = with_run_defaults(runs).filter(
+        (pl.col("train_fraction") == 1.0) & (pl.col("method") == "network")
+    )
     stats = data.group_by(["protocol", "layout"], maintain_order=True).agg(
         (100 * pl.col("accuracy").mean()).alias("m"),
         (100 * pl.col("accuracy").std()).fill_null(0.0).alias("s"),
@@ -360,6 +363,66 @@ def plot_accuracy_per_layout(runs: pl.DataFrame, path: str | Path | None = None)
     return _save(fig, path)
 
 
+def plot_accuracy_by_difficulty(
+    runs: pl.DataFrame, path: str | Path | None = None, layout: str = "80-80-60-50"
+) -> Figure:
+    """FK-verified accuracy against the opening's difficulty, one line per method (each
+    protocol's network at ``layout``, solid; the baselines, dashed), one column per opening
+    distribution; top row per bin of slack ``h / w_nominal`` (left of the dotted line the
+    openings need morphing), bottom row per bin of ``h / w_tightest``. Bins with fewer
+    than 5 openings are left out.
+
+    Example:
+        >>> r = pl.DataFrame({"protocol": ["p"], "layout": ["10"], "method": ["network"],
+        ...     "distribution": ["tight"], "train_fraction": [1.0], "repeat": [0],
+        ...     "slack_correct": [[0, 0, 0, 0, 0, 1, 2, 3, 0, 0]],
+        ...     "slack_total": [[0, 0, 0, 0, 0, 2, 2, 3, 0, 0]],
+        ...     "tightness_correct": [[0] * 9], "tightness_total": [[0] * 9]})
+        >>> len(plot_accuracy_by_difficulty(r, layout="10").axes)
+        2
+    """
+    from tensegrity_rs.evaluation import (
+        SLACK_EDGES,
+        TIGHTNESS_EDGES,
+        _bin_label,
+        _layout_name,
+        difficulty_frame,
+    )
+
+    kinds = (
+        ("slack", SLACK_EDGES, "h / w_nominal"),
+        ("tightness", TIGHTNESS_EDGES, "h / w_tightest"),
+    )
+    frames = {kind: difficulty_frame(runs, kind).filter(
+        (pl.col("train_fraction") == 1.0)
+        & ((pl.col("layout") == layout) | (pl.col("method") != "network"))
+        & (pl.col("openings") >= 5)
+    ) for kind, _, _ in kinds}  # fmt: skip
+    dists = list(dict.fromkeys(frames["slack"]["distribution"])) or ["-"]
+    fig, axes = _figure(6.5 * len(dists), 7.5, 2, len(dists))
+    axes = axes.reshape(2, len(dists))
+    for row, (kind, edges, name) in enumerate(kinds):
+        for col, dist in enumerate(dists):
+            ax = axes[row, col]
+            sub = frames[kind].filter(pl.col("distribution") == dist)
+            for (proto, lay), g in sub.group_by(["protocol", "layout"], maintain_order=True):
+                g = g.sort("bin")
+                style = "-o" if lay == layout else "--"
+                ax.plot(g["bin"].to_numpy(), 100 * g["accuracy"].fill_null(np.nan).to_numpy(),
+                        style, ms=3, label=f"{proto}: {_layout_name(lay)}")  # fmt: skip
+            if kind == "slack":
+                ax.axvline(SLACK_EDGES.index(1.0) - 0.5, color="k", ls=":", lw=1)
+            ticks = range(len(edges) - 1)
+            ax.set_xticks(ticks, [_bin_label(lo, hi) for lo, hi in zip(edges[:-1], edges[1:])],
+                          rotation=40, ha="right", fontsize=7)  # fmt: skip
+            ax.set(ylim=(-3, 103), xlabel=name, ylabel="FK-verified accuracy (%)",
+                   title=f"{dist} openings: accuracy by {kind}")  # fmt: skip
+            ax.grid(alpha=0.3)
+            if ax.get_legend_handles_labels()[0]:
+                ax.legend(fontsize=6)
+    return _save(fig, path)
+
+
 DEPTH_FAMILY = ("80", "80-80", "80-80-80-80", "80-80-80-80-80")
 
 
@@ -382,8 +445,9 @@ def plot_overfitting(
         >>> len(plot_overfitting(r, h).axes)
         4
     """
-    from tensegrity_rs.evaluation import final_errors
+    from tensegrity_rs.evaluation import final_errors, with_run_defaults
 
+    runs = with_run_defaults(runs).filter(pl.col("method") == "network")
     last = final_errors(history)
     in_family = pl.col("layout").is_in(list(depth_layouts)) & (pl.col("train_fraction") == 1.0)
     study = sorted(set(runs.filter(pl.col("train_fraction") < 1.0)["layout"]))
@@ -503,6 +567,9 @@ def render_study(
     }
     plot_accuracy_per_layout(runs, paths["accuracy"])
     plot_overfitting(runs, history, paths["overfitting"])
+    if "slack_total" in runs.columns:
+        paths["difficulty"] = out / "predictor_difficulty.png"
+        plot_accuracy_by_difficulty(runs, paths["difficulty"])
     for proto in dict.fromkeys(history["protocol"]):
         present = set(history.filter(pl.col("protocol") == proto)["layout"])
         layouts = [name for name in curve_layouts if name in present] or sorted(present)[:3]
@@ -515,11 +582,26 @@ def render_study(
 if __name__ == "__main__":
     import sys
 
-    from tensegrity_rs.evaluation import overfitting_table, stopping_table, table1
+    from tensegrity_rs.evaluation import (
+        difficulty_table,
+        headline_table,
+        overfitting_table,
+        stopping_table,
+        table1,
+    )
 
     study = load_study(sys.argv[1])
     if study is None:
         sys.exit(f"no */runs.parquet under {sys.argv[1]}")
     for name, file in render_study(*study, sys.argv[2]).items():
         print(f"{name}: {file}")
-    print(table1(study[0]), stopping_table(study[1]), overfitting_table(study[1]), sep="\n\n")
+    runs, history = study
+    print(
+        table1(runs),
+        headline_table(runs),
+        difficulty_table(runs, "slack"),
+        difficulty_table(runs, "tightness"),
+        stopping_table(history),
+        overfitting_table(history),
+        sep="\n\n",
+    )

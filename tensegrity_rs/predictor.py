@@ -79,12 +79,15 @@ def init_layers(seed: int, sizes: list[int], dtype: torch.dtype) -> list[tuple[t
         >>> [w.shape for w, b in init_layers(0, [4, 10, 3], torch.float64)]
         [torch.Size([4, 10]), torch.Size([10, 3])]
     """
-    gen = torch.Generator().manual_seed(int(seed))
+    # Drawn on the CPU whatever the training device: the same seed, the same start anywhere.
+    gen = torch.Generator(device="cpu").manual_seed(int(seed))
     layers = []
     for fan_in, fan_out in zip(sizes[:-1], sizes[1:], strict=True):
         bound = 1.0 / math.sqrt(fan_in)
-        w = (torch.rand(fan_in, fan_out, generator=gen, dtype=torch.float64) * 2 - 1) * bound
-        b = (torch.rand(fan_out, generator=gen, dtype=torch.float64) * 2 - 1) * bound
+        w = (
+            torch.rand(fan_in, fan_out, generator=gen, dtype=torch.float64, device="cpu") * 2 - 1
+        ) * bound
+        b = (torch.rand(fan_out, generator=gen, dtype=torch.float64, device="cpu") * 2 - 1) * bound
         layers.append((w.to(dtype), b.to(dtype)))
     return layers
 
@@ -416,6 +419,12 @@ class Predictor:
                 raise _core.TensegrityInputError(f"path: checkpoint file {f} does not exist")
         try:
             meta = json.loads(meta_file.read_text())
+            version = meta["checkpoint_version"]
+            if version != CHECKPOINT_VERSION:
+                raise ValueError(
+                    f"checkpoint_version {version!r}; this package reads version "
+                    f"{CHECKPOINT_VERSION}"
+                )
             desc = meta["structure"]
             structure = Structure(
                 desc["members"],
@@ -449,6 +458,12 @@ class Predictor:
             raise _core.TensegrityInputError(
                 f"path: {weights_file} is not a valid predictor weights file ({exc!r})"
             ) from exc
+        tensors = [*net.state_dict().items(), *codec.state().items()]
+        bad = [name for name, value in tensors if not torch.isfinite(value).all()]
+        if bad:
+            raise _core.TensegrityInputError(
+                f"path: {weights_file} holds non-finite values (NaN or inf) in {bad[0]}"
+            )
         if structure_description(structure)["fingerprint"] != desc.get("fingerprint"):
             raise _core.TensegrityInputError(
                 f"path: {meta_file} describes a structure that does not match its fingerprint"

@@ -472,6 +472,121 @@ def default_device() -> torch.device:
     return torch.device("cuda" if torch.cuda.is_available() else "cpu")
 
 
+def resolve_device(device: str | torch.device | None) -> torch.device:
+    """The torch device to train on: ``None`` picks :func:`default_device`; ``"cpu"``,
+    ``"cuda"`` or ``"cuda:N"`` must exist on this machine (TensegrityInputError otherwise).
+
+    Example:
+        >>> resolve_device("cpu")
+        device(type='cpu')
+    """
+    if device is None:
+        return default_device()
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError) as e:
+        raise _core.TensegrityInputError(f"device: {device!r} is not a torch device ({e})") from e
+    if dev.type == "cuda":
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if count == 0:
+            raise _core.TensegrityInputError(
+                f"device: {device!r} asked for, but torch sees no CUDA GPU "
+                f"(torch {torch.__version__}, CUDA build {torch.version.cuda})"
+            )
+        if dev.index is not None and dev.index >= count:
+            raise _core.TensegrityInputError(f"device: {device!r}, but only {count} GPU(s)")
+    elif dev.type != "cpu":
+        raise _core.TensegrityInputError(f"device: must be cpu or cuda[:N], got {device!r}")
+    return dev
+
+
+def estimate_seconds(
+    structure: Structure,
+    arrays: Mapping[str, NDArray],
+    layouts: list[str],
+    profile: str | Profile,
+    *,
+    device: str | torch.device | None = None,
+    steps: int = 3,
+) -> dict[str, float]:
+    """Estimated training time (s) of each layout, measured rather than guessed: a few
+    timed training steps of the stacked network with all repeats (after a warm-up step)
+    and one validation forward pass, scaled to the profile's steps and epochs, plus the
+    FK-verified validation accuracy every ``eval_every`` epochs (the time of one batch of
+    solves, scaled to the repeats' predictions; a classifier's are at most one per class).
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> rng = np.random.default_rng(0)
+        >>> arr = {"directions": rng.normal(size=(60, 3)), "widths": np.full(60, 0.6),
+        ...        "rest_lengths": 0.25 + rng.uniform(-0.05, 0.05, (60, 24)),
+        ...        "positions": rng.random((60, 12, 3))}
+        >>> est = estimate_seconds(tr.six_bar(), arr, ["10"], get_profile("quick", epochs=2))
+        >>> sorted(est), est["10"] > 0
+        (['10'], True)
+    """
+    from tensegrity_rs.equilibrium import solve_equilibrium
+
+    prof = get_profile(profile)
+    data = check_arrays(arrays, structure)
+    split = split_indices(len(data["widths"]), prof)
+    codec, xs, ys, cls = make_codec(data, split, prof)
+    dev = resolve_device(device)
+    steps_per_epoch = -(-len(split.train) // prof.batch_size)
+    n_out = _output_size(prof, codec, ys.shape[1])
+    fk = 0.0
+    if prof.eval_every:
+        sample = data["rest_lengths"][split.validation[:256]]
+        t0 = time.perf_counter()
+        solve_equilibrium(structure, structure.full_rest_lengths(sample))
+        per_solve = (time.perf_counter() - t0) / len(sample)
+        solves = prof.repeats * len(split.validation)
+        if prof.head == "classification":
+            solves = min(solves, len(codec.prototypes))
+        fk = per_solve * solves * (prof.epochs // prof.eval_every)
+    rng = np.random.default_rng(0)
+    xv = torch.as_tensor(xs[split.validation], dtype=torch.float32, device=dev)
+    protos = torch.as_tensor(codec.prototypes, dtype=torch.float32, device=dev)
+    out = {}
+    for layout in layouts:
+        name, hidden = get_layout(layout)
+        net = StackedMLP(list(range(prof.repeats)), xs.shape[1], hidden, n_out).to(dev)
+        opt = torch.optim.RMSprop(net.parameters(), lr=prof.learning_rate)
+        rows = rng.choice(split.train, (prof.repeats, min(prof.batch_size, len(split.train))))
+        xb = torch.as_tensor(xs[rows], dtype=torch.float32, device=dev)
+        yb = torch.as_tensor(ys[rows], dtype=torch.float32, device=dev)
+        cb = torch.as_tensor(cls[rows], device=dev)
+        for i in range(steps + 1):
+            if i == 1:  # the first step warms up kernels and allocations
+                _synchronise(dev)
+                t0 = time.perf_counter()
+            loss = _loss(net(xb), yb, cb, protos, prof)
+            opt.zero_grad(set_to_none=True)
+            loss.sum().backward()
+            opt.step()
+        _synchronise(dev)
+        t_step = (time.perf_counter() - t0) / steps
+        t0 = time.perf_counter()
+        with torch.no_grad():
+            net(xv, chunk=prof.batch_size)
+        _synchronise(dev)
+        t_val = time.perf_counter() - t0
+        out[name] = (t_step * steps_per_epoch + t_val) * prof.epochs + fk
+    return out
+
+
+def _output_size(prof: Profile, codec: OutputCodec, outputs: int) -> int:
+    """Network outputs: the regressed vector, or one logit per class (plus the residual)."""
+    if prof.head == "regression":
+        return outputs
+    return len(codec.prototypes) + (outputs if prof.refine else 0)
+
+
+def _synchronise(dev: torch.device) -> None:
+    if dev.type == "cuda":
+        torch.cuda.synchronize(dev)
+
+
 def train_layout(
     structure: Structure,
     arrays: Mapping[str, NDArray],
@@ -508,11 +623,9 @@ def train_layout(
     data = check_arrays(arrays, structure)
     split = split_indices(len(data["widths"]), prof, train_fraction)
     codec, xs, ys, cls = make_codec(data, split, prof)
-    dev = torch.device(device) if device is not None else default_device()
+    dev = resolve_device(device)
     seeds = [prof.seed * 1000 + r for r in range(prof.repeats)]
-    n_out = ys.shape[1]
-    if prof.head == "classification":
-        n_out = len(codec.prototypes) + (ys.shape[1] if prof.refine else 0)
+    n_out = _output_size(prof, codec, ys.shape[1])
 
     accuracy_fn = None
     if prof.eval_every:
@@ -653,7 +766,7 @@ def _fit(
         fv = torch.as_tensor(fit[split.validation], device=dev)
     opt_cls = torch.optim.RMSprop if prof.optimizer == "rmsprop" else torch.optim.Adam
     opt = opt_cls(net.parameters(), lr=prof.learning_rate)
-    gens = [torch.Generator().manual_seed(s + SHUFFLE_SEED_OFFSET) for s in seeds]
+    gens = [torch.Generator(device="cpu").manual_seed(s + SHUFFLE_SEED_OFFSET) for s in seeds]
     r, n = len(seeds), len(split.train)
     hist = {key: np.full((r, prof.epochs), np.nan) for key in HISTORY_KEYS}
     best_acc = np.full(r, -np.inf)
@@ -664,7 +777,7 @@ def _fit(
     epoch = 0
     for epoch in bar:
         net.train()
-        perms = torch.stack([torch.randperm(n, generator=g) for g in gens]).to(dev)
+        perms = torch.stack([torch.randperm(n, generator=g, device="cpu") for g in gens]).to(dev)
         tot_loss = torch.zeros(r, dtype=torch.float64, device=dev)
         tot_mse = torch.zeros(r, dtype=torch.float64, device=dev)
         for start in range(0, n, prof.batch_size):

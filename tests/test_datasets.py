@@ -35,6 +35,11 @@ def labels(pool: datasets.Pool) -> datasets.Openings:
 
 
 @pytest.fixture(scope="module")
+def authors(pool: datasets.Pool) -> datasets.Openings:
+    return tr.label_openings(pool, N_OPEN, seed=7, distribution="authors", progress=False)
+
+
+@pytest.fixture(scope="module")
 def gen() -> Path:
     """The Rust CLI, built (incrementally) for this session."""
     subprocess.run(
@@ -157,7 +162,28 @@ def test_shards_together_equal_the_unsharded_run(structure, pool, labels):
 # The Rust CLI -----------------------------------------------------------------------------
 
 
-def test_rust_cli_writes_the_same_tables_as_the_python_api(gen, pool, labels, tmp_path):
+AUTHORS_FLAGS = (
+    *("--distribution", "authors", "--width-range", "0.3,0.8"),
+    *("--max-draws", "5000", "--clearance", "0.05"),
+)
+
+
+def authors_with_options(pool: datasets.Pool, shard: str) -> datasets.Openings:
+    """The Python API's labels for AUTHORS_FLAGS."""
+    return tr.label_openings(
+        pool,
+        N_OPEN,
+        seed=7,
+        distribution="authors",
+        width_range=(0.3, 0.8),
+        max_draws=5000,
+        clearance=0.05,
+        shard=shard,
+        progress=False,
+    )
+
+
+def test_rust_cli_writes_the_same_tables_as_the_python_api(gen, pool, labels, authors, tmp_path):
     out = tmp_path / "pool.parquet"
     r = run_gen(gen, "pool", "--structure", "six-bar", "--count", N_POOL, "--seed", 5, out)
     assert r.returncode == 0, r.stderr
@@ -195,6 +221,19 @@ def test_rust_cli_writes_the_same_tables_as_the_python_api(gen, pool, labels, tm
         pool, N_OPEN, seed=7, criterion="shape", clearance=0.05, shard="1/2", progress=False
     )
     assert pl.read_parquet(tmp_path / "s.parquet").equals(shape.frame)
+    assert tr.Openings.read(tmp_path / "s.parquet")._text == shape._text
+    # The authors' distribution: defaults, then every option and a shard.
+    job = ("openings", "--pool", py_pool, "--count", N_OPEN, "--seed", 7)
+    r = run_gen(gen, *job, "--distribution", "authors", tmp_path / "a.parquet")
+    assert r.returncode == 0, r.stderr
+    assert pl.read_parquet(tmp_path / "a.parquet").equals(authors.frame)
+    assert tr.Openings.read(tmp_path / "a.parquet")._text == authors._text
+    a1_file = tmp_path / "a1.parquet"
+    r = run_gen(gen, *job, "--shard", "1/2", *AUTHORS_FLAGS, a1_file)
+    assert r.returncode == 0, r.stderr
+    a1 = authors_with_options(pool, "1/2")
+    assert pl.read_parquet(a1_file).equals(a1.frame)
+    assert tr.Openings.read(a1_file)._text == a1._text
     for method in ("svd", "exact"):
         r = run_gen(gen, "inverse", "--pool", out, "--method", method, tmp_path / f"{method}.pq")
         assert r.returncode == 0, r.stderr
@@ -203,36 +242,30 @@ def test_rust_cli_writes_the_same_tables_as_the_python_api(gen, pool, labels, tm
         assert tr.Openings.read(tmp_path / f"{method}.pq")._text == inv._text
 
 
-def test_python_cli_mirrors_the_api(pool, labels, tmp_path, capsys):
+def test_python_cli_mirrors_the_api(pool, labels, authors, tmp_path, capsys):
     out = tmp_path / "pool.parquet"
     assert (
         cli_main(["generate", "pool", "--count", str(N_POOL), "--seed", "5", "--quiet", str(out)])
         == 0
     )
     assert tr.Pool.read(out).frame.equals(pool.frame)
-    assert (
-        cli_main(
-            [
-                "generate",
-                "openings",
-                "--pool",
-                str(out),
-                "--count",
-                str(N_OPEN),
-                "--seed",
-                "7",
-                "--quiet",
-                str(tmp_path / "o.parquet"),
-            ]
-        )
-        == 0
-    )
-    assert tr.Openings.read(tmp_path / "o.parquet").frame.equals(labels.frame)
+    args = ["generate", "openings", "--pool", str(out), "--count", str(N_OPEN), "--seed", "7"]
+    assert cli_main([*args, "--quiet", str(tmp_path / "o.parquet")]) == 0
+    back = tr.Openings.read(tmp_path / "o.parquet")
+    assert back.frame.equals(labels.frame) and back._text == labels._text
+    a = tmp_path / "a.parquet"
+    assert cli_main([*args, "--distribution", "authors", "--quiet", str(a)]) == 0
+    back = tr.Openings.read(a)
+    assert back.frame.equals(authors.frame) and back._text == authors._text
+    assert cli_main([*args, *AUTHORS_FLAGS, "--shard", "0/2", "--quiet", "--force", str(a)]) == 0
+    a0 = authors_with_options(pool, "0/2")
+    back = tr.Openings.read(a)
+    assert back.frame.equals(a0.frame) and back._text == a0._text
     assert cli_main(["generate", "pool", "--shard", "3/2", str(tmp_path / "x.parquet")]) == 2
     assert "shard" in capsys.readouterr().err
     with pytest.raises(SystemExit) as e:
         cli_main(["generate", "openings", "--help"])
-    assert e.value.code == 0 and "--criterion" in capsys.readouterr().out
+    assert e.value.code == 0 and "--width-range" in capsys.readouterr().out
 
 
 # Labels are right -------------------------------------------------------------------------
@@ -272,6 +305,60 @@ def test_labels_are_the_best_fitting_usable_configuration(pool, structure, crite
     hi = widths_along(structure.nominal_positions[None], d)[:, 0]
     assert np.all(h >= np.minimum(lo, hi) - eps) and np.all(h <= np.maximum(lo, hi) + eps)
     np.testing.assert_allclose(np.linalg.norm(d, axis=1), 1.0, atol=1e-15)
+
+
+def test_authors_openings_are_all_fitted_in_range_and_deterministic(pool, authors):
+    f, m = authors.frame, authors.metadata
+    assert len(f) == N_OPEN == authors.counts["fitted"] and f["fitted"].all()
+    assert authors.counts["unfitted"] == 0
+    sampling = m["sampling"]
+    assert sampling["distribution"] == "authors" and sampling["description"]
+    assert sampling["width_range"] == [0.05, 1.05] and sampling["max_draws"] == 100 * N_OPEN
+    assert sampling["candidate_start"] == 0
+    assert sampling["drawn"] == sampling["candidate_stop"] >= N_OPEN
+    assert {k: sampling[k] for k in ("seed", "count", "shard", "start", "stop")} == {
+        "seed": 7,
+        "count": N_OPEN,
+        "shard": None,
+        "start": 0,
+        "stop": N_OPEN,
+    }
+    h = authors.widths()
+    assert np.all((h >= 0.05) & (h < 1.05))
+    np.testing.assert_array_equal(f["label_width"].to_numpy() <= h, True)
+    # Every kept opening fits some usable configuration.
+    w = widths_along(pool.positions()[pool.usable], authors.directions())
+    assert np.all(w.min(axis=1) <= h)
+    one = tr.label_openings(pool, N_OPEN, seed=7, distribution="authors", threads=1, progress=False)
+    assert one.frame.equals(f) and one._text == authors._text
+    shards = [
+        tr.label_openings(
+            pool, N_OPEN, seed=7, distribution="authors", shard=f"{i}/3", progress=False
+        )
+        for i in range(3)
+    ]
+    assert pl.concat([s.frame for s in shards]).equals(f)
+    spans = [
+        (s.metadata["sampling"]["candidate_start"], s.metadata["sampling"]["candidate_stop"])
+        for s in shards
+    ]
+    assert spans[0][0] == 0 and spans[-1][1] == sampling["candidate_stop"]
+    assert all(a[1] == b[0] for a, b in zip(spans, spans[1:]))
+    assert sum(s.metadata["sampling"]["drawn"] for s in shards) == sampling["drawn"]
+    tight = tr.label_openings(pool, N_OPEN, seed=7, progress=False)
+    assert tight.metadata["sampling"]["distribution"] == "tight"
+    assert "width_range" not in tight.metadata["sampling"]
+
+
+def test_authors_openings_are_mostly_wider_than_nominal(structure):
+    """With the authors' wide widths most kept openings pass the undeformed robot anyway."""
+    pool = tr.generate_pool(structure, 1000, spread=0.05, progress=False)
+    lab = tr.label_openings(pool, 2000, seed=0, distribution="authors", progress=False)
+    nominal = widths_along(structure.nominal_positions[None], lab.directions())[:, 0]
+    share = float(np.mean(lab.widths() >= nominal))
+    assert 0.75 < share < 0.95, share  # about 0.87 (seeds 0-2: 0.87-0.89)
+    drawn = lab.metadata["sampling"]["drawn"]
+    assert 1.3 < drawn / 2000 < 1.9, drawn  # about 1.57 candidates per kept opening
 
 
 def test_inverse_openings_are_tight_and_exact_is_tightest(pool):
@@ -351,13 +438,41 @@ def test_bad_labelling_input_is_named(pool):
         tr.label_openings(pool, 10, shard="3/2", progress=False)
     with raises("method"):
         tr.inverse_openings(pool, "pca", progress=False)
+    for bad in [(0.5, 0.5), (0.6, 0.5), (-0.1, 1.0), (np.nan, 1.0), (0.1, np.inf), (0.1,), "ab"]:
+        with raises("^width_range"):
+            tr.label_openings(pool, 10, distribution="authors", width_range=bad, progress=False)
+    with raises("^distribution.*'tight' or 'authors'"):
+        tr.label_openings(pool, 10, distribution="uniform", progress=False)  # type: ignore[arg-type]
+    with raises("^width_range.*authors"):
+        tr.label_openings(pool, 10, width_range=(0.1, 1.0), progress=False)
+    with raises("^max_draws"):
+        tr.label_openings(pool, 10, distribution="authors", max_draws=5, progress=False)
+    with raises("^max_draws"):
+        tr.label_openings(pool, 10, distribution="authors", max_draws=-1, progress=False)
+    with raises(r"^count: only 0 of the 10000 openings drawn so far fit the pool.*width_range"):
+        tr.label_openings(
+            pool, 10, distribution="authors", width_range=(0.01, 0.02), progress=False
+        )
+    with raises(r"^count: only \d+ of the 100 openings.*max_draws"):
+        tr.label_openings(pool, 90, distribution="authors", max_draws=100, progress=False)
+    with raises("^distribution"):
+        tr.label_openings(
+            pool, directions=one, widths=[0.6], distribution="authors", progress=False
+        )
+    with raises("^width_range"):
+        tr.label_openings(pool, directions=one, widths=[0.6], width_range=(0.1, 1), progress=False)
     dead = datasets.Pool(pool.frame.with_columns(stable=pl.lit(False)), pool._text, pool.structure)
     with raises("no usable"):
         tr.label_openings(dead, 10, progress=False)
     with raises("no usable"):
         tr.inverse_openings(dead, progress=False)
     given = tr.label_openings(pool, directions=one * 3.0, widths=[0.6], progress=False)
-    assert given.directions().tolist() == one.tolist() and given.metadata["sampling"]["count"] == 1
+    assert given.directions().tolist() == one.tolist()
+    assert given.metadata["sampling"] == {
+        "distribution": "given",
+        "description": "given by the caller",
+        "count": 1,
+    }
 
 
 def test_files_are_never_half_written_or_overwritten(pool, tmp_path):
@@ -373,6 +488,43 @@ def test_files_are_never_half_written_or_overwritten(pool, tmp_path):
     assert leftovers(tmp_path) == []
 
 
+def AUTHORS_BAD_INPUT(pool_file: Path) -> list[tuple]:  # noqa: N802
+    """Bad --distribution authors input for both CLIs; the last item keys AUTHORS_ERRORS."""
+    base = ("openings", "--pool", pool_file, "--count", 10, "--distribution")
+    return [
+        (*base, "authors", "--width-range=0.5,0.5"),
+        (*base, "authors", "--width-range=-0.1,1"),
+        (*base, "authors", "--width-range=nan,1"),
+        (*base, "authors", "--width-range=0.5"),
+        (*base, "authors", "--width-range=0.01,0.02"),
+        (*base, "uniform"),
+        (*base, "tight", "--width-range=0.1,1"),
+    ]
+
+
+AUTHORS_ERRORS = {
+    "--width-range=0.5,0.5": "width_range: must be finite",
+    "--width-range=-0.1,1": "width_range: must be finite",
+    "--width-range=nan,1": "width_range: must be finite",
+    "--width-range=0.5": "width_range: expected LO,HI",
+    "--width-range=0.01,0.02": "count: only 0 of the 10000 openings drawn so far fit the pool",
+    "uniform": "distribution: must be 'tight' or 'authors'",
+    "--width-range=0.1,1": "width_range: only applies to distribution 'authors'",
+}
+
+
+def test_python_cli_bad_authors_input_exits_2_without_a_file(tmp_path, capsys):
+    pool_file = tmp_path / "p.parquet"
+    assert cli_main(["generate", "pool", "--count", "20", "--quiet", str(pool_file)]) == 0
+    for case in AUTHORS_BAD_INPUT(pool_file):
+        out = tmp_path / "out.parquet"
+        capsys.readouterr()
+        assert cli_main(["generate", *map(str, case), "--quiet", str(out)]) == 2, case
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and AUTHORS_ERRORS[case[-1]] in err, err
+        assert not out.exists() and leftovers(tmp_path) == [], case
+
+
 def test_cli_bad_input_exits_2_without_a_file(gen, tmp_path):
     pool_file = tmp_path / "p.parquet"
     assert run_gen(gen, "pool", "--count", 20, pool_file).returncode == 0
@@ -385,12 +537,15 @@ def test_cli_bad_input_exits_2_without_a_file(gen, tmp_path):
         ("openings", "--pool", pool_file, "--clearance", "inf"),
         ("openings", "--pool", tmp_path / "none.parquet"),
         ("inverse", "--pool", pool_file, "--method", "pca"),
+        *AUTHORS_BAD_INPUT(pool_file),
     ]
     for case in cases:
         out = tmp_path / "out.parquet"
         r = run_gen(gen, *case, out)
         assert r.returncode == 2 and "error" in r.stderr, case
         assert not out.exists() and leftovers(tmp_path) == [], case
+        if "--distribution" in case:  # one line naming the argument
+            assert r.stderr.count("\n") == 1 and AUTHORS_ERRORS[case[-1]] in r.stderr, r.stderr
     r = run_gen(gen, "pool", "--count", 10, tmp_path / "missing" / "p.parquet")
     assert r.returncode == 2 and "does not exist" in r.stderr
     before = pool_file.read_bytes()

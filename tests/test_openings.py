@@ -312,3 +312,13 @@ def test_rotation_fit_turns_the_narrowest_direction_onto_the_normal(robot) -> No
     np.testing.assert_array_equal(fit.fits, fit.min_width <= 0.42)
     with pytest.raises(tr.TensegrityInputError, match="h"):
         tr.fit_with_rotation(x, a, 0.0)
+
+
+@pytest.mark.parametrize("bad", [[0.0, 0.0, 0.0], [np.nan, 0.0, 1.0], [1.0, 0.0]])
+def test_rotations_refuse_degenerate_directions(bad):
+    with pytest.raises(tr.TensegrityInputError, match="source"):
+        tr.rotation_between(bad, [0.0, 0.0, 1.0])
+    with pytest.raises(tr.TensegrityInputError, match="target"):
+        tr.rotation_between([0.0, 0.0, 1.0], bad)
+    with pytest.raises(tr.TensegrityInputError, match="direction"):
+        tr.fit_with_rotation(tr.six_bar().nominal_positions, bad, 0.5)

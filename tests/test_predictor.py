@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import polars as pl
 import pytest
 import torch
 
@@ -216,8 +217,126 @@ def test_cli_train_and_evaluate(arrays, tmp_path, capsys):
     assert main([*args, "--layouts", "10,20-20", "--out", str(out), "--no-progress"]) == 0
     table = capsys.readouterr().out
     assert "| quick | [10] |" in table and "| quick | [20 20] |" in table
-    assert (out / "quick" / "runs.parquet").is_file()
+    assert "| quick | baseline: nearest |" in table and "min of training" in table
+    runs = pl.read_parquet(out / "quick" / "runs.parquet")
+    assert runs.filter(pl.col("method") == "network").height == 2 * 2  # 2 layouts x 2 repeats
+    assert sorted(runs.filter(pl.col("method") != "network")["layout"]) == [
+        "label",
+        "nearest",
+        "nominal",
+    ]
+    assert main([*args, "--device", "tpu", "--out", str(out)]) == 2
+    assert "device" in capsys.readouterr().err
     assert main(["evaluate", str(out / "models" / "quick-10"), "--arrays", str(data)]) == 0
     assert "FK-verified accuracy" in capsys.readouterr().out
     assert main([*args, "--layouts", "7-7", "--out", str(out)]) == 2
     assert "layout" in capsys.readouterr().err
+
+
+def test_baselines_are_what_they_claim(structure, arrays):
+    """Nominal passes exactly the openings with slack >= 1; the label baseline exactly the
+    openings whose label fits (the labels are FK solutions from nominal); every row's bin
+    counts add up to its accuracy and its slack < 1 accuracy is the subset's."""
+    from tensegrity_rs.evaluation import baseline_runs, difficulty
+
+    res = train_layout(structure, arrays, "10", tiny())
+    idx = res.split.report
+    a, h = arrays["directions"][idx], arrays["widths"][idx]
+    base = {r["method"]: r for r in baseline_runs(res, arrays).iter_rows(named=True)}
+    assert set(base) == {"nominal", "nearest", "label"}
+    nominal_width = opening_widths(np.broadcast_to(structure.nominal_positions, (len(h), 12, 3)), a)
+    slack = difficulty(structure, a, h)["slack"]
+    np.testing.assert_allclose(slack, h / nominal_width)
+    assert base["nominal"]["accuracy"] == pytest.approx(np.mean(slack >= 1))
+    assert base["nominal"]["accuracy_morphing"] == 0.0
+    label_fits = opening_widths(arrays["positions"][idx], a) <= h
+    assert base["label"]["accuracy"] == pytest.approx(label_fits.mean())
+    assert base["label"]["accuracy_morphing"] == pytest.approx(label_fits[slack < 1].mean())
+    assert base["label"]["mse"] == 0.0 and base["label"]["label_agreement"] == 1.0
+    for row in [*base.values(), *evaluate([res], arrays).iter_rows(named=True)]:
+        assert sum(row["slack_total"]) == row["n_report"] == len(h)
+        assert sum(row["slack_correct"]) == pytest.approx(row["accuracy"] * len(h))
+        assert row["n_morphing"] == int((slack < 1).sum())
+
+
+def test_nearest_neighbour_finds_a_training_duplicate_of_either_sign(arrays):
+    from tensegrity_rs.evaluation import nearest_openings
+
+    a, h = arrays["directions"].copy(), arrays["widths"].copy()
+    train, query = np.arange(0, 200), np.arange(200, 240)
+    a[query], h[query] = -a[query - 200], h[query - 200]  # the same openings, normals flipped
+    np.testing.assert_array_equal(nearest_openings(a, h, train, query), query - 200)
+
+
+def test_tables_carry_baselines_and_difficulty(structure, arrays):
+    from tensegrity_rs.evaluation import (
+        SLACK_EDGES,
+        baseline_runs,
+        difficulty_frame,
+        difficulty_table,
+        headline_table,
+    )
+
+    res = train_layout(structure, arrays, "10", tiny())
+    runs = pl.concat([evaluate([res], arrays, "p"), baseline_runs(res, arrays, "p")])
+    text = table1(runs)
+    assert "| p | [10] |" in text and "| p | baseline: nominal |" in text
+    assert "baseline: label" in headline_table(runs, "10")
+    frame = difficulty_frame(runs, "slack")
+    assert frame.height == 4 * (len(SLACK_EDGES) - 1)  # network + 3 baselines
+    net = frame.filter(pl.col("method") == "network").sort("bin")
+    mine = runs.filter(pl.col("method") == "network")
+    correct = np.sum(mine["slack_correct"].to_list(), axis=0)
+    total = np.sum(mine["slack_total"].to_list(), axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        np.testing.assert_allclose(
+            net["accuracy"].fill_null(np.nan).to_numpy(), correct / total, equal_nan=True
+        )
+    assert "h / w_nominal" in difficulty_table(runs, "slack", "10")
+
+
+def test_device_selection_and_no_host_device_mix_ups(structure, arrays):
+    """The CUDA path as far as a CPU-only machine can test it: the device is checked up
+    front, and every tensor training creates names its device (with torch's default device
+    set to "meta", a tensor made without one would be on meta and fail when mixed)."""
+    from tensegrity_rs.training import estimate_seconds, resolve_device
+
+    assert resolve_device("cpu") == torch.device("cpu")
+    with pytest.raises(tr.TensegrityInputError, match="device"):
+        resolve_device("tpu")
+    with pytest.raises(tr.TensegrityInputError, match="device"):
+        resolve_device("not a device")
+    if not torch.cuda.is_available():
+        with pytest.raises(tr.TensegrityInputError, match="device: 'cuda'"):
+            resolve_device("cuda")
+        with pytest.raises(tr.TensegrityInputError, match="device"):
+            train_layout(structure, arrays, "10", tiny(), device="cuda")
+    reference = train_layout(structure, arrays, "10", tiny(), device="cpu")
+    torch.set_default_device("meta")
+    try:
+        for settings in ({}, {"head": "regression"}, {"target": "fit_set"}):
+            res = train_layout(structure, arrays, "10", tiny(**settings), device="cpu")
+            assert next(res.network.parameters()).device.type == "cpu"
+        assert estimate_seconds(structure, arrays, ["10"], tiny(), device="cpu")["10"] > 0
+        again = train_layout(structure, arrays, "10", tiny(), device="cpu")
+    finally:
+        torch.set_default_device("cpu")
+    for p, q in zip(reference.network.parameters(), again.network.parameters(), strict=True):
+        torch.testing.assert_close(p, q, rtol=0, atol=0)  # same seeds, same weights
+
+
+def test_load_refuses_nan_weights_and_unknown_versions(structure, arrays, tmp_path):
+    path = train_layout(structure, arrays, "10", tiny()).predictor().save(tmp_path / "m")
+    assert Predictor.load(path).hidden == (10,)
+    meta = json.loads((path / "metadata.json").read_text())
+    meta["checkpoint_version"] = 99
+    (path / "metadata.json").write_text(json.dumps(meta))
+    with pytest.raises(tr.TensegrityInputError, match="checkpoint_version 99"):
+        Predictor.load(path)
+    meta["checkpoint_version"] = 1
+    (path / "metadata.json").write_text(json.dumps(meta))
+    state = torch.load(path / "weights.pt", weights_only=True)
+    state["network.weights.0"][0, 0, 0] = float("nan")
+    torch.save(state, path / "weights.pt")
+    with pytest.raises(tr.TensegrityInputError, match="non-finite"):
+        Predictor.load(path)

@@ -6,7 +6,8 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 use tensegrity::dataset::{
-    self, parquet as pq, InverseData, InverseMethod, OpeningsData, OpeningsJob, PoolJob, Shard,
+    self, parquet as pq, Cursor, Distribution, InverseData, InverseMethod, OpeningsData,
+    OpeningsJob, OpeningsSampling, PoolJob, Shard,
 };
 use tensegrity::equilibrium::SolverSettings;
 use tensegrity::fitting::Criterion;
@@ -91,9 +92,22 @@ struct OpeningsArgs {
     /// The pool file to label against (from `tensegrity-gen pool` or the Python API).
     #[arg(long)]
     pool: PathBuf,
-    /// Openings in the whole job (all shards together).
+    /// Openings in the whole job (all shards together); with --distribution authors, the
+    /// kept (fitted) openings.
     #[arg(long, default_value_t = 50_000)]
     count: usize,
+    /// tight: widths between the pool's narrowest width along the direction and the nominal
+    /// width, every opening kept; authors (the paper's authors' code): widths uniform in
+    /// --width-range, only openings some pool configuration fits kept.
+    #[arg(long, default_value = "tight")]
+    distribution: String,
+    /// Widths of --distribution authors [default: 0.05,1.05].
+    #[arg(long, value_name = "LO,HI", allow_hyphen_values = true)]
+    width_range: Option<String>,
+    /// Candidates --distribution authors may draw for the whole job before it fails
+    /// [default: max(10000, 100 x count)].
+    #[arg(long)]
+    max_draws: Option<u64>,
     /// Best fit by actuated rest lengths closest to nominal (rest_lengths) or by body-frame
     /// shape closest to nominal (shape).
     #[arg(long, default_value = "rest_lengths")]
@@ -253,6 +267,13 @@ fn openings(args: &OpeningsArgs) -> Result<()> {
     let (job, out) = (&args.job, &args.out);
     let criterion = Criterion::parse(&args.criterion)?;
     dataset::check_clearance(args.clearance)?;
+    let width_range = args.width_range.as_deref();
+    let width_range = width_range.map(dataset::parse_width_range).transpose()?;
+    let authors = Distribution::parse(&args.distribution)?.settings(
+        args.count,
+        width_range,
+        args.max_draws,
+    )?;
     let (threads, shard, range) = (out.threads()?, job.shard()?, job.range(args.count)?);
     pq::check_destination("out", &out.out, out.force)?;
     let (structure, pool, pool_meta) = pq::read_pool(&args.pool, None)?;
@@ -264,16 +285,35 @@ fn openings(args: &OpeningsArgs) -> Result<()> {
         &usable,
     )?;
     let mut data = OpeningsData::default();
+    let (mut cursor, mut first) = (Cursor::default(), None);
     let chunk = label_chunk(range.len());
     chunked("openings", range, chunk, out.quiet, |r| {
-        let (directions, widths) = dataset::sample_openings(
-            &structure,
-            &pool.positions,
-            &usable,
-            job.seed,
-            r.clone(),
-            threads,
-        )?;
+        let (directions, widths) = match &authors {
+            None => dataset::sample_openings(
+                &structure,
+                &pool.positions,
+                &usable,
+                job.seed,
+                r.clone(),
+                threads,
+            )?,
+            Some(settings) => {
+                let part = dataset::sample_authors_openings(
+                    &structure,
+                    &pool.positions,
+                    &usable,
+                    job.seed,
+                    settings,
+                    args.clearance,
+                    cursor,
+                    r.clone(),
+                    threads,
+                )?;
+                first.get_or_insert(part.start);
+                cursor = part.cursor;
+                (part.directions, part.widths)
+            }
+        };
         let (directions, labels) = dataset::label_openings(
             &structure,
             &pool.rest_lengths,
@@ -295,6 +335,13 @@ fn openings(args: &OpeningsArgs) -> Result<()> {
         }
         Ok(())
     })?;
+    let sampling = match authors {
+        None => OpeningsSampling::Tight,
+        Some(settings) => OpeningsSampling::Authors {
+            settings,
+            candidates: first.unwrap_or(0)..cursor.candidate,
+        },
+    };
     let meta = dataset::openings_metadata(
         &structure,
         &pool_meta,
@@ -304,7 +351,7 @@ fn openings(args: &OpeningsArgs) -> Result<()> {
             shard,
             criterion: dataset::criterion_name(criterion).to_string(),
             clearance: args.clearance,
-            given: false,
+            sampling,
         },
         data.len(),
         data.fitted(),

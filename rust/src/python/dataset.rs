@@ -1,7 +1,9 @@
 use super::equilibrium::flat;
 use super::structure::PyStructure;
 use super::{array, thread_count};
-use crate::dataset::{self, PoolData, PoolJob, Shard};
+use crate::dataset::{
+    self, AuthorsSettings, Cursor, Distribution, OpeningsSampling, PoolData, PoolJob, Shard,
+};
 use crate::equilibrium::SolverSettings;
 use crate::error::InputError;
 use crate::fitting::Criterion;
@@ -217,6 +219,80 @@ fn sample_openings<'py>(
     Ok((array(py, d, &[k, 3])?, array(py, w, &[k])?))
 }
 
+/// Checks a sampled openings job's options: `None` for `tight`, `(width_range, max_draws)`
+/// with the defaults filled in for `authors`.
+#[pyfunction]
+#[pyo3(signature = (distribution, count, width_range=None, max_draws=None))]
+fn openings_settings(
+    distribution: &str,
+    count: usize,
+    width_range: Option<(f64, f64)>,
+    max_draws: Option<u64>,
+) -> PyResult<Option<((f64, f64), u64)>> {
+    let settings = Distribution::parse(distribution)?.settings(count, width_range, max_draws)?;
+    Ok(settings.map(|s| (s.width_range, s.max_draws)))
+}
+
+/// Reads a width range written `LO,HI` and checks it.
+#[pyfunction]
+fn parse_width_range(text: &str) -> PyResult<(f64, f64)> {
+    Ok(dataset::parse_width_range(text)?)
+}
+
+/// The authors' openings with kept index `start..stop`, from `cursor = (candidate, kept)`:
+/// `(directions (K, 3), widths (K,), first candidate, cursor after)`.
+#[pyfunction]
+#[pyo3(signature = (structure, pool_positions, usable, seed, width_range, max_draws, clearance, cursor, start, stop, threads))]
+#[allow(clippy::too_many_arguments, clippy::type_complexity)]
+fn sample_authors_openings<'py>(
+    py: Python<'py>,
+    structure: &PyStructure,
+    pool_positions: PyReadonlyArrayDyn<'_, f64>,
+    usable: PyReadonlyArray1<'_, bool>,
+    seed: u64,
+    width_range: (f64, f64),
+    max_draws: u64,
+    clearance: f64,
+    cursor: (u64, u64),
+    start: usize,
+    stop: usize,
+    threads: Option<usize>,
+) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>, u64, (u64, u64))> {
+    let (x, ok) = (
+        flat("pool_positions", &pool_positions)?,
+        bools("usable", &usable)?,
+    );
+    let threads = thread_count(threads)?;
+    let settings = AuthorsSettings {
+        width_range,
+        max_draws,
+    };
+    let cursor = Cursor {
+        candidate: cursor.0,
+        kept: cursor.1,
+    };
+    let out = py.allow_threads(|| {
+        dataset::sample_authors_openings(
+            &structure.inner,
+            x,
+            ok,
+            seed,
+            &settings,
+            clearance,
+            cursor,
+            start..stop.max(start),
+            threads,
+        )
+    })?;
+    let k = out.widths.len();
+    Ok((
+        array(py, out.directions, &[k, 3])?,
+        array(py, out.widths, &[k])?,
+        out.start,
+        (out.cursor.candidate, out.cursor.kept),
+    ))
+}
+
 /// Direct fitting: `(directions (K, 3) normalised, pool row (K,) or -1, label width (K,) or
 /// NaN)`.
 #[pyfunction]
@@ -288,8 +364,10 @@ fn inverse_openings<'py>(
 }
 
 /// The metadata JSON of a direct-fitting openings file made from the pool `pool_metadata`.
+/// `distribution` is `given`, `tight` or `authors`; `authors` also takes `width_range`,
+/// `max_draws` and `candidates = (start, stop)`.
 #[pyfunction]
-#[pyo3(signature = (structure, pool_metadata, count, seed, shard_spec, criterion, clearance, given, openings, fitted))]
+#[pyo3(signature = (structure, pool_metadata, count, seed, shard_spec, criterion, clearance, distribution, openings, fitted, width_range=None, max_draws=None, candidates=None))]
 #[allow(clippy::too_many_arguments)]
 fn openings_metadata(
     structure: &PyStructure,
@@ -299,18 +377,35 @@ fn openings_metadata(
     shard_spec: Option<&str>,
     criterion: &str,
     clearance: f64,
-    given: bool,
+    distribution: &str,
     openings: usize,
     fitted: usize,
+    width_range: Option<(f64, f64)>,
+    max_draws: Option<u64>,
+    candidates: Option<(u64, u64)>,
 ) -> PyResult<String> {
     let criterion = Criterion::parse(criterion)?;
+    let sampling = match distribution {
+        "given" => OpeningsSampling::Given,
+        name => match Distribution::parse(name)?.settings(count, width_range, max_draws)? {
+            None => OpeningsSampling::Tight,
+            Some(settings) => {
+                let (lo, hi) = candidates
+                    .ok_or_else(|| InputError::new("candidates", "is required for 'authors'"))?;
+                OpeningsSampling::Authors {
+                    settings,
+                    candidates: lo..hi,
+                }
+            }
+        },
+    };
     let job = dataset::OpeningsJob {
         count,
         seed,
         shard: shard(shard_spec)?,
         criterion: dataset::criterion_name(criterion).to_string(),
         clearance,
-        given,
+        sampling,
     };
     let pool = parse_json("pool", pool_metadata)?;
     Ok(dataset::openings_metadata(&structure.inner, &pool, &job, openings, fitted).to_string())
@@ -338,6 +433,9 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(parse_metadata, m)?)?;
     m.add_function(wrap_pyfunction!(check_pool_identity, m)?)?;
     m.add_function(wrap_pyfunction!(sample_openings, m)?)?;
+    m.add_function(wrap_pyfunction!(openings_settings, m)?)?;
+    m.add_function(wrap_pyfunction!(parse_width_range, m)?)?;
+    m.add_function(wrap_pyfunction!(sample_authors_openings, m)?)?;
     m.add_function(wrap_pyfunction!(label_openings, m)?)?;
     m.add_function(wrap_pyfunction!(inverse_openings, m)?)?;
     m.add_function(wrap_pyfunction!(openings_metadata, m)?)?;
