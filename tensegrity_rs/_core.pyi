@@ -5,6 +5,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+MAX_THREADS: int
+"""The most worker threads a call takes (1024)."""
+MAX_PRISM_STRUTS: int
+"""The largest ``p`` of ``prism(p)`` (510): beyond it the prism is not stable for the solver."""
+
 class TensegrityInputError(ValueError):
     """Bad input: the message names the argument and what is wrong with it."""
 

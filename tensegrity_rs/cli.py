@@ -2,7 +2,9 @@
 
 Subcommands register themselves: each is a function ``add_NAME(subparsers)`` in
 :data:`COMMANDS` that adds its parser and sets ``run=`` to a function taking the parsed
-arguments and returning the exit code. Bad input exits with code 2 and one line on stderr.
+arguments and returning the exit code. Bad input (the library's
+:class:`TensegrityInputError`) and files that cannot be read or written (``OSError``) exit
+with code 2 and one line on stderr, ``tensegrity: error: ...``; Ctrl-C exits with 130.
 
 Example:
     >>> from tensegrity_rs.cli import build_parser
@@ -321,14 +323,17 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Runs the command line; returns the exit code (2 for bad input)."""
+    """Runs the command line; returns the exit code (2 for bad input or an unusable file)."""
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         return int(args.run(args))
-    except _core.TensegrityInputError as e:
+    except (_core.TensegrityInputError, OSError) as e:
         print(f"tensegrity: error: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("tensegrity: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

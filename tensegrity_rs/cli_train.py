@@ -14,6 +14,8 @@ import argparse
 import dataclasses
 import json
 import time
+import zipfile
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -76,7 +78,6 @@ def _data_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--distribution",
-        choices=("tight", "authors"),
         default="tight",
         help="how openings are drawn: tight (widths between the narrowest pool width and the "
         "nominal width) or authors (widths uniform in --width-range, kept when the pool fits "
@@ -84,20 +85,11 @@ def _data_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--width-range",
-        type=_width_range,
         default=None,
         metavar="LO,HI",
         help="width range of --distribution authors (default: 0.05,1.05)",
     )
     p.add_argument("--seed", type=int, default=0, help="seed of pool and openings (default: 0)")
-
-
-def _width_range(text: str) -> tuple[float, float]:
-    lo, sep, hi = text.partition(",")
-    try:
-        return float(lo), float(hi)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected LO,HI (two numbers), got {text!r}") from None
 
 
 def load_arrays(args: argparse.Namespace, structure: Structure) -> tuple[dict, dict[str, Any]]:
@@ -110,13 +102,18 @@ def load_arrays(args: argparse.Namespace, structure: Structure) -> tuple[dict, d
         path = Path(args.arrays)
         if not path.is_file():
             raise _core.TensegrityInputError(f"arrays: {path} does not exist")
-        with np.load(path) as f:
-            arrays = {k: f[k] for k in f.files}
+        try:
+            with np.load(path) as f:
+                arrays = {k: f[k] for k in f.files}
+        except (ValueError, EOFError, zipfile.BadZipFile, zlib.error) as e:
+            # np.load reads a non-.npz file as a pickle and refuses it (ValueError)
+            raise _core.TensegrityInputError(f"arrays: {path} is not a readable .npz ({e})") from e
         return arrays, {"source": str(path), "distribution": "given"}
     from tensegrity_rs import datasets
     from tensegrity_rs.openings import narrowest_along
 
     progress = not args.no_progress
+    width_range = None if args.width_range is None else _core.parse_width_range(args.width_range)
     pool = datasets.generate_pool(
         structure, args.pool_size, spread=args.spread, seed=args.seed, progress=progress
     )
@@ -126,7 +123,7 @@ def load_arrays(args: argparse.Namespace, structure: Structure) -> tuple[dict, d
         seed=args.seed + 1,
         clearance=args.clearance,
         distribution=args.distribution,
-        width_range=args.width_range,
+        width_range=width_range,
         progress=progress,
     )
     provenance = {

@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from tensegrity_rs import _core
+from tensegrity_rs._checks import SEED_MAX, floats, integer
 from tensegrity_rs.equilibrium import solve_equilibrium
 from tensegrity_rs.morphing import MorphResult, Proposer, certify
 from tensegrity_rs.openings import unit_directions, width
@@ -93,9 +94,9 @@ class Course:
         The path starts ``lead`` before the first opening and ends ``lead`` after the last,
         along the first and last segments (along x for a single opening).
         """
-        p = np.atleast_2d(np.asarray(positions, dtype=np.float64))
-        a = unit_directions(normals)
-        h = np.atleast_1d(np.asarray(widths, dtype=np.float64))
+        p = np.atleast_2d(floats(positions, "positions"))
+        a = unit_directions(normals, "normals")
+        h = np.atleast_1d(floats(widths, "widths"))
         if not (p.shape == a.shape and p.shape[1:] == (3,) and h.shape == (len(p),)):
             raise _core.TensegrityInputError(
                 f"positions/normals/widths: need (K, 3), (K, 3), (K,); got {p.shape}, "
@@ -208,10 +209,9 @@ def morph_path(
         >>> t.continuous, t.route, t.steps
         (True, 'direct', 10)
     """
-    if steps < 1:
-        raise _core.TensegrityInputError(f"steps: must be at least 1, got {steps}")
-    a, b = np.asarray(rest_from, float), np.asarray(rest_to, float)
-    x0, x1 = np.asarray(x_from, float), np.asarray(x_to, float)
+    steps = integer(steps, "steps", 1)
+    a, b = floats(rest_from, "rest_from"), floats(rest_to, "rest_to")
+    x0, x1 = floats(x_from, "x_from"), floats(x_to, "x_to")
     routes = {"direct": [a, b], "via_nominal": [a, structure.rest_lengths, b]}
     first = None
     for route, waypoints in routes.items():
@@ -324,10 +324,12 @@ def run_course(
         True
     """
     proposer = proposer or nominal_proposer(structure)
+    steps = integer(steps, "steps", 1)
+    frames_per_segment = integer(frames_per_segment, "frames_per_segment", 1)
     a = np.array([o.normal for o in course.openings])
     h = np.array([o.width for o in course.openings])
-    proposals = np.asarray(proposer(a, h), dtype=np.float64)
-    backs = None if fallbacks is None else np.asarray(fallbacks(a, h), dtype=np.float64)
+    proposals = floats(proposer(a, h), "proposer")
+    backs = None if fallbacks is None else floats(fallbacks(a, h), "fallbacks")
     morphs = certify(structure, proposals, a, h, fallbacks=backs, bounds=bounds)
     rest, x = structure.rest_lengths, structure.nominal_positions
     results, frames = [], []
@@ -412,8 +414,7 @@ def random_course(structure: Structure, count: int = 6, seed: int = 0,
         >>> len(random_course(tr.six_bar(), count=3).openings)
         3
     """
-    if count < 1:
-        raise _core.TensegrityInputError(f"count: must be at least 1, got {count}")
+    count, seed = integer(count, "count", 1), integer(seed, "seed", 0, SEED_MAX)
     rng = np.random.default_rng(seed)
     angle = rng.uniform(0, np.pi, count)
     a = unit_directions(np.stack([np.zeros(count), np.cos(angle), np.sin(angle)], axis=1))

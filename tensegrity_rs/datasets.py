@@ -29,12 +29,16 @@ from numpy.typing import ArrayLike, NDArray
 from tqdm.auto import tqdm
 
 from tensegrity_rs import _core
+from tensegrity_rs._checks import ITER_MAX, SEED_MAX, floats, integer
+from tensegrity_rs._checks import threads as _threads
 from tensegrity_rs.structure import Structure
 
 METADATA_KEY = "tensegrity_rs"
 """The Parquet key-value metadata key that holds the provenance JSON."""
 
 _CHUNK = 2048
+_LABEL_CHUNK_MAX = 1 << 20
+"""Openings per labelling call at most, so that a huge job never allocates it all at once."""
 _POOL_COLUMNS = (
     "sample_id",
     "rest_lengths",
@@ -89,6 +93,8 @@ def _check_destination(path: Path, overwrite: bool) -> None:
     parent = path.parent
     if not parent.is_dir():
         raise _Error(f"path: {path}: the directory {parent} does not exist")
+    if path.is_dir():
+        raise _Error(f"path: {path} is a directory")
     if path.exists() and not overwrite:
         raise _Error(f"path: {path} exists; pass overwrite=True (--force) to replace it")
 
@@ -324,6 +330,9 @@ def generate_pool(
     configuration and stored in the body frame with its converged/stable flags, iteration
     count, residual and energy. ``shard="I/N"`` makes only shard I (0-based) of the job:
     shards together equal the unsharded pool. Solving runs in chunks with a progress bar.
+    Integers are ints or numpy integers (docs/design.md): ``count >= 1``, ``seed`` in
+    ``[0, 2**64 - 1]``, ``max_iter`` in ``[1, 2**32 - 1]``, ``threads`` None or in
+    ``[1, 1024]``; anything else raises :class:`TensegrityInputError` naming it.
 
     Example:
         >>> import tensegrity_rs as tr
@@ -331,7 +340,8 @@ def generate_pool(
         >>> pool.counts["samples"], pool.metadata["sampling"]["seed"]
         (10, 3)
     """
-    count = _positive_int(count, "count")
+    count, seed = integer(count, "count", 1), integer(seed, "seed", 0, SEED_MAX)
+    max_iter, threads = integer(max_iter, "max_iter", 1, ITER_MAX), _threads(threads)
     start, stop = _core.shard_range(count, shard)
     if start == stop:
         raise _Error(f"shard: {shard!r} of a job of {count} is empty")
@@ -343,12 +353,12 @@ def generate_pool(
                 _core.generate_pool_chunk(
                     structure._core,
                     float(spread),
-                    int(seed),
+                    seed,
                     lo,
                     hi,
                     float(tol),
-                    int(max_iter),
-                    _threads(threads),
+                    max_iter,
+                    threads,
                 )
             )
             bar.update(hi - lo)
@@ -357,11 +367,11 @@ def generate_pool(
         structure._core,
         columns,
         float(spread),
-        int(seed),
+        seed,
         count,
         shard,
         float(tol),
-        int(max_iter),
+        max_iter,
     )
     return Pool(_frame("pool", structure, columns), text, structure)
 
@@ -422,15 +432,15 @@ def label_openings(
     if width_range is not None:
         width_range = _pair(width_range, "width_range")
     if max_draws is not None:
-        max_draws = _positive_int(max_draws, "max_draws")
+        max_draws = integer(max_draws, "max_draws", 1, SEED_MAX)
+    seed, threads = integer(seed, "seed", 0, SEED_MAX), _threads(threads)
     if given:
         if distribution != "tight":
             raise _Error("distribution: does not apply to given openings (directions, widths)")
         _core.openings_settings("tight", 1, width_range, max_draws)
         if directions is None or widths is None:
             raise _Error("directions: directions and widths must be given together")
-        dirs = np.ascontiguousarray(directions, dtype=np.float64)
-        h = np.ascontiguousarray(widths, dtype=np.float64)
+        dirs, h = floats(directions, "directions"), floats(widths, "widths")
         if dirs.ndim != 2 or dirs.shape[1] != 3 or h.shape != (dirs.shape[0],):
             raise _Error(
                 f"widths: directions must be (K, 3) and widths (K,), got {dirs.shape} and {h.shape}"
@@ -439,14 +449,14 @@ def label_openings(
         count = stop
         authors = None
     else:
-        count = _positive_int(count, "count")
+        count = integer(count, "count", 1)
         authors = _core.openings_settings(str(distribution), count, width_range, max_draws)
         start, stop = _core.shard_range(count, shard)
         if start == stop:
             raise _Error(f"shard: {shard!r} of a job of {count} is empty")
     # Each call prepares the pool once (minimum widths of every usable configuration), so
-    # labelling goes in at most four steps (the CLI does the same).
-    chunk = max(_CHUNK, -(-(stop - start) // 4))
+    # labelling goes in at most four steps (the CLI does the same) of at most 2**20.
+    chunk = max(_CHUNK, min(-(-(stop - start) // 4), _LABEL_CHUNK_MAX))
     parts: list[tuple[NDArray, ...]] = []
     cursor, first = (0, 0), None
     with _bar(stop - start, "openings", progress) as bar:
@@ -455,21 +465,19 @@ def label_openings(
             if given:
                 d, w = dirs[lo:hi], h[lo:hi]
             elif authors is None:
-                d, w = _core.sample_openings(
-                    s._core, positions, usable, int(seed), lo, hi, _threads(threads)
-                )
+                d, w = _core.sample_openings(s._core, positions, usable, seed, lo, hi, threads)
             else:
                 d, w, begin, cursor = _core.sample_authors_openings(
                     s._core,
                     positions,
                     usable,
-                    int(seed),
+                    seed,
                     *authors,
                     float(clearance),
                     cursor,
                     lo,
                     hi,
-                    _threads(threads),
+                    threads,
                 )
                 first = begin if first is None else first
             d, index, label_width = _core.label_openings(
@@ -481,7 +489,7 @@ def label_openings(
                 w,
                 criterion,
                 float(clearance),
-                _threads(threads),
+                threads,
             )
             parts.append((np.arange(lo, hi, dtype=np.uint64), d, w, index, label_width))
             bar.update(hi - lo)
@@ -506,7 +514,7 @@ def label_openings(
         s._core,
         pool._text,
         count,
-        int(seed),
+        seed,
         None if given else shard,
         criterion,
         float(clearance),
@@ -544,7 +552,7 @@ def inverse_openings(
         raise _Error(
             f"pool: has no usable configurations ({len(pool)} samples, none converged and stable)"
         )
-    positions = pool._array("positions")
+    positions, threads = pool._array("positions"), _threads(threads)
     parts: list[tuple[NDArray, NDArray]] = []
     with _bar(usable.size, f"inverse ({method})", progress) as bar:
         for lo in range(0, usable.size, _CHUNK):
@@ -554,7 +562,7 @@ def inverse_openings(
                     pool.structure._core,
                     np.ascontiguousarray(positions[rows]),
                     method,
-                    _threads(threads),
+                    threads,
                 )
             )
             bar.update(rows.size)
@@ -604,21 +612,9 @@ def training_arrays(openings: Openings, pool: Pool) -> dict[str, NDArray]:
     }
 
 
-def _positive_int(value: int, name: str) -> int:
-    if int(value) != value or int(value) < 1:
-        raise _Error(f"{name}: must be a positive integer, got {value!r}")
-    return int(value)
-
-
 def _pair(value: tuple[float, float], name: str) -> tuple[float, float]:
     try:
         lo, hi = (float(v) for v in value)
     except (TypeError, ValueError):
         raise _Error(f"{name}: must be two numbers (lo, hi), got {value!r}") from None
     return lo, hi
-
-
-def _threads(threads: int | None) -> int | None:
-    if threads is not None and int(threads) < 1:
-        raise _Error(f"threads: must be at least 1 (or None), got {threads}")
-    return None if threads is None else int(threads)

@@ -9,6 +9,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from tensegrity_rs import _core
+from tensegrity_rs._checks import ITER_MAX, floats, integer
+from tensegrity_rs._checks import threads as _threads
 from tensegrity_rs.structure import Structure
 
 
@@ -55,7 +57,9 @@ def solve_equilibrium(
     ``tol`` bounds the largest net node force. Positions come back in the body frame
     (centroid at the origin, rotated onto the nominal shape by Kabsch) unless
     ``frame="solver"``. Structures with more than ``dense_max_nodes`` nodes use the sparse
-    Cholesky.
+    Cholesky; the dense one takes at most 2048 nodes. ``max_iter`` is in ``[1, 2**32 - 1]``
+    and ``threads`` None or in ``[1, 1024]``. Ctrl-C stops a long solve within about 50 ms
+    (KeyboardInterrupt).
 
     Example:
         >>> import tensegrity_rs as tr
@@ -64,7 +68,7 @@ def solve_equilibrium(
         >>> bool(eq.converged), bool(eq.stable), eq.positions.shape
         (True, True, (12, 3))
     """
-    rest = np.ascontiguousarray(rest_lengths, dtype=np.float64)
+    rest = floats(rest_lengths, "rest_lengths")
     batched = rest.ndim == 2
     if rest.ndim not in (1, 2) or rest.shape[-1] != structure.num_members:
         raise _core.TensegrityInputError(
@@ -73,23 +77,21 @@ def solve_equilibrium(
         )
     start = None
     if initial is not None:
-        start = np.ascontiguousarray(initial, dtype=np.float64)
+        start = floats(initial, "initial")
         n = structure.num_nodes
         if start.shape not in ((n, 3),) and not (start.ndim == 3 and start.shape[1:] == (n, 3)):
             raise _core.TensegrityInputError(
                 f"initial: must have shape ({n}, 3) or (B, {n}, 3), got {start.shape}"
             )
-    if threads is not None and int(threads) < 1:
-        raise _core.TensegrityInputError(f"threads: must be at least 1 (or None), got {threads}")
     out = _core.solve_equilibrium(
         structure._core,
         rest.reshape(-1, structure.num_members),
         start,
         float(tol),
-        int(max_iter),
-        None if threads is None else int(threads),
+        integer(max_iter, "max_iter", 1, ITER_MAX),
+        _threads(threads),
         frame,
-        int(dense_max_nodes),
+        integer(dense_max_nodes, "dense_max_nodes"),
     )
     out["status"] = np.array(out["status"])
     if not batched:
@@ -138,7 +140,4 @@ def stiffness_matrix(
 
 
 def _single(positions: ArrayLike, rest_lengths: ArrayLike) -> tuple[NDArray, NDArray]:
-    return (
-        np.ascontiguousarray(positions, dtype=np.float64),
-        np.ascontiguousarray(rest_lengths, dtype=np.float64),
-    )
+    return floats(positions, "positions"), floats(rest_lengths, "rest_lengths")

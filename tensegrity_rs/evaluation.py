@@ -498,7 +498,8 @@ def difficulty_frame(
 ) -> pl.DataFrame:
     """Accuracy per difficulty bin (pooled over repeats), per protocol, layout and training
     share: columns ``protocol``, ``distribution``, ``method``, ``layout``, ``bin``, ``lo``,
-    ``hi``, ``openings`` (per repeat), ``accuracy`` (NaN for empty bins).
+    ``hi``, ``correct`` and ``total`` (over repeats), ``openings`` (per repeat) and
+    ``accuracy`` (null for empty bins).
 
     Example: see :func:`difficulty_table`.
     """
@@ -521,7 +522,7 @@ def difficulty_frame(
         pl.col("bin").map_elements(lambda i: edges[i + 1], return_dtype=pl.Float64).alias("hi"),
         (pl.col("total") // pl.col("runs")).alias("openings"),
         (pl.col("correct") / pl.col("total")).fill_nan(None).alias("accuracy"),
-    ).drop("correct", "total", "runs")
+    ).drop("runs")
 
 
 def difficulty_table(

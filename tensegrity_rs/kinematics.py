@@ -9,6 +9,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from tensegrity_rs import _core
+from tensegrity_rs._checks import ITER_MAX, floats, indices, integer
 from tensegrity_rs.structure import Structure
 
 
@@ -22,7 +23,10 @@ def equilibrium_jacobian(
 
     By the implicit function theorem, ``dr/drho = -H^-1 dg/drho`` with the Hessian ``H``
     of the energy, then moved into the body frame (centroid fixed, Kabsch alignment kept).
-    ``members`` defaults to the actuated members.
+    ``members`` defaults to the actuated members. ``positions`` must be an equilibrium of
+    ``rest_lengths`` (as :func:`solve_equilibrium` returns it): a largest net node force
+    above ``max(1e-6 * largest member force |mu (l - rho)|, 1e-9)`` raises
+    :class:`TensegrityInputError` naming ``positions``, as does an unstable equilibrium.
 
     Example:
         >>> import tensegrity_rs as tr
@@ -30,13 +34,13 @@ def equilibrium_jacobian(
         >>> tr.equilibrium_jacobian(s, s.rest_lengths, s.nominal_positions).shape
         (12, 3, 24)
     """
-    chosen = structure.actuated_indices if members is None else np.asarray(members, dtype=np.int64)
-    if (chosen < 0).any():
-        raise _core.TensegrityInputError("members: indices must be >= 0")
+    chosen = structure.actuated_indices if members is None else indices(members, "members")
+    if chosen.ndim != 1 or (chosen < 0).any():
+        raise _core.TensegrityInputError("members: must be a 1-D sequence of indices >= 0")
     jac = _core.equilibrium_jacobian(
         structure._core,
-        np.ascontiguousarray(rest_lengths, dtype=np.float64),
-        np.ascontiguousarray(positions, dtype=np.float64),
+        floats(rest_lengths, "rest_lengths"),
+        floats(positions, "positions"),
         [int(k) for k in chosen],
     )
     return jac.reshape(structure.num_nodes, 3, len(chosen))
@@ -84,8 +88,8 @@ def inverse_kinematics(
         (True, True)
     """
     rest = structure.rest_lengths if initial_rest_lengths is None else initial_rest_lengths
-    c = np.ascontiguousarray(output_matrix, dtype=np.float64)
-    y = np.ascontiguousarray(target, dtype=np.float64).reshape(-1)
+    c = floats(output_matrix, "output_matrix")
+    y = floats(target, "target").reshape(-1)
     if c.ndim != 2 or c.shape != (y.size, 3 * structure.num_nodes):
         raise _core.TensegrityInputError(
             f"output_matrix: must have shape ({y.size}, {3 * structure.num_nodes}), got {c.shape}"
@@ -94,9 +98,9 @@ def inverse_kinematics(
         structure._core,
         y,
         c,
-        np.ascontiguousarray(rest, dtype=np.float64),
+        floats(rest, "initial_rest_lengths"),
         float(tol),
-        int(max_iter),
+        integer(max_iter, "max_iter", 0, ITER_MAX),
         float(min_rest_length),
     )
     return IKResult(**out)

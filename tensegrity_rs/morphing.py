@@ -11,6 +11,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from tensegrity_rs import _core
+from tensegrity_rs._checks import ITER_MAX, floats, integer
+from tensegrity_rs._checks import threads as _threads
 from tensegrity_rs.openings import check_openings
 from tensegrity_rs.structure import Structure
 
@@ -71,7 +73,7 @@ def certify(
         (True, 'repaired', True)
     """
     m = structure.num_members
-    rest = np.ascontiguousarray(np.atleast_2d(proposals), dtype=np.float64)
+    rest = np.atleast_2d(floats(proposals, "proposals"))
     if rest.ndim != 2 or rest.shape[1] != m:
         raise _core.TensegrityInputError(f"proposals: must have shape (K, {m}), got {rest.shape}")
     a, h = check_openings(directions, widths)
@@ -81,11 +83,11 @@ def certify(
         )
     back = None
     if fallbacks is not None:
-        back = np.ascontiguousarray(np.atleast_2d(fallbacks), dtype=np.float64)
+        back = np.atleast_2d(floats(fallbacks, "fallbacks"))
     low, high = bounds if bounds is not None else (1e-3, np.inf)
     out = _core.certify(
-        structure._core, rest, back, a, h, float(margin), int(max_iter),
-        (float(low), float(high)), threads,
+        structure._core, rest, back, a, h, float(margin),
+        integer(max_iter, "max_iter", 0, ITER_MAX), (float(low), float(high)), _threads(threads),
     )  # fmt: skip
     source = np.array([re.sub(r"(?<!^)(?=[A-Z])", "_", s).lower() for s in out.pop("source")])
     return MorphResult(clearance=h - out["width"], source=source, **out)

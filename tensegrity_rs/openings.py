@@ -15,6 +15,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from tensegrity_rs import _core
+from tensegrity_rs._checks import floats
+from tensegrity_rs._checks import threads as _threads
 from tensegrity_rs.structure import Structure
 
 Criterion = Literal["rest_lengths", "shape"]
@@ -24,15 +26,9 @@ def _error(message: str) -> _core.TensegrityInputError:
     return _core.TensegrityInputError(message)
 
 
-def _threads(threads: int | None) -> int | None:
-    if threads is not None and int(threads) < 1:
-        raise _error(f"threads: must be at least 1 (or None for all cores), got {threads}")
-    return None if threads is None else int(threads)
-
-
 def _configurations(positions: ArrayLike, name: str = "positions") -> NDArray[np.float64]:
     """Positions as a float64 array of shape (n, 3) or (B, n, 3), n >= 1."""
-    x = np.ascontiguousarray(positions, dtype=np.float64)
+    x = floats(positions, name)
     if x.ndim not in (2, 3) or x.shape[-1] != 3 or x.shape[-2] == 0:
         raise _error(f"{name}: must have shape (n, 3) or (B, n, 3) with n >= 1, got {x.shape}")
     return x
@@ -40,7 +36,7 @@ def _configurations(positions: ArrayLike, name: str = "positions") -> NDArray[np
 
 def _directions(direction: ArrayLike, name: str = "direction") -> NDArray[np.float64]:
     """Directions as a float64 array of shape (3,) or (D, 3)."""
-    d = np.ascontiguousarray(direction, dtype=np.float64)
+    d = floats(direction, name)
     if d.ndim not in (1, 2) or d.shape[-1] != 3:
         raise _error(f"{name}: must have shape (3,) or (D, 3), got {d.shape}")
     return d
@@ -54,7 +50,7 @@ def unit_directions(directions: ArrayLike, name: str = "directions") -> NDArray[
         >>> unit_directions([[0, 0, 2.0]]).tolist()
         [[0.0, 0.0, 1.0]]
     """
-    a = np.atleast_2d(np.asarray(directions, dtype=np.float64))
+    a = np.atleast_2d(floats(directions, name))
     if a.ndim != 2 or a.shape[1] != 3:
         raise _core.TensegrityInputError(f"{name}: must have shape (K, 3), got {a.shape}")
     norm = np.linalg.norm(a, axis=1)
@@ -80,7 +76,7 @@ def check_openings(
         ([[0.0, 0.0, 1.0]], [0.4])
     """
     a = unit_directions(directions)
-    h = np.atleast_1d(np.asarray(widths, dtype=np.float64))
+    h = np.atleast_1d(floats(widths, "widths"))
     if h.shape != (a.shape[0],):
         raise _error(f"widths: must have shape ({a.shape[0]},) to match directions, got {h.shape}")
     bad = ~np.isfinite(h) | (h <= 0)
@@ -124,7 +120,7 @@ def fits(
         >>> tr.fits(s.nominal_positions, [0, 0, 1], [0.4, 0.6]).tolist()
         [False, True]
     """
-    gap = np.asarray(h, dtype=np.float64)
+    gap = floats(h, "h")
     if not np.all(np.isfinite(gap) & (gap > 0)):
         raise _error(f"h: every gap must be finite and > 0, got {gap}")
     result = np.asarray(width(positions, direction, threads=threads)) <= gap
@@ -217,10 +213,10 @@ def fit_polytope(positions: ArrayLike, A: ArrayLike, b: ArrayLike) -> PolytopeFi
     x = _configurations(positions)
     if x.ndim != 2:
         raise _error(f"positions: must have shape (n, 3), got {x.shape}")
-    a = np.ascontiguousarray(A, dtype=np.float64)
+    a = floats(A, "A")
     if a.ndim != 2 or a.shape[1] != 3:
         raise _error(f"A: must have shape (r, 3), got {a.shape}")
-    bb = np.ascontiguousarray(b, dtype=np.float64)
+    bb = floats(b, "b")
     if bb.shape != (a.shape[0],):
         raise _error(f"b: must have shape ({a.shape[0]},) to match A, got {bb.shape}")
     t = _core.fit_polytope(x, a, bb)
@@ -248,12 +244,12 @@ def _pool(
     structure: Structure, pool_rest_lengths: ArrayLike, pool_positions: ArrayLike
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     n, m = structure.num_nodes, structure.num_members
-    x = np.ascontiguousarray(pool_positions, dtype=np.float64)
+    x = floats(pool_positions, "pool_positions")
     if x.ndim != 3 or x.shape[1:] != (n, 3):
         raise _error(f"pool_positions: must have shape (N, {n}, 3), got {x.shape}")
     if x.shape[0] == 0:
         raise _error("pool_positions: the pool is empty")
-    rest = np.ascontiguousarray(pool_rest_lengths, dtype=np.float64)
+    rest = floats(pool_rest_lengths, "pool_rest_lengths")
     if rest.shape != (x.shape[0], m):
         raise _error(
             f"pool_rest_lengths: must have shape ({x.shape[0]}, {m}) to match "
@@ -328,10 +324,10 @@ def best_fit(
         ([2, 1, -1], 1)
     """
     rest, x = _pool(structure, pool_rest_lengths, pool_positions)
-    d = np.ascontiguousarray(directions, dtype=np.float64)
+    d = floats(directions, "directions")
     if d.ndim != 2 or d.shape[1] != 3:
         raise _error(f"directions: must have shape (K, 3), got {d.shape}")
-    h = np.ascontiguousarray(widths, dtype=np.float64)
+    h = floats(widths, "widths")
     if h.shape != (d.shape[0],):
         raise _error(f"widths: must have shape ({d.shape[0]},) to match directions, got {h.shape}")
     c = float(clearance)
@@ -403,7 +399,7 @@ class RotationFit:
 
 def _axis(value: ArrayLike, name: str) -> NDArray[np.float64]:
     """One unit (3,) direction; any other shape, zero or non-finite is an error."""
-    a = np.asarray(value, dtype=np.float64)
+    a = floats(value, name)
     if a.shape != (3,):
         raise _error(f"{name}: must have shape (3,), got {a.shape}")
     return unit_directions(a, name)[0]

@@ -366,11 +366,12 @@ def plot_accuracy_per_layout(runs: pl.DataFrame, path: str | Path | None = None)
 def plot_accuracy_by_difficulty(
     runs: pl.DataFrame, path: str | Path | None = None, layout: str = "80-80-60-50"
 ) -> Figure:
-    """FK-verified accuracy against the opening's difficulty, one line per method (each
-    protocol's network at ``layout``, solid; the baselines, dashed), one column per opening
-    distribution; top row per bin of slack ``h / w_nominal`` (left of the dotted line the
-    openings need morphing), bottom row per bin of ``h / w_tightest``. Bins with fewer
-    than 5 openings are left out.
+    """FK-verified accuracy against the opening's difficulty, one column per opening
+    distribution: solid lines for each protocol's network at ``layout`` (pooled over its
+    repeats), dashed for the baselines (pooled over the protocols of that distribution).
+    Top row per bin of slack ``h / w_nominal`` (left of the dotted line the openings need
+    morphing), bottom row per bin of ``h / w_tightest``. Bins with fewer than 5 openings
+    are left out.
 
     Example:
         >>> r = pl.DataFrame({"protocol": ["p"], "layout": ["10"], "method": ["network"],
@@ -393,11 +394,20 @@ def plot_accuracy_by_difficulty(
         ("slack", SLACK_EDGES, "h / w_nominal"),
         ("tightness", TIGHTNESS_EDGES, "h / w_tightest"),
     )
-    frames = {kind: difficulty_frame(runs, kind).filter(
-        (pl.col("train_fraction") == 1.0)
-        & ((pl.col("layout") == layout) | (pl.col("method") != "network"))
-        & (pl.col("openings") >= 5)
-    ) for kind, _, _ in kinds}  # fmt: skip
+    frames = {}
+    for kind, _, _ in kinds:
+        frame = difficulty_frame(runs, kind).filter(pl.col("train_fraction") == 1.0)
+        nets = frame.filter((pl.col("method") == "network") & (pl.col("layout") == layout))
+        baselines = (
+            frame.filter(pl.col("method") != "network")
+            .group_by(["distribution", "layout", "bin"], maintain_order=True)
+            .agg(pl.col("correct").sum(), pl.col("total").sum(), pl.col("openings").sum())
+            .with_columns(pl.lit("baseline").alias("protocol"))
+        )
+        keep = ["protocol", "distribution", "layout", "bin", "correct", "total", "openings"]
+        frames[kind] = pl.concat([nets.select(keep), baselines.select(keep)]).filter(
+            pl.col("openings") >= 5
+        )
     dists = list(dict.fromkeys(frames["slack"]["distribution"])) or ["-"]
     fig, axes = _figure(6.5 * len(dists), 7.5, 2, len(dists))
     axes = axes.reshape(2, len(dists))
@@ -407,16 +417,16 @@ def plot_accuracy_by_difficulty(
             sub = frames[kind].filter(pl.col("distribution") == dist)
             for (proto, lay), g in sub.group_by(["protocol", "layout"], maintain_order=True):
                 g = g.sort("bin")
-                style = "-o" if lay == layout else "--"
-                ax.plot(g["bin"].to_numpy(), 100 * g["accuracy"].fill_null(np.nan).to_numpy(),
-                        style, ms=3, label=f"{proto}: {_layout_name(lay)}")  # fmt: skip
+                accuracy = 100 * g["correct"].to_numpy() / g["total"].to_numpy()
+                style, label = ("--", _layout_name(lay)) if proto == "baseline" else ("-o", proto)
+                ax.plot(g["bin"].to_numpy(), accuracy, style, ms=3, label=label)
             if kind == "slack":
                 ax.axvline(SLACK_EDGES.index(1.0) - 0.5, color="k", ls=":", lw=1)
             ticks = range(len(edges) - 1)
             ax.set_xticks(ticks, [_bin_label(lo, hi) for lo, hi in zip(edges[:-1], edges[1:])],
                           rotation=40, ha="right", fontsize=7)  # fmt: skip
-            ax.set(ylim=(-3, 103), xlabel=name, ylabel="FK-verified accuracy (%)",
-                   title=f"{dist} openings: accuracy by {kind}")  # fmt: skip
+            title = f"{dist} openings: accuracy by {kind}, {_layout_name(layout)}"
+            ax.set(ylim=(-3, 103), xlabel=name, ylabel="FK-verified accuracy (%)", title=title)
             ax.grid(alpha=0.3)
             if ax.get_legend_handles_labels()[0]:
                 ax.legend(fontsize=6)
@@ -540,14 +550,18 @@ def render_study(
     history: pl.DataFrame,
     out: str | Path,
     curve_layouts: Sequence[str] = ("80", "80-80", "80-80-80-80"),
+    headline: Sequence[str] | None = None,
 ) -> dict[str, Path]:
     """Write the study figures of a set of runs and histories (see :func:`load_study`) as
-    PNGs into ``out``: accuracy per layout and protocol, overfitting, and learning curves
-    per protocol. Returns the paths by name.
+    PNGs into ``out``: accuracy per layout and protocol, overfitting, accuracy by
+    difficulty (of the ``headline`` protocols, default all) and learning curves per
+    protocol. Returns the paths by name.
 
-    ``python -m tensegrity_rs.plotting RESULTS OUT`` loads ``RESULTS`` (the ``--out`` of
-    ``tensegrity train``), renders into ``OUT``, then prints Table 1 of every run, the
-    early-stopping comparison and the final training and validation errors.
+    ``python -m tensegrity_rs.plotting RESULTS OUT [P1,P2,...]`` loads ``RESULTS`` (the
+    ``--out`` of ``tensegrity train``), renders into ``OUT``, then prints Table 1 of every
+    run, the headline table and the accuracy by slack and by tightness of the headline
+    protocols ``P1,P2,...`` (default: all), the early-stopping comparison and the final
+    training and validation errors.
 
     Example:
         >>> import tempfile
@@ -569,7 +583,8 @@ def render_study(
     plot_overfitting(runs, history, paths["overfitting"])
     if "slack_total" in runs.columns:
         paths["difficulty"] = out / "predictor_difficulty.png"
-        plot_accuracy_by_difficulty(runs, paths["difficulty"])
+        chosen = runs if headline is None else runs.filter(pl.col("protocol").is_in(headline))
+        plot_accuracy_by_difficulty(chosen, paths["difficulty"])
     for proto in dict.fromkeys(history["protocol"]):
         present = set(history.filter(pl.col("protocol") == proto)["layout"])
         layouts = [name for name in curve_layouts if name in present] or sorted(present)[:3]
@@ -593,14 +608,16 @@ if __name__ == "__main__":
     study = load_study(sys.argv[1])
     if study is None:
         sys.exit(f"no */runs.parquet under {sys.argv[1]}")
-    for name, file in render_study(*study, sys.argv[2]).items():
-        print(f"{name}: {file}")
     runs, history = study
+    headline = sys.argv[3].split(",") if len(sys.argv) > 3 else None
+    for name, file in render_study(runs, history, sys.argv[2], headline=headline).items():
+        print(f"{name}: {file}")
+    chosen = runs if headline is None else runs.filter(pl.col("protocol").is_in(headline))
     print(
         table1(runs),
-        headline_table(runs),
-        difficulty_table(runs, "slack"),
-        difficulty_table(runs, "tightness"),
+        headline_table(chosen),
+        difficulty_table(chosen, "slack"),
+        difficulty_table(chosen, "tightness"),
         stopping_table(history),
         overfitting_table(history),
         sep="\n\n",

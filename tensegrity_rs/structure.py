@@ -8,6 +8,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from tensegrity_rs import _core
+from tensegrity_rs._checks import floats, indices, integer
 
 
 class Structure:
@@ -32,7 +33,7 @@ class Structure:
         initial_guess: ArrayLike,
         actuated: ArrayLike | None = None,
     ) -> None:
-        members_arr = np.ascontiguousarray(members, dtype=np.int64)
+        members_arr = indices(members, "members")
         if members_arr.ndim != 2:
             raise _core.TensegrityInputError(
                 f"members: must have shape (m, 2), got {members_arr.shape}"
@@ -118,7 +119,7 @@ class Structure:
             >>> s.full_rest_lengths(np.full(24, 0.26))[[0, 24]].tolist()
             [0.26, 0.5]
         """
-        u = np.asarray(actuated_rest_lengths, dtype=np.float64)
+        u = floats(actuated_rest_lengths, "actuated_rest_lengths")
         k = len(self.actuated_indices)
         if u.shape[-1:] != (k,):
             raise _core.TensegrityInputError(
@@ -219,13 +220,10 @@ class Structure:
         """
         rows = []
         for node in nodes:
-            if not 0 <= int(node) < self.num_nodes:
-                raise _core.TensegrityInputError(f"nodes: {node} is outside 0..{self.num_nodes}")
+            node = integer(node, "nodes", 0, self.num_nodes - 1)
             for axis in axes:
-                if int(axis) not in (0, 1, 2):
-                    raise _core.TensegrityInputError(f"axes: {axis} is not 0, 1 or 2")
                 row = np.zeros(3 * self.num_nodes)
-                row[3 * int(node) + int(axis)] = 1.0
+                row[3 * node + integer(axis, "axes", 0, 2)] = 1.0
                 rows.append(row)
         return np.array(rows).reshape(len(rows), 3 * self.num_nodes)
 
@@ -249,24 +247,28 @@ def six_bar() -> Structure:
 
 
 def prism(p: int) -> Structure:
-    """The p-strut tensegrity prism (2p nodes; vertical cables actuated), p >= 3.
+    """The p-strut tensegrity prism (2p nodes; vertical cables actuated), 3 <= p <= 510.
+
+    From p = 511 on the prism's softest deformation (the rings twisting against each
+    other, stiffness falling like p^-4) is below the solver's stability threshold, so
+    larger prisms are refused (``_core.MAX_PRISM_STRUTS``).
 
     Example:
         >>> prism(3).num_nodes
         6
     """
-    return Structure._wrap(_core.prism(int(p)))
+    return Structure._wrap(_core.prism(integer(p, "p", 3, _core.MAX_PRISM_STRUTS)))
 
 
 def _vector(values: ArrayLike, dtype: type, name: str) -> NDArray:
-    arr = np.ascontiguousarray(values, dtype=dtype)
+    arr = floats(values, name) if dtype is np.float64 else np.ascontiguousarray(values, dtype)
     if arr.ndim != 1:
         raise _core.TensegrityInputError(f"{name}: must be 1-D, got shape {arr.shape}")
     return arr
 
 
 def _matrix(values: ArrayLike, name: str) -> NDArray[np.float64]:
-    arr = np.ascontiguousarray(values, dtype=np.float64)
+    arr = floats(values, name)
     if arr.ndim != 2 or arr.shape[1] != 3:
         raise _core.TensegrityInputError(f"{name}: must have shape (n, 3), got {arr.shape}")
     return arr

@@ -91,13 +91,36 @@ def test_box_overlap_is_exact_for_rotated_boxes() -> None:
         ([[0, 0, 0], [0.3, 0, 0]], [[0, 0, 1], [0, 1, 0]], [0.4, 0.4], "intersect"),
         ([[0, 0, 0]], [[0, 0, 1]], [np.nan], "widths"),
         ([[0, 0, 0]], [[0, 0, 1]], [-0.1], "widths"),
-        ([[0, 0, 0]], [[0, 0, 0]], [0.4], "directions"),
+        ([[0, 0, 0]], [[0, 0, 0]], [0.4], "normals"),
+        ([[0, 0, 0]], [[0, 0, 1]], [0.4 + 0j], "widths.*complex"),
+        ([[0, 0, 1j]], [[0, 0, 1]], [0.4], "positions.*complex"),
         ([[0, 0, 0]], [[0, 0, 1]], [0.4, 0.5], "positions/normals/widths"),
     ],
 )
 def test_bad_courses(positions, normals, widths, message) -> None:
     with pytest.raises(tr.TensegrityInputError, match=message):
         Course.from_arrays(positions, normals, widths)
+
+
+@pytest.mark.parametrize(
+    ("call", "message"),
+    [
+        (lambda s: random_course(s, count=2.0), "count: must be an integer"),
+        (lambda s: random_course(s, count=True), "count: must be an integer"),
+        (lambda s: random_course(s, seed=-1), "seed: must be an integer"),
+        (lambda s: random_course(s, seed=0.5), "seed: must be an integer"),
+        (lambda s: run_course(s, preset_course(s), steps=1.5), "steps: must be an integer"),
+        (lambda s: run_course(s, preset_course(s), frames_per_segment=0), "frames_per_segment"),
+        (
+            lambda s: morph_path(s, s.rest_lengths, s.nominal_positions, s.rest_lengths, None, 0),
+            "steps",
+        ),
+    ],
+)
+def test_integer_arguments_follow_the_rule(robot, call, message) -> None:
+    with pytest.raises(tr.TensegrityInputError, match=message):
+        call(robot)
+    assert len(random_course(robot, count=np.int64(2), seed=np.uint8(3)).openings) == 2
 
 
 def test_a_path_with_one_point_is_an_error() -> None:

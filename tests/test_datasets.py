@@ -412,6 +412,51 @@ def test_bad_generation_input_is_named(structure):
         tr.generate_pool(structure, 10, tol=float("inf"), progress=False)
 
 
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        # Issue 10: OverflowError, PanicException or silent truncation before.
+        (dict(seed=-1), r"seed: must be an integer in \[0, 18446744073709551615\], got -1"),
+        (dict(seed=2**64), r"seed: .*\[0, 18446744073709551615\]"),
+        (dict(seed=1.5), "seed: .* got 1.5"),
+        (dict(seed=np.float64(3.0)), "seed"),
+        (dict(count=True), r"count: must be an integer in \[1, "),
+        (dict(count=-5), "count"),
+        (dict(count=2**64), "count"),
+        (dict(count=8.0), "count"),
+        (dict(max_iter=-1), r"max_iter: .*\[1, 4294967295\]"),
+        (dict(max_iter=2**32), r"max_iter: .*\[1, 4294967295\]"),
+        (dict(threads=10**6), r"threads: must be an integer in \[1, 1024\]"),
+        (dict(threads=-1), "threads"),
+        (dict(threads=1.5), "threads"),
+    ],
+)
+def test_integer_arguments_follow_one_rule(structure, pool, kwargs, message):
+    args = {"count": 4, "progress": False, **kwargs}
+    with raises(message):
+        tr.generate_pool(structure, **args)
+    if "max_iter" not in kwargs:
+        with raises(message):
+            tr.label_openings(pool, **args)
+    if "threads" in kwargs:
+        with raises(message):
+            tr.inverse_openings(pool, threads=kwargs["threads"], progress=False)
+
+
+def test_numpy_integers_are_accepted(structure, pool):
+    a = tr.generate_pool(structure, np.int32(6), seed=np.uint64(5), threads=np.int8(2),
+                         max_iter=np.int64(100), progress=False)  # fmt: skip
+    b = tr.generate_pool(structure, 6, seed=5, progress=False)
+    assert a.frame.equals(b.frame) and a.metadata == b.metadata
+    labels = tr.label_openings(pool, np.uint16(5), seed=np.int64(7), max_draws=np.int64(10**5),
+                               distribution="authors", progress=False)  # fmt: skip
+    assert labels.counts["fitted"] == 5
+    with raises("max_draws"):
+        tr.label_openings(pool, 5, max_draws=0.5, distribution="authors", progress=False)
+    with raises("directions.*complex"):
+        tr.label_openings(pool, directions=[[1j, 0, 0]], widths=[0.4], progress=False)
+
+
 def test_bad_labelling_input_is_named(pool):
     one = np.array([[1.0, 0.0, 0.0]])
     with raises("widths"):
@@ -478,6 +523,9 @@ def test_bad_labelling_input_is_named(pool):
 def test_files_are_never_half_written_or_overwritten(pool, tmp_path):
     with raises("does not exist"):
         pool.write(tmp_path / "missing" / "pool.parquet")
+    (tmp_path / "folder").mkdir()
+    with raises("folder is a directory"):  # used to be a raw IsADirectoryError
+        pool.write(tmp_path / "folder", overwrite=True)
     assert not (tmp_path / "missing").exists()
     path = pool.write(tmp_path / "pool.parquet")
     before = path.read_bytes()
@@ -537,6 +585,9 @@ def test_cli_bad_input_exits_2_without_a_file(gen, tmp_path):
         ("openings", "--pool", pool_file, "--clearance", "inf"),
         ("openings", "--pool", tmp_path / "none.parquet"),
         ("inverse", "--pool", pool_file, "--method", "pca"),
+        ("pool", "--count", 10, "--threads", 10**6),
+        ("pool", "--count", 10, "--max-iter", 2**32),
+        ("pool", "--count", 10, "--structure", "prism-511"),
         *AUTHORS_BAD_INPUT(pool_file),
     ]
     for case in cases:
@@ -548,6 +599,8 @@ def test_cli_bad_input_exits_2_without_a_file(gen, tmp_path):
             assert r.stderr.count("\n") == 1 and AUTHORS_ERRORS[case[-1]] in r.stderr, r.stderr
     r = run_gen(gen, "pool", "--count", 10, tmp_path / "missing" / "p.parquet")
     assert r.returncode == 2 and "does not exist" in r.stderr
+    r = run_gen(gen, "pool", "--count", 10, "--force", tmp_path)
+    assert r.returncode == 2 and r.stderr.strip().endswith("is a directory"), r.stderr
     before = pool_file.read_bytes()
     r = run_gen(gen, "pool", "--count", 10, pool_file)
     assert r.returncode == 2 and "--force" in r.stderr and pool_file.read_bytes() == before

@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import signal
+import subprocess
+import sys
+import time
+
 import numpy as np
 import pytest
 from scipy.optimize import minimize
@@ -171,6 +176,19 @@ def test_larger_structures_solve(robot) -> None:
         (dict(tol=np.nan), "tol"),
         (dict(max_iter=0), "max_iter"),
         (dict(frame="world"), "frame"),
+        # The integer rule (tensegrity_rs/_checks.py): ints and numpy ints in range only.
+        (dict(threads=10**6), r"threads: must be an integer in \[1, 1024\]"),
+        (dict(threads=-1), r"threads: .*\[1, 1024\], got -1"),
+        (dict(threads=1.5), "threads: .* got 1.5"),
+        (dict(threads=2.0), "threads: .* got 2.0"),
+        (dict(threads=True), "threads: .* got True"),
+        (dict(max_iter=-1), r"max_iter: .*\[1, 4294967295\]"),
+        (dict(max_iter=2**64), r"max_iter: .*\[1, 4294967295\]"),
+        (dict(max_iter=np.float64(10)), "max_iter"),
+        (dict(dense_max_nodes=-1), "dense_max_nodes"),
+        (dict(rest_lengths=np.tile(np.full(30, 0.25 + 1e-3j), (2, 1))), "rest_lengths.*complex"),
+        (dict(initial=np.zeros((12, 3), complex)), "initial.*complex"),
+        (dict(rest_lengths=[[0.25] * 30, [0.25] * 29]), "rest_lengths"),
     ],
 )
 def test_bad_input_raises_clear_errors(robot, kwargs, message) -> None:
@@ -178,6 +196,50 @@ def test_bad_input_raises_clear_errors(robot, kwargs, message) -> None:
     args.update(kwargs)
     with pytest.raises(tr.TensegrityInputError, match=message):
         tr.solve_equilibrium(robot, **args)
+
+
+def test_numpy_integers_are_accepted_and_huge_thread_counts_clamped(robot, random_rest) -> None:
+    rest = random_rest[:8]
+    want = tr.solve_equilibrium(robot, rest)
+    got = tr.solve_equilibrium(
+        robot, rest, max_iter=np.uint8(100), threads=np.int64(2), dense_max_nodes=np.int32(100)
+    )
+    np.testing.assert_array_equal(got.positions, want.positions)
+    # The most threads allowed, on a batch of 8: 8 workers, the same bytes.
+    most = tr.solve_equilibrium(robot, rest, threads=tr._core.MAX_THREADS)
+    np.testing.assert_array_equal(most.positions, want.positions)
+
+
+CTRL_C = {
+    "long solve": "s.rest_lengths * 1.01, tol=1e-300, max_iter=2**32 - 1",
+    "huge batch": "np.tile(s.rest_lengths * 1.01, (20_000, 1)), tol=1e-300, max_iter=1000",
+}
+
+
+@pytest.mark.skipif(not hasattr(signal, "SIGINT") or sys.platform == "win32", reason="SIGINT")
+@pytest.mark.parametrize("call", CTRL_C.values(), ids=CTRL_C.keys())
+def test_ctrl_c_interrupts_a_long_solve(call) -> None:
+    # tol=1e-300 is never reached: without Ctrl-C each solve runs to max_iter.
+    script = (
+        "import sys, numpy as np, tensegrity_rs as tr\n"
+        "s = tr.six_bar()\n"
+        "print('solving', flush=True)\n"
+        f"tr.solve_equilibrium(s, {call}, threads=2)\n"
+    )
+    child = subprocess.Popen(
+        [sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    try:
+        assert child.stdout.readline() == "solving\n"
+        time.sleep(1.0)
+        sent = time.monotonic()
+        child.send_signal(signal.SIGINT)
+        _, err = child.communicate(timeout=30)
+    finally:
+        child.kill()
+    assert time.monotonic() - sent < 10, "took too long to stop"
+    assert child.returncode != 0 and err.rstrip().endswith("KeyboardInterrupt"), err
+    assert "solve_equilibrium" in err
 
 
 @pytest.mark.parametrize("fn", [tr.energy, tr.forces, tr.stiffness_matrix])

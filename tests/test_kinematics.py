@@ -64,5 +64,37 @@ def test_ik_bad_input(robot) -> None:
         tr.inverse_kinematics(robot, [0.1], c, np.full(30, -1.0))
     with pytest.raises(tr.TensegrityInputError, match="members"):
         tr.equilibrium_jacobian(robot, robot.rest_lengths, robot.nominal_positions, [30])
-    with pytest.raises(tr.TensegrityInputError, match="not a stable equilibrium"):
+    with pytest.raises(tr.TensegrityInputError, match="positions: is not an equilibrium"):
         tr.equilibrium_jacobian(robot, robot.rest_lengths * 0 + 1.0, robot.nominal_positions * 0.01)
+    with pytest.raises(tr.TensegrityInputError, match="members: must be integers"):
+        tr.equilibrium_jacobian(robot, robot.rest_lengths, robot.nominal_positions, [1.7])
+    with pytest.raises(tr.TensegrityInputError, match="max_iter"):
+        tr.inverse_kinematics(robot, [0.1], c, max_iter=-1)
+    with pytest.raises(tr.TensegrityInputError, match="target.*complex"):
+        tr.inverse_kinematics(robot, [0.1 + 1j], c)
+
+
+def test_jacobian_refuses_positions_that_are_not_an_equilibrium(robot, random_rest) -> None:
+    # Issue 10: it used to return numbers for any positions. Now the largest net node
+    # force may be at most max(1e-6 x the largest member force, 1e-9).
+    rest = random_rest[1]
+    x = tr.solve_equilibrium(robot, rest).positions
+    assert tr.equilibrium_jacobian(robot, rest, x).shape == (12, 3, 24)
+    nudged = x + 1e-4 * np.random.default_rng(0).standard_normal(x.shape)
+    with pytest.raises(tr.TensegrityInputError, match="positions: is not an equilibrium"):
+        tr.equilibrium_jacobian(robot, rest, nudged)
+    with pytest.raises(tr.TensegrityInputError, match="positions: is not an equilibrium"):
+        tr.equilibrium_jacobian(robot, random_rest[2], x)  # another sample's rest lengths
+
+
+def test_jacobian_of_an_unstable_equilibrium_is_refused() -> None:
+    # prism(100) prestrains its verticals by 0.3%; 5% longer, it relaxes to a stress-free
+    # mechanism: an equilibrium (the 1e-9 floor accepts it, its member forces being ~0)
+    # that is not stable.
+    s = tr.prism(100)
+    rest = s.rest_lengths.copy()
+    rest[s.actuated_indices] *= 1.05
+    eq = tr.solve_equilibrium(s, rest)
+    assert eq.converged and not eq.stable
+    with pytest.raises(tr.TensegrityInputError, match="not a stable equilibrium"):
+        tr.equilibrium_jacobian(s, rest, eq.positions)

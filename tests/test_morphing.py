@@ -73,6 +73,11 @@ def test_an_impossible_opening_says_cannot_fit(robot) -> None:
         (dict(margin=1.5), "margin"),
         (dict(bounds=(0.3, 0.2)), "bounds"),
         (dict(threads=0), "threads"),
+        (dict(threads=10**6), r"threads: must be an integer in \[1, 1024\]"),
+        (dict(threads=1.5), "threads"),
+        (dict(max_iter=-1), "max_iter"),
+        (dict(max_iter=True), "max_iter"),
+        (dict(proposals=np.ones((1, 30)) * (0.25 + 0j)), "proposals.*complex"),
     ],
 )
 def test_bad_input(robot, kwargs, message) -> None:

@@ -253,6 +253,17 @@ def test_bad_geometry_input_names_the_argument() -> None:
         (lambda: tr.fit_polytope(x, np.eye(3), [1, 1, np.nan]), "b"),
         (lambda: tr.fit_polytope(x, np.diag([1.0, np.inf, 1.0]), [1, 1, 1]), "A"),
         (lambda: tr.fit_polytope(np.stack([x, x]), np.eye(3), [1, 1, 1]), "positions"),
+        # The integer rule, and real arrays only (issue 10).
+        (lambda: tr.width(x, [1, 0, 0], threads=10**6), "threads"),
+        (lambda: tr.width(x, [1, 0, 0], threads=-1), "threads"),
+        (lambda: tr.svd_opening(x, threads=1.5), "threads"),
+        (lambda: tr.min_width_opening(x, threads=True), "threads"),
+        (lambda: tr.width(x + 0j, [1, 0, 0]), "positions"),
+        (lambda: tr.width(x, [1, 1j, 0]), "direction"),
+        (lambda: tr.fits(x, [1, 0, 0], 1 + 1j), "h"),
+        (lambda: tr.fit_polytope(x, np.eye(3) * 1j, [1, 1, 1]), "A"),
+        (lambda: tr.fit_with_rotation(x, [0, 0, 1j], 1.0), "direction"),
+        (lambda: tr.width(["a", "b", "c"], [1, 0, 0]), "positions"),
     ]
     for call, argument in cases:
         with pytest.raises(TensegrityInputError, match=f"^{argument}:"):
@@ -284,6 +295,10 @@ def test_bad_fitting_input_names_the_argument(six_bar: tr.Structure, pool: tuple
         (lambda: tr.narrowest_along(x[0], d), "pool_positions"),
         (lambda: tr.narrowest_along(x, [0, 0, 0]), "directions"),
         (lambda: tr.narrowest_along(x, d, np.zeros(len(x), bool)), "usable"),
+        (lambda: tr.narrowest_along(x, d, threads=2**64), "threads"),
+        (lambda: tr.best_fit(six_bar, rest, x, d, h, threads=np.float32(2)), "threads"),
+        (lambda: tr.best_fit(six_bar, rest + 0j, x, d, h), "pool_rest_lengths"),
+        (lambda: tr.best_fit(six_bar, rest, x, d, h + 0j), "widths"),
     ]
     for call, argument in cases:
         with pytest.raises(TensegrityInputError, match=f"^{argument}:"):

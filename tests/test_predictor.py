@@ -340,3 +340,25 @@ def test_load_refuses_nan_weights_and_unknown_versions(structure, arrays, tmp_pa
     torch.save(state, path / "weights.pt")
     with pytest.raises(tr.TensegrityInputError, match="non-finite"):
         Predictor.load(path)
+
+
+def test_cli_train_on_the_authors_openings(tmp_path, capsys):
+    """Generated data: the distribution reaches the results, the tightness bins are filled
+    (every opening fits some pool configuration: h / w_tightest >= 1), and bad options are
+    one-line errors."""
+    from tensegrity_rs.cli import main
+
+    out = tmp_path / "runs"
+    data = ["--pool-size", "200", "--openings", "400", "--spread", "0.05", "--no-progress"]
+    args = ["train", *data, "--distribution", "authors", "--profile", "quick"]
+    assert main([*args, "--set", "epochs=2", "--layouts", "10", "--out", str(out)]) == 0
+    runs = pl.read_parquet(out / "quick" / "runs.parquet")
+    assert set(runs["distribution"]) == {"authors"}
+    totals = np.array(runs["tightness_total"].to_list())
+    assert (totals.sum(axis=1) == runs["n_report"].to_numpy()).all()
+    assert (totals[:, 0] == 0).all()  # nothing narrower than the tightest pool width
+    assert "| quick | authors |" in capsys.readouterr().out
+    assert main([*args[:-4], "--distribution", "wide", "--out", str(out)]) == 2
+    assert "distribution" in capsys.readouterr().err
+    assert main([*args, "--width-range", "1,0.5", "--out", str(out)]) == 2
+    assert "width_range" in capsys.readouterr().err

@@ -97,6 +97,15 @@ def test_prism_needs_three_struts() -> None:
         tr.prism(2)
 
 
+def test_prism_size_is_bounded_by_stability_not_by_a_crash() -> None:
+    # From p = 511 the softest mode is below the solver's stability threshold (issue 10:
+    # every p >= 511 failed, and 2**31 aborted the process on allocation).
+    assert tr.prism(np.int64(510)).num_nodes == 1020
+    for p in (511, 2**31, 2**70, -3, 3.0, True):
+        with pytest.raises(tr.TensegrityInputError, match=r"p: must be an integer in \[3, 510\]"):
+            tr.prism(p)
+
+
 def custom_args(robot: tr.Structure) -> dict:
     return dict(
         members=robot.members.copy(),
@@ -127,11 +136,18 @@ def test_custom_structure_from_arrays_reproduces_the_preset(robot: tr.Structure)
         ("rest_lengths", lambda a: a.__setitem__(3, np.inf), "rest_lengths"),
         ("initial_guess", lambda a: a.__setitem__((2, 1), np.nan), "initial_guess"),
         ("initial_guess", lambda a: a.__setitem__(4, a[0]), "initial_guess.*zero length"),
+        ("members", lambda a: a.astype(float), "members: must be integers, got dtype float64"),
+        ("members", lambda a: a.astype(bool), "members: must be integers, got dtype bool"),
+        ("members", lambda a: a.astype(np.uint64) + 2**63, "members: values must be at most"),
+        ("stiffness", lambda a: a + 0j, "stiffness.*complex"),
+        ("initial_guess", lambda a: a.astype(complex), "initial_guess.*complex"),
     ],
 )
 def test_bad_structures_raise_clear_errors(robot, field, change, message) -> None:
     args = custom_args(robot)
-    change(args[field])
+    changed = change(args[field])  # in place, or a converted copy
+    if changed is not None:
+        args[field] = changed
     with pytest.raises(tr.TensegrityInputError, match=message):
         tr.Structure(**args)
 
@@ -149,3 +165,17 @@ def test_bad_shapes_raise_clear_errors(robot: tr.Structure) -> None:
     args["initial_guess"] = args["initial_guess"][:, :2]
     with pytest.raises(ValueError, match="initial_guess"):
         tr.Structure(**args)
+
+
+def test_index_arguments_follow_the_integer_rule(robot: tr.Structure) -> None:
+    members = robot.members.astype(float)
+    members[0, 1] = 1.7  # used to be truncated to node 1
+    with pytest.raises(tr.TensegrityInputError, match="members: must be integers"):
+        tr.Structure(**{**custom_args(robot), "members": members})
+    assert robot.output_matrix([np.int64(0)], axes=[np.uint8(2)])[0, 2] == 1.0
+    for nodes, axes, message in [([1.7], [0], "nodes"), ([12], [0], "nodes"), ([0], [3], "axes"),
+                                 ([0], [True], "axes"), ([-1], [0], "nodes")]:  # fmt: skip
+        with pytest.raises(tr.TensegrityInputError, match=f"{message}: must be an integer in"):
+            robot.output_matrix(nodes, axes)
+    with pytest.raises(tr.TensegrityInputError, match="actuated_rest_lengths.*complex"):
+        robot.full_rest_lengths(np.full(24, 0.25 + 0j))

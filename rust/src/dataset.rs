@@ -352,8 +352,16 @@ pub fn check_settings(settings: &SolverSettings) -> Result<()> {
             format!("must be finite and > 0, got {}", settings.tol),
         ));
     }
-    if settings.max_iter == 0 {
-        return Err(InputError::new("max_iter", "must be at least 1"));
+    // Pools store iteration counts as uint32.
+    if !(1..=u32::MAX as usize).contains(&settings.max_iter) {
+        return Err(InputError::new(
+            "max_iter",
+            format!(
+                "must be between 1 and {} (iterations are stored as uint32), got {}",
+                u32::MAX,
+                settings.max_iter
+            ),
+        ));
     }
     Ok(())
 }

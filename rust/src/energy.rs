@@ -10,7 +10,7 @@ use crate::structure::Structure;
 
 /// Member vector `r_i - r_j` and its length.
 #[inline]
-fn member_vector(x: &[f64], i: usize, j: usize) -> ([f64; 3], f64) {
+pub(crate) fn member_vector(x: &[f64], i: usize, j: usize) -> ([f64; 3], f64) {
     let d = [
         x[3 * i] - x[3 * j],
         x[3 * i + 1] - x[3 * j + 1],

@@ -12,6 +12,7 @@
 //! within a factor of two (a tenfold schedule locks it up to ten times too high, and
 //! Newton crawls through indefinite regions).
 
+use crate::batch::Cancel;
 use crate::energy::{energy, energy_gradient, max_node_force};
 use crate::geometry::to_body_frame;
 use crate::linsolve::Tangent;
@@ -36,6 +37,8 @@ pub struct SolverSettings {
     pub frame: Frame,
     /// Structures with more nodes than this use the sparse Cholesky.
     pub dense_max_nodes: usize,
+    /// Checked before every Newton iteration: once set, solves stop as `Cancelled`.
+    pub cancel: Cancel,
 }
 
 impl Default for SolverSettings {
@@ -45,6 +48,7 @@ impl Default for SolverSettings {
             max_iter: 100,
             frame: Frame::Body,
             dense_max_nodes: 100,
+            cancel: Cancel::default(),
         }
     }
 }
@@ -58,6 +62,9 @@ pub enum Status {
     LineSearchFailed,
     /// Non-finite numbers appeared (a member collapsed to zero length).
     Diverged,
+    /// `SolverSettings::cancel` was set: the positions are where the solve stopped and
+    /// stability was not checked.
+    Cancelled,
 }
 
 /// Per-solve report: failure is data, not an error.
@@ -162,6 +169,18 @@ pub fn solve(
     settings: &SolverSettings,
     ws: &mut Workspace,
 ) -> SolveReport {
+    let cancelled = |iterations, residual, energy| SolveReport {
+        status: Status::Cancelled,
+        converged: false,
+        stable: false,
+        iterations,
+        residual,
+        energy,
+    };
+    // Between the samples of a batch: a cancelled batch skips the rest at no cost.
+    if settings.cancel.is_cancelled() {
+        return cancelled(0, f64::NAN, f64::NAN);
+    }
     let pins = gauge_pins(x);
     let scale = stiffness_scale(structure);
     let min_shift = 1e-10 * scale;
@@ -178,6 +197,9 @@ pub fn solve(
         if residual <= settings.tol {
             status = Status::Converged;
             break;
+        }
+        if settings.cancel.is_cancelled() {
+            return cancelled(iterations, residual, e);
         }
         iterations += 1;
         // Newton step on the pinned system, shifted until positive definite.
@@ -367,6 +389,34 @@ mod tests {
             assert_eq!(s.num_nodes(), 2 * p);
         }
         assert!(prism(2).is_err());
+    }
+
+    #[test]
+    fn prisms_past_the_stability_bound_are_refused_without_allocating() {
+        use crate::structure::MAX_PRISM_STRUTS;
+        assert!(prism(MAX_PRISM_STRUTS).is_ok());
+        for p in [MAX_PRISM_STRUTS + 1, 1 << 31, usize::MAX] {
+            let e = prism(p).expect_err("beyond the bound");
+            assert_eq!(e.argument, "p");
+            assert!(e.problem.contains("3 <= p <= 510"), "{e}");
+        }
+    }
+
+    #[test]
+    fn a_cancelled_solve_stops_at_once() {
+        let s = six_bar();
+        let settings = SolverSettings {
+            tol: 1e-300, // unreachable: without the flag this would run to max_iter
+            max_iter: usize::MAX,
+            cancel: crate::batch::Cancel::new(),
+            ..SolverSettings::default()
+        };
+        settings.cancel.cancel();
+        let rest = vec![s.rest_lengths(); 1000].concat();
+        let (_, reports) = solve_batch(&s, &rest, Start::Nominal, &settings, 2);
+        assert!(reports
+            .iter()
+            .all(|r| r.status == Status::Cancelled && !r.converged && r.iterations == 0));
     }
 
     /// Solves with the dense and the sparse path from the same start.

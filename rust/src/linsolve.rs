@@ -14,6 +14,24 @@ use faer::sparse::linalg::cholesky::{
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
 use faer::{Conj, MatMut, MatRef, Par, Side};
 
+/// The most nodes the dense path takes: its matrix is `(3n)^2` values per thread (300 MB
+/// at this size), and the sparse path is far faster long before.
+pub const MAX_DENSE_NODES: usize = 2048;
+
+/// Refuses settings that would factor more than [`MAX_DENSE_NODES`] nodes densely.
+pub fn check_dense_size(num_nodes: usize, dense_max_nodes: usize) -> crate::Result<()> {
+    if num_nodes <= dense_max_nodes && num_nodes > MAX_DENSE_NODES {
+        return Err(crate::InputError::new(
+            "dense_max_nodes",
+            format!(
+                "would factor {num_nodes} nodes densely; the dense path takes at most \
+                 {MAX_DENSE_NODES} nodes (use dense_max_nodes < {num_nodes} for the sparse path)"
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// The tangent system `H + shift I` with six gauge coordinates pinned.
 pub enum Tangent {
     Dense(DenseTangent),
@@ -300,6 +318,14 @@ mod tests {
     use super::*;
     use crate::equilibrium::gauge_pins;
     use crate::structure::{prism, six_bar};
+
+    #[test]
+    fn the_dense_path_refuses_huge_structures() {
+        assert!(check_dense_size(MAX_DENSE_NODES, usize::MAX).is_ok());
+        assert!(check_dense_size(100_000, 99_999).is_ok()); // sparse
+        let e = check_dense_size(100_000, usize::MAX).unwrap_err();
+        assert_eq!(e.argument, "dense_max_nodes");
+    }
 
     /// Factors dense and sparse at the same point and compares their steps.
     fn same_step(structure: &Structure, x: &[f64], rest: &[f64], shift: f64) -> bool {

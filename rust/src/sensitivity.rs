@@ -7,9 +7,49 @@
 //! rotation `w` added that keeps the Kabsch optimality condition `sum p_k x q_k = 0`
 //! (q: nominal shape), i.e. `sum (p_k q_k^T - (p_k . q_k) I) w = -sum dp_k x q_k`.
 
+use crate::energy::{energy_gradient, max_node_force, member_vector};
 use crate::equilibrium::{gauge_pins, stiffness_scale, Workspace};
+use crate::error::{InputError, Result};
 use crate::structure::Structure;
 use nalgebra::{Matrix3, Vector3};
+
+/// Relative tolerance of [`check_equilibrium`]: the largest net node force may be this
+/// fraction of the largest member force `mu |l - rho|`.
+pub const EQUILIBRIUM_RTOL: f64 = 1e-6;
+/// Absolute floor of [`check_equilibrium`]: the solver's default tolerance, so that
+/// every default solve passes, stress-free ones included.
+pub const EQUILIBRIUM_ATOL: f64 = 1e-9;
+
+/// Checks that `x` is an equilibrium of `rest`: largest net node force at most
+/// `max(EQUILIBRIUM_RTOL * largest member force, EQUILIBRIUM_ATOL)`. The error names
+/// `argument` (the positions).
+pub fn check_equilibrium(
+    structure: &Structure,
+    rest: &[f64],
+    x: &[f64],
+    argument: &str,
+) -> Result<()> {
+    let mut grad = vec![0.0; x.len()];
+    energy_gradient(structure, x, rest, &mut grad);
+    let residual = max_node_force(&grad);
+    let largest = structure
+        .members()
+        .iter()
+        .zip(rest)
+        .map(|(m, &rho)| (m.stiffness * (member_vector(x, m.nodes[0], m.nodes[1]).1 - rho)).abs())
+        .fold(0.0, f64::max);
+    if residual <= (EQUILIBRIUM_RTOL * largest).max(EQUILIBRIUM_ATOL) {
+        return Ok(());
+    }
+    Err(InputError::new(
+        argument,
+        format!(
+            "is not an equilibrium of the rest lengths: the largest net node force is \
+             {residual:.3e}, more than {EQUILIBRIUM_RTOL:e} of the largest member force \
+             {largest:.3e} (solve it first with solve_equilibrium)"
+        ),
+    ))
+}
 
 /// Columns `d p / d rho_k` (body frame, 3n each) for the members `members`, column-major.
 ///
@@ -70,6 +110,17 @@ mod tests {
     use super::*;
     use crate::equilibrium::{solve, SolverSettings};
     use crate::structure::six_bar;
+
+    #[test]
+    fn only_equilibria_pass_the_check() {
+        let s = six_bar();
+        let (rest, mut x) = (s.rest_lengths(), s.nominal_positions().to_vec());
+        assert!(check_equilibrium(&s, &rest, &x, "positions").is_ok());
+        x[0] += 1e-3;
+        let e = check_equilibrium(&s, &rest, &x, "positions").unwrap_err();
+        assert_eq!(e.argument, "positions");
+        assert!(e.problem.contains("not an equilibrium"), "{e}");
+    }
 
     #[test]
     fn jacobian_matches_finite_differences_of_the_body_frame_solution() {

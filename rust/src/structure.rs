@@ -317,7 +317,14 @@ pub fn six_bar() -> Structure {
     Structure::new(12, members, &guess).expect("the six-bar preset is a valid stable structure")
 }
 
-/// The p-strut tensegrity prism: two p-gon cable rings, p rods, p vertical cables.
+/// The most struts [`prism`] builds. The prism's softest deformation (the rings twisting
+/// against each other) stiffens like `p^-4`: from p = 511 on it is below the solver's
+/// stability threshold (1e-9 of the typical stiffness) and the nominal state no longer
+/// counts as stable.
+pub const MAX_PRISM_STRUTS: usize = 510;
+
+/// The p-strut tensegrity prism: two p-gon cable rings, p rods, p vertical cables,
+/// `3 <= p <= MAX_PRISM_STRUTS`.
 ///
 /// Nodes 0..p are the bottom ring, p..2p the top ring twisted by pi/2 - pi/p, the twist
 /// at which the prism carries a self-stress. Members: p bottom ring cables, p top ring
@@ -325,10 +332,13 @@ pub fn six_bar() -> Structure {
 /// come from that self-stress (force densities q, `rho = l (1 - q / mu)`), scaled so the
 /// most strained cable stretches 5%: the initial geometry is the exact equilibrium.
 pub fn prism(p: usize) -> Result<Structure> {
-    if p < 3 {
+    if !(3..=MAX_PRISM_STRUTS).contains(&p) {
         return Err(InputError::new(
             "p",
-            format!("a prism needs p >= 3 struts, got {p}"),
+            format!(
+                "a prism needs 3 <= p <= {MAX_PRISM_STRUTS} struts, got {p} (from 511 on \
+                 its softest mode is too soft for the solver to call it stable)"
+            ),
         ));
     }
     let (cable_mu, rod_mu) = (100.0, 1000.0);

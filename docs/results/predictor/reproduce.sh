@@ -37,24 +37,9 @@ for dist in authors tight; do
     train "${data[@]}" --profile default --label "default-$dist"
 done
 
-# Overfitting against the training-set size: paper protocol, [80 80 60 50], 100 epochs.
-train "${tight[@]}" --clearance 0 --profile paper --set epochs=100 --set repeats=3 \
-    --set eval_every=10 --train-fractions 0.1,0.25,0.5,1.0 --label paper-fractions-100ep-tight
-# One change at a time from the paper's protocol to ours, [80 80 60 50], 3 repeats, all
-# reported on a held-out 10% test split of the tight openings.
-train "${tight[@]}" --clearance 0 --profile paper --set epochs=60 --set repeats=3 \
-    --set test_fraction=0.1 --label reg-raw-c00
-train "${tight[@]}" --clearance 0 --profile paper --set epochs=60 --set repeats=3 \
-    --set test_fraction=0.1 --set encoding=sign_invariant --label reg-sign-c00
-train "${tight[@]}" --profile paper --set epochs=60 --set repeats=3 --set test_fraction=0.1 \
-    --set encoding=sign_invariant --label reg-sign-c03
-train "${tight[@]}" --profile default --set epochs=60 --set repeats=3 --set encoding=raw \
-    --label cls-raw-c03-60ep
-train "${tight[@]}" --profile default --set epochs=60 --set repeats=3 --label cls-sign-c03-60ep
-train "${tight[@]}" --profile default --set epochs=100 --set repeats=3 --set target=fit_set \
-    --set patience=25 --label fitset-sign-c03
-
 for f in "$out"/*/runs.parquet; do
     cp "$f" "docs/results/predictor/$(basename "$(dirname "$f")").runs.parquet"
 done
-"$py" -m tensegrity_rs.plotting "$out" docs/figures
+headline=paper-grid-100ep-authors,paper-1500ep-authors,default-authors
+headline+=,paper-grid-100ep-tight,paper-1500ep-tight,default-tight
+"$py" -m tensegrity_rs.plotting "$out" docs/figures "$headline"

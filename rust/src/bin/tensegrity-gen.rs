@@ -137,9 +137,10 @@ struct InverseArgs {
 const CHUNK: usize = 2048;
 
 /// Openings per labelling call: every call prepares the pool once (minimum widths of all
-/// usable configurations), so labelling goes in at most four steps.
+/// usable configurations), so labelling goes in at most four steps, of at most 2^20
+/// openings so that a huge job never allocates all of them at once.
 fn label_chunk(count: usize) -> usize {
-    CHUNK.max(count.div_ceil(4))
+    CHUNK.max(count.div_ceil(4).min(1 << 20))
 }
 
 struct Progress {
@@ -180,11 +181,7 @@ impl Progress {
 
 impl Output {
     fn threads(&self) -> Result<usize> {
-        match self.threads {
-            None => Ok(tensegrity::batch::default_threads()),
-            Some(0) => Err(InputError::new("threads", "must be at least 1")),
-            Some(t) => Ok(t),
-        }
+        tensegrity::batch::thread_count(self.threads)
     }
 }
 

@@ -42,6 +42,12 @@ pub fn check_destination(argument: &str, path: &Path, overwrite: bool) -> Result
             ),
         ));
     }
+    if path.is_dir() {
+        return Err(InputError::new(
+            argument,
+            format!("{} is a directory", path.display()),
+        ));
+    }
     if path.exists() && !overwrite {
         return Err(InputError::new(
             argument,

@@ -1,6 +1,6 @@
 use super::equilibrium::flat;
 use super::structure::PyStructure;
-use super::{array, thread_count};
+use super::{array, interruptible, thread_count};
 use crate::dataset::{
     self, AuthorsSettings, Cursor, Distribution, OpeningsSampling, PoolData, PoolJob, Shard,
 };
@@ -92,9 +92,14 @@ fn generate_pool_chunk<'py>(
         max_iter,
         ..SolverSettings::default()
     };
-    let p = py.allow_threads(|| {
+    let effort = (stop.saturating_sub(start)).saturating_mul(max_iter.saturating_mul(s.dof()));
+    let p = interruptible(py, effort, |cancel| {
+        let settings = SolverSettings {
+            cancel: cancel.clone(),
+            ..settings.clone()
+        };
         dataset::generate_pool(s, spread, seed, start..stop.max(start), &settings, threads)
-    })?;
+    })??;
     let b = p.len();
     let out = PyDict::new(py);
     out.set_item("sample_id", PyArray1::from_vec(py, p.sample_id))?;

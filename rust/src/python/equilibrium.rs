@@ -1,5 +1,5 @@
 use super::structure::PyStructure;
-use super::{array, thread_count};
+use super::{array, interruptible, thread_count};
 use crate::energy as model;
 use crate::equilibrium::{solve_batch, Frame, SolverSettings, Start};
 use crate::error::InputError;
@@ -106,12 +106,6 @@ fn solve_equilibrium<'py>(
     let rest = flat("rest_lengths", &rest_lengths)?;
     s.check_rest_lengths("rest_lengths", rest)?;
     let count = rest.len() / s.num_members();
-    if !(tol.is_finite() && tol > 0.0) {
-        return Err(InputError::new("tol", format!("must be finite and > 0, got {tol}")).into());
-    }
-    if max_iter == 0 {
-        return Err(InputError::new("max_iter", "must be at least 1").into());
-    }
     let frame = match frame {
         "body" => Frame::Body,
         "solver" => Frame::Solver,
@@ -147,8 +141,18 @@ fn solve_equilibrium<'py>(
         max_iter,
         frame,
         dense_max_nodes,
+        ..SolverSettings::default()
     };
-    let (positions, reports) = py.allow_threads(|| solve_batch(s, rest, start, &settings, threads));
+    crate::dataset::check_settings(&settings)?;
+    crate::linsolve::check_dense_size(s.num_nodes(), dense_max_nodes)?;
+    let effort = count.saturating_mul(max_iter).saturating_mul(s.dof());
+    let (positions, reports) = interruptible(py, effort, |cancel| {
+        let settings = SolverSettings {
+            cancel: cancel.clone(),
+            ..settings.clone()
+        };
+        solve_batch(s, rest, start, &settings, threads)
+    })?;
     let out = PyDict::new(py);
     out.set_item(
         "positions",

@@ -2,8 +2,8 @@
 
 use super::equilibrium::flat;
 use super::structure::PyStructure;
-use super::{array, thread_count};
-use crate::batch::map_batch;
+use super::{array, interruptible, thread_count};
+use crate::batch::try_map_batch;
 use crate::error::{check_finite, check_len, InputError};
 use crate::fitting::{self, Criterion};
 use crate::geometry::{self, unit_directions};
@@ -56,18 +56,24 @@ fn widths<'py>(
     let dirs = unit_directions("direction", flat("direction", &directions)?)?;
     let (dof, d) = (3 * num_nodes, dirs.len() / 3);
     let threads = thread_count(threads)?;
-    let out = py.allow_threads(|| {
-        map_batch(
-            count,
-            threads,
-            || (),
-            |_, b| {
-                dirs.chunks_exact(3)
-                    .map(|a| geometry::width(&x[b * dof..(b + 1) * dof], &[a[0], a[1], a[2]]))
-                    .collect::<Vec<f64>>()
-            },
-        )
-    });
+    let out = interruptible(
+        py,
+        count.saturating_mul(d).saturating_mul(num_nodes),
+        |cancel| {
+            try_map_batch(
+                count,
+                threads,
+                cancel,
+                || (),
+                |_, b| {
+                    dirs.chunks_exact(3)
+                        .map(|a| geometry::width(&x[b * dof..(b + 1) * dof], &[a[0], a[1], a[2]]))
+                        .collect::<Vec<f64>>()
+                },
+            )
+            .unwrap_or_default() // None only when cancelled, and then this is not returned
+        },
+    )?;
     array(py, out.concat(), &[count, d])
 }
 
@@ -82,14 +88,17 @@ fn openings<'py>(
     let x = flat("positions", &positions)?;
     let count = configurations("positions", x, num_nodes)?;
     let (dof, threads) = (3 * num_nodes, thread_count(threads)?);
-    let out = py.allow_threads(|| {
-        map_batch(
+    let effort = count.saturating_mul(num_nodes).saturating_mul(num_nodes);
+    let out = interruptible(py, effort, |cancel| {
+        try_map_batch(
             count,
             threads,
+            cancel,
             || (),
             |_, b| opening(&x[b * dof..(b + 1) * dof]),
         )
-    });
+        .unwrap_or_default() // None only when cancelled, and then this is not returned
+    })?;
     let dirs: Vec<f64> = out.iter().flat_map(|(a, _)| *a).collect();
     let w: Vec<f64> = out.iter().map(|(_, w)| *w).collect();
     Ok((array(py, dirs, &[count, 3])?, array(py, w, &[count])?))

@@ -1,6 +1,6 @@
-use super::array;
 use super::equilibrium::flat;
 use super::structure::PyStructure;
+use super::{array, interruptible};
 use crate::equilibrium::{SolverSettings, Workspace};
 use crate::error::InputError;
 use crate::kinematics::{check_ik_input, inverse_kinematics as ik, IkSettings};
@@ -39,6 +39,7 @@ fn equilibrium_jacobian<'py>(
         )
         .into());
     }
+    sensitivity::check_equilibrium(s, rest, x, "positions")?;
     let mut ws = Workspace::new(s);
     let jac =
         sensitivity::equilibrium_jacobian(s, rest, x, &members, &mut ws).ok_or_else(|| {
@@ -86,10 +87,14 @@ fn inverse_kinematics<'py>(
         min_rest_length,
         solver: SolverSettings::default(),
     };
-    let result = py.allow_threads(|| {
+    // Every IK iteration runs a few solves of up to 100 Newton iterations.
+    let effort = max_iter.saturating_mul(1000).saturating_mul(s.dof());
+    let result = interruptible(py, effort, |cancel| {
+        let mut settings = settings.clone();
+        settings.solver.cancel = cancel.clone();
         let mut ws = Workspace::new(s);
         ik(s, target, c, rest, &settings, &mut ws)
-    });
+    })?;
     let out = PyDict::new(py);
     out.set_item(
         "rest_lengths",

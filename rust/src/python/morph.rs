@@ -1,6 +1,6 @@
 use super::equilibrium::flat;
 use super::structure::PyStructure;
-use super::{array, thread_count};
+use super::{array, interruptible, thread_count};
 use crate::equilibrium::SolverSettings;
 use crate::error::{check_finite, InputError};
 use crate::morph::{certify_batch, MorphSettings};
@@ -73,11 +73,15 @@ fn certify<'py>(
         bounds,
         solver: SolverSettings::default(),
     };
-    let out = py.allow_threads(|| {
+    // Every repair iteration runs a few solves of up to 100 Newton iterations.
+    let effort = count.saturating_mul(max_iter.saturating_add(1).saturating_mul(1000));
+    let out = interruptible(py, effort.saturating_mul(s.dof()), |cancel| {
+        let mut settings = settings.clone();
+        settings.solver.cancel = cancel.clone();
         certify_batch(
             s, proposals, fallbacks, directions, widths, &settings, threads,
         )
-    });
+    })?;
     let dict = PyDict::new(py);
     let (m, n) = (s.num_members(), s.num_nodes());
     dict.set_item(

@@ -1,0 +1,60 @@
+"""The ``tensegrity`` command: unusable files exit 2 with one line on stderr, no traceback."""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tensegrity_rs.cli import main
+
+
+def one_line_error(capsys, argv: list[str], match: str) -> None:
+    capsys.readouterr()
+    assert main(argv) == 2, argv
+    err = capsys.readouterr().err
+    assert err.startswith("tensegrity: error: ") and err.count("\n") == 1, err
+    assert match in err, err
+
+
+@pytest.fixture
+def places(tmp_path: Path) -> dict[str, Path]:
+    """A directory, a regular file, and a corrupted and a truncated .npz."""
+    (tmp_path / "folder").mkdir()
+    (tmp_path / "file").write_text("not a directory")
+    (tmp_path / "garbage.npz").write_text("not an npz")
+    buffer = io.BytesIO()
+    np.savez(buffer, directions=np.eye(3), widths=np.ones(3))
+    (tmp_path / "truncated.npz").write_bytes(buffer.getvalue()[:200])
+    return {name: tmp_path / name for name in ("folder", "file", "garbage.npz", "truncated.npz")}
+
+
+def test_generate_refuses_unusable_paths(places, capsys) -> None:
+    folder, file = places["folder"], places["file"]
+    pool = ["generate", "pool", "--count", "8", "--quiet"]
+    # Used to be a raw IsADirectoryError from os.replace.
+    one_line_error(capsys, [*pool, "--force", str(folder)], "is a directory")
+    # A path under a regular file: root can write anywhere, but not there.
+    one_line_error(capsys, [*pool, str(file / "pool.parquet")], "does not exist")
+    one_line_error(capsys, ["generate", "inverse", "--pool", str(folder), "x.parquet"], "folder")
+
+
+def test_course_refuses_unusable_paths(places, capsys) -> None:
+    file = places["file"]
+    # A raw NotADirectoryError from mkdir before: OSError is handled in cli.main.
+    one_line_error(
+        capsys, ["course", "--no-animation", "--out", str(file / "course")], "Not a directory"
+    )
+    one_line_error(capsys, ["course", "--predictor", str(places["folder"])], "does not exist")
+
+
+def test_train_and_evaluate_refuse_unusable_files(places, capsys) -> None:
+    pytest.importorskip("torch")
+    train = ["train", "--profile", "quick", "--no-progress", "--out", str(places["folder"])]
+    for name in ("garbage.npz", "truncated.npz"):
+        one_line_error(capsys, [*train, "--arrays", str(places[name])], "is not a readable .npz")
+    one_line_error(capsys, [*train, "--arrays", str(places["folder"])], "does not exist")
+    missing = str(places["folder"] / "missing-model")
+    one_line_error(capsys, ["evaluate", missing, "--no-progress"], "does not exist")
