@@ -6,8 +6,16 @@ Rust functions on the full problem and the numpy baseline on a subset of the ope
 (numpy is O(N K); its time is extrapolated linearly in K and said so). Also reports how
 much wider the SVD opening is than the exact minimum-width opening over the pool.
 
+Then times the exact minimum width (``min_width_opening``) of single large point clouds
+(uniform in a cube, and on a sphere, where every point is a hull vertex) against a numpy
+brute force over random directions, which can only bound the minimum from above: ours
+is asserted at or below it. (The previous exact O(n^4) algorithm survives only as a Rust
+test reference; its timings come from ``cargo test --release -p tensegrity geometry --
+--ignored --nocapture``.)
+
     python bench/openings.py                      # N = K = 50,000
     python bench/openings.py --pool 5000 --openings 5000
+    python bench/openings.py --clouds-only        # just the point clouds
 """
 
 from __future__ import annotations
@@ -49,6 +57,41 @@ def timed(f):
     return out, time.perf_counter() - t
 
 
+def best_of(f, repeats: int):
+    """The output and the least time over ``repeats`` calls (the machine may be shared)."""
+    runs = [timed(f) for _ in range(repeats)]
+    return runs[0][0], min(t for _, t in runs)
+
+
+def np_sampled_min_width(x: np.ndarray, d: np.ndarray, chunk: int = 2048) -> float:
+    """The least width of (n, 3) ``x`` over the unit directions ``d`` (K, 3)."""
+    return min(
+        float(np.ptp(x @ d[s : s + chunk].T, axis=0).min()) for s in range(0, len(d), chunk)
+    )
+
+
+def clouds(sizes, directions: int, repeats: int, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    d = rng.normal(size=(directions, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    print(
+        f"exact minimum width of one point cloud: ours (min_width_opening) against numpy "
+        f"widths along {directions} random directions; best of {repeats}"
+    )
+    for n in sizes:
+        sphere = rng.normal(size=(n, 3))
+        sphere /= np.linalg.norm(sphere, axis=1, keepdims=True)
+        for name, x in (("cube", rng.uniform(-1.0, 1.0, (n, 3))), ("sphere", sphere)):
+            (_, ours), t_ours = best_of(lambda: tr.min_width_opening(x), repeats)
+            sampled, t_np = best_of(lambda: np_sampled_min_width(x, d), repeats)
+            assert ours <= sampled + 1e-12, (name, n, ours, sampled)
+            print(
+                f"  {name:6} n={n:5}: ours {t_ours * 1e3:8.2f} ms (width {ours:.6f}); "
+                f"numpy sampling {t_np * 1e3:8.1f} ms (width {sampled:.6f}, "
+                f"+{(sampled - ours) / ours:.1e}); ratio {t_np / t_ours:.0f}x"
+            )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--pool", type=int, default=50_000, help="pool size N")
@@ -56,7 +99,15 @@ def main() -> None:
     parser.add_argument("--numpy-openings", type=int, default=1000, help="numpy subset of K")
     parser.add_argument("--threads", type=int, default=None)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--cloud-sizes", default="100,400,2000", help="point cloud sizes")
+    parser.add_argument("--directions", type=int, default=20_000, help="numpy samples")
+    parser.add_argument("--repeats", type=int, default=5, help="best of, for the clouds")
+    parser.add_argument("--clouds-only", action="store_true", help="only the point clouds")
     args = parser.parse_args()
+    sizes = [int(v) for v in args.cloud_sizes.split(",")]
+    if args.clouds_only:
+        clouds(sizes, args.directions, args.repeats, args.seed)
+        return
     threads = args.threads or os.cpu_count()
     rng = np.random.default_rng(args.seed)
     s = tr.six_bar()
@@ -107,6 +158,7 @@ def main() -> None:
         f"({(excess / exact).max():.1%}); exact min width range "
         f"{exact.min():.4f}..{exact.max():.4f}"
     )
+    clouds(sizes, args.directions, args.repeats, args.seed)
 
 
 if __name__ == "__main__":

@@ -8,6 +8,7 @@ pub mod equilibrium;
 pub mod error;
 pub mod fitting;
 pub mod geometry;
+pub(crate) mod hull;
 pub mod kinematics;
 pub mod linsolve;
 pub mod morph;
