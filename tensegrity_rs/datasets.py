@@ -46,36 +46,34 @@ _POOL_COLUMNS = (
     "energy",
 )
 _Error = _core.TensegrityInputError
+_SCALARS = {
+    "UInt64": pl.UInt64(),
+    "UInt32": pl.UInt32(),
+    "Float64": pl.Float64(),
+    "Boolean": pl.Boolean(),
+    "String": pl.String(),
+}
+_ARRAY = "Array[Float64, "
+_UNREADABLE = (Exception, pl.exceptions.PanicException)
+"""What polars raises on a damaged file (it panics on some damaged footers)."""
 
 
 def _schema(kind: str, structure: Structure) -> dict[str, pl.DataType]:
-    """The columns and dtypes of a file of ``kind`` (see docs/dataset-schema.md)."""
-    if kind == "pool":
-        return {
-            "sample_id": pl.UInt64(),
-            "rest_lengths": pl.Array(pl.Float64, structure.num_members),
-            "positions": pl.Array(pl.Float64, 3 * structure.num_nodes),
-            "converged": pl.Boolean(),
-            "stable": pl.Boolean(),
-            "iterations": pl.UInt32(),
-            "residual": pl.Float64(),
-            "energy": pl.Float64(),
-        }
-    if kind == "openings":
-        return {
-            "opening_id": pl.UInt64(),
-            "direction": pl.Array(pl.Float64, 3),
-            "width": pl.Float64(),
-            "fitted": pl.Boolean(),
-            "sample_id": pl.UInt64(),
-            "label_width": pl.Float64(),
-        }
+    """The columns and polars dtypes of a file of ``kind``: the schema the Rust core owns
+    (docs/dataset-schema.md)."""
     return {
-        "sample_id": pl.UInt64(),
-        "direction": pl.Array(pl.Float64, 3),
-        "width": pl.Float64(),
-        "method": pl.String(),
+        name: pl.Array(pl.Float64, int(dtype[len(_ARRAY) : -1]))
+        if dtype.startswith(_ARRAY)
+        else _SCALARS[dtype]
+        for name, dtype, _ in _core.dataset_schema(kind, structure._core)
     }
+
+
+def _dtype_name(dtype: pl.DataType) -> str:
+    """A polars dtype by the name the schema gives dtypes (``UInt64``, ``Array[Float64, k]``)."""
+    if isinstance(dtype, pl.Array) and len(dtype.shape) == 1:
+        return f"Array[{dtype.inner}, {dtype.size}]"
+    return str(dtype)
 
 
 def _frame(kind: str, structure: Structure, columns: dict[str, Any]) -> pl.DataFrame:
@@ -85,44 +83,75 @@ def _frame(kind: str, structure: Structure, columns: dict[str, Any]) -> pl.DataF
     )
 
 
-def _check_destination(path: Path, overwrite: bool) -> None:
-    parent = path.parent
-    if not parent.is_dir():
-        raise _Error(f"path: {path}: the directory {parent} does not exist")
-    if path.exists() and not overwrite:
-        raise _Error(f"path: {path} exists; pass overwrite=True (--force) to replace it")
+def _checked(
+    argument: str, file: str, kind: str, frame: pl.DataFrame, structure: Structure
+) -> pl.DataFrame:
+    """``frame`` checked to have exactly the columns and dtypes of ``kind``, in file order."""
+    found = [(name, _dtype_name(dtype)) for name, dtype in frame.schema.items()]
+    _core.check_columns(argument, file, kind, structure._core, found)
+    return frame.select(list(_schema(kind, structure)))
+
+
+def _columns(
+    kind: str, frame: pl.DataFrame, structure: Structure
+) -> tuple[dict[str, Any], dict[str, NDArray[np.bool_]]]:
+    """A checked frame's columns for the Rust checks: numpy arrays (list columns 2-D,
+    strings as lists) and, for the columns with nulls, which rows are present (a list row
+    holding a null counts as null)."""
+    columns: dict[str, Any] = {}
+    valid: dict[str, NDArray[np.bool_]] = {}
+    for name, dtype in _schema(kind, structure).items():
+        s = frame[name]
+        if isinstance(dtype, pl.Array):
+            if s.null_count() or s.explode().null_count():
+                present = s.arr.to_list().list.drop_nulls().list.len().fill_null(0) == dtype.size
+                valid[name] = present.to_numpy()
+            values = np.ascontiguousarray(s.to_numpy(), dtype=np.float64)
+            columns[name] = values.reshape(len(s), dtype.size)
+            continue
+        if s.null_count():
+            valid[name] = s.is_not_null().to_numpy()
+            s = s.fill_null({pl.String(): "", pl.Boolean(): False}.get(dtype, 0))
+        columns[name] = s.to_list() if dtype == pl.String() else np.ascontiguousarray(s.to_numpy())
+    return columns, valid
+
+
+def _check_destination(path: str | os.PathLike, overwrite: bool) -> None:
+    """Fails fast on a destination that cannot be written (see :func:`_write_atomic`)."""
+    _core.check_destination("path", os.fspath(path), overwrite)
 
 
 def _write_atomic(frame: pl.DataFrame, path: str | os.PathLike, text: str, overwrite: bool) -> Path:
-    """Writes to a temporary file beside ``path``, then renames it over ``path``."""
+    """Writes to a temporary file ``.tensegrity-<pid>-<random>.tmp`` beside ``path``, then
+    links it to ``path`` (an error if ``path`` exists, even when another writer made it
+    meanwhile) or, with ``overwrite``, renames it over ``path``; the rules are the Rust
+    core's (``dataset/files.rs``), shared with ``tensegrity-gen``."""
     path = Path(path)
     _check_destination(path, overwrite)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp = _core.create_temp("path", os.fspath(path))
     try:
         frame.write_parquet(tmp, compression="snappy", metadata={METADATA_KEY: text})
-        os.replace(tmp, path)
+        _core.publish("path", tmp, os.fspath(path), overwrite)
     finally:
-        tmp.unlink(missing_ok=True)
+        Path(tmp).unlink(missing_ok=True)
     return path
 
 
 def _read(
     path: str | os.PathLike, kinds: tuple[str, ...], structure: Structure | None
-) -> tuple[pl.DataFrame, str, dict, Structure]:
-    """Reads a dataset file, checking its metadata and schema; returns frame, text, meta."""
+) -> tuple[pl.DataFrame, str, Structure]:
+    """Reads a dataset file and checks it (the checks of docs/dataset-schema.md, Reading):
+    a regular file, its metadata, its columns, and its rows against the metadata's counts
+    and content digest. Returns the frame, the metadata text and the structure."""
     path = Path(path)
-    if not path.is_file():
-        raise _Error(f"path: {path} does not exist")
+    _core.check_regular_file("path", os.fspath(path))
     try:
         text = pl.read_parquet_metadata(path).get(METADATA_KEY)
-    except Exception as e:  # polars raises several types for unreadable files
+    except _UNREADABLE as e:  # polars raises several types (or panics) for unreadable files
         raise _Error(f"path: {path}: is not a readable Parquet file ({e})") from e
     if text is None:
         raise _Error(f"path: {path}: has no {METADATA_KEY!r} metadata (not a tensegrity_rs file)")
-    try:
-        kind = json.loads(text).get("kind")
-    except (ValueError, AttributeError):
-        kind = None
+    kind = _kind(text)
     kind = kind if kind in kinds else kinds[0]
     core = _core.parse_metadata(
         "path", str(path), text, kind, None if structure is None else structure._core
@@ -130,27 +159,100 @@ def _read(
     structure = structure if structure is not None else Structure._wrap(core)
     try:
         frame = pl.read_parquet(path)
-    except Exception as e:
+    except _UNREADABLE as e:
         raise _Error(f"path: {path}: is corrupted ({e})") from e
-    expected = _schema(kind, structure)
-    if dict(frame.schema) != expected:
-        got = {name: str(dtype) for name, dtype in frame.schema.items()}
-        want = {name: str(dtype) for name, dtype in expected.items()}
-        raise _Error(f"path: {path}: columns {got} do not match the {kind} schema {want}")
-    return frame, text, json.loads(text), structure
+    frame = _checked("path", str(path), kind, frame, structure)
+    columns, valid = _columns(kind, frame, structure)
+    _core.verify_content("path", str(path), text, structure._core, columns, valid)
+    return frame, text, structure
+
+
+def _kind(text: str) -> str | None:
+    try:
+        kind = json.loads(text).get("kind")
+    except (ValueError, AttributeError):
+        return None
+    return kind if isinstance(kind, str) else None
+
+
+class _Dataset:
+    """What pools and labels share: a frame of one kind and the metadata that describes it.
+
+    Setting :attr:`frame` checks the new frame against the schema and recomputes the
+    metadata's counts and content digest, and :meth:`write` does so again from the current
+    frame, so a written file always reads back (or the write fails naming the problem).
+    """
+
+    def __init__(self, frame: pl.DataFrame, metadata_text: str, structure: Structure) -> None:
+        self.structure = structure
+        self._text = metadata_text
+        self.frame = frame
+
+    @classmethod
+    def _trusted(cls, frame: pl.DataFrame, text: str, structure: Structure) -> Any:
+        """An instance from a frame and metadata already checked against each other."""
+        out = cls.__new__(cls)
+        out.structure, out._frame, out._text, out._meta = structure, frame, text, json.loads(text)
+        return out
+
+    @property
+    def frame(self) -> pl.DataFrame:
+        """The table (docs/dataset-schema.md); setting it re-checks it and updates the metadata."""
+        return self._frame
+
+    @frame.setter
+    def frame(self, frame: pl.DataFrame) -> None:
+        self._frame, self._text = self._sealed(frame)
+        self._meta = json.loads(self._text)
+
+    @property
+    def metadata(self) -> dict[str, Any]:
+        """The provenance: structure, sampling, solver settings, counts, content digest."""
+        return self._meta
+
+    def __len__(self) -> int:
+        return self._frame.height
+
+    def _sealed(self, frame: pl.DataFrame) -> tuple[pl.DataFrame, str]:
+        """``frame`` checked against the schema, and the metadata with its content fields
+        (counts, digest, schema version) computed from it."""
+        kind = _kind(self._text) or ""
+        frame = _checked("frame", "", kind, frame, self.structure)
+        columns, valid = _columns(kind, frame, self.structure)
+        return frame, _core.seal_metadata("frame", self._text, self.structure._core, columns, valid)
+
+    def write(self, path: str | os.PathLike, overwrite: bool = False) -> Path:
+        """Writes the data atomically; an existing file is kept unless ``overwrite``.
+
+        The frame is checked against the schema and the metadata's counts and digest are
+        recomputed from it first, so an edited frame writes a file that reads back.
+
+        Example:
+            >>> import tempfile, pathlib, tensegrity_rs as tr
+            >>> pool = tr.generate_pool(tr.six_bar(), 4, progress=False)
+            >>> d = pathlib.Path(tempfile.mkdtemp())
+            >>> len(tr.Pool.read(pool.write(d / "pool.parquet")))
+            4
+            >>> pool.frame = pool.frame.head(3)  # counts and digest follow the frame
+            >>> tr.Pool.read(pool.write(d / "head.parquet")).counts["samples"]
+            3
+        """
+        frame, text = self._sealed(self._frame)
+        return _write_atomic(frame, path, text, overwrite)
 
 
 def _bar(total: int, desc: str, progress: bool) -> tqdm:
     return tqdm(total=total, desc=desc, unit="sample", disable=not progress, leave=False)
 
 
-class Pool:
+class Pool(_Dataset):
     """A pool of equilibria: one row per sample, flags kept for every sample.
 
     ``frame`` has the columns of docs/dataset-schema.md; ``metadata`` is the provenance
-    (structure, sampling, solver settings, counts, content digest). Samples that did not
-    converge or are unstable stay in the pool with their flags and are excluded from
-    labelling (see :attr:`usable` and :attr:`counts`).
+    (structure, sampling, solver settings, counts, content digest), its counts and digest
+    kept up to date with ``frame``. Samples that did not converge or are unstable stay in
+    the pool with their flags and are excluded from labelling (see :attr:`usable` and
+    :attr:`counts`).
 
     Example:
         >>> import tensegrity_rs as tr
@@ -158,15 +260,6 @@ class Pool:
         >>> pool.positions().shape, pool.actuated_rest_lengths().shape, len(pool)
         ((8, 12, 3), (8, 24), 8)
     """
-
-    def __init__(self, frame: pl.DataFrame, metadata_text: str, structure: Structure) -> None:
-        self.frame = frame
-        self.metadata: dict[str, Any] = json.loads(metadata_text)
-        self.structure = structure
-        self._text = metadata_text
-
-    def __len__(self) -> int:
-        return self.frame.height
 
     def __repr__(self) -> str:
         c = self.counts
@@ -204,47 +297,24 @@ class Pool:
         values = self.frame[name].to_numpy()
         return np.ascontiguousarray(values, dtype=np.float64).reshape(len(self), width)
 
-    def _columns(self) -> dict[str, NDArray]:
-        out = {name: self.frame[name].to_numpy() for name in _POOL_COLUMNS}
-        out["rest_lengths"], out["positions"] = self.rest_lengths(), self._array("positions")
-        return {k: np.ascontiguousarray(v) for k, v in out.items()}
-
-    def write(self, path: str | os.PathLike, overwrite: bool = False) -> Path:
-        """Writes the pool atomically; an existing file is kept unless ``overwrite``.
-
-        Example:
-            >>> import tempfile, pathlib, tensegrity_rs as tr
-            >>> pool = tr.generate_pool(tr.six_bar(), 4, progress=False)
-            >>> d = pathlib.Path(tempfile.mkdtemp())
-            >>> len(tr.Pool.read(pool.write(d / "pool.parquet")))
-            4
-        """
-        return _write_atomic(self.frame, path, self._text, overwrite)
-
     @classmethod
     def read(cls, path: str | os.PathLike, structure: Structure | None = None) -> Pool:
-        """Reads and validates a pool file (schema version, kind, structure, content digest).
+        """Reads and validates a pool file: a regular file, its schema version, kind,
+        structure, columns (no extra ones, no nulls), counts and content digest.
 
         With ``structure=None`` the structure is rebuilt from the file's metadata.
         """
-        frame, text, meta, structure = _read(path, ("pool",), structure)
-        pool = cls(frame, text, structure)
-        digest = _core.pool_digest(structure._core, pool._columns())
-        if digest != meta["digest"]:
-            raise _Error(
-                f"path: {path}: content does not match its digest {meta['digest']} "
-                "(corrupted or edited file)"
-            )
-        return pool
+        return cls._trusted(*_read(path, ("pool",), structure))
 
 
-class Openings:
+class Openings(_Dataset):
     """Labelled openings: direct fitting (``kind="openings"``) or inverse (``"inverse"``).
 
     Direct fitting: ``opening_id, direction, width, fitted, sample_id, label_width``; an
     opening nothing fits has ``fitted=False`` and null label columns. Inverse: ``sample_id,
     direction, width, method``, one row per usable pool configuration. ``metadata`` names
-    the pool the labels were made from (its content digest).
+    the pool the labels were made from (its content digest); its own counts and digest are
+    kept up to date with ``frame``.
 
     Example:
         >>> import tensegrity_rs as tr
@@ -253,12 +323,6 @@ class Openings:
         >>> inv.kind, inv.directions().shape == (pool.counts["usable"], 3)
         ('inverse', True)
     """
-
-    def __init__(self, frame: pl.DataFrame, metadata_text: str, structure: Structure) -> None:
-        self.frame = frame
-        self.metadata: dict[str, Any] = json.loads(metadata_text)
-        self.structure = structure
-        self._text = metadata_text
 
     @property
     def kind(self) -> str:
@@ -269,9 +333,6 @@ class Openings:
     def counts(self) -> dict[str, int]:
         """Openings, fitted and unfitted counts."""
         return self.metadata["counts"]
-
-    def __len__(self) -> int:
-        return self.frame.height
 
     def __repr__(self) -> str:
         return f"Openings(kind={self.kind!r}, counts={self.counts})"
@@ -284,10 +345,6 @@ class Openings:
         """(K,) gaps h."""
         return self.frame["width"].to_numpy()
 
-    def write(self, path: str | os.PathLike, overwrite: bool = False) -> Path:
-        """Writes the labels atomically; an existing file is kept unless ``overwrite``."""
-        return _write_atomic(self.frame, path, self._text, overwrite)
-
     @classmethod
     def read(
         cls,
@@ -295,13 +352,13 @@ class Openings:
         structure: Structure | None = None,
         pool: Pool | None = None,
     ) -> Openings:
-        """Reads and validates a labels file; with ``pool``, checks it was made from it."""
+        """Reads and validates a labels file (the checks of :meth:`Pool.read`); with
+        ``pool``, checks it was made from that pool (by its content digest)."""
         if pool is not None:
             structure = pool.structure if structure is None else structure
-        frame, text, _, structure = _read(path, ("openings", "inverse"), structure)
-        out = cls(frame, text, structure)
+        out = cls._trusted(*_read(path, ("openings", "inverse"), structure))
         if pool is not None:
-            _core.check_pool_identity("pool", text, pool._text)
+            _core.check_pool_identity("pool", out._text, pool._text)
         return out
 
 
@@ -355,7 +412,6 @@ def generate_pool(
     columns = {name: np.concatenate([p[name] for p in parts]) for name in _POOL_COLUMNS}
     text = _core.pool_metadata(
         structure._core,
-        columns,
         float(spread),
         int(seed),
         count,
@@ -511,8 +567,6 @@ def label_openings(
         criterion,
         float(clearance),
         "given" if given else str(distribution),
-        len(ids),
-        int(fitted.sum()),
         *(authors or (None, None)),
         None if authors is None else (first, cursor[0]),
     )
@@ -565,7 +619,7 @@ def inverse_openings(
         "width": w,
         "method": [method] * usable.size,
     }
-    text = _core.inverse_metadata(pool.structure._core, pool._text, method, int(usable.size))
+    text = _core.inverse_metadata(pool.structure._core, pool._text, method)
     return Openings(_frame("inverse", pool.structure, columns), text, pool.structure)
 
 

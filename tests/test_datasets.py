@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 from pathlib import Path
 
@@ -85,7 +86,8 @@ def test_pool_round_trip_keeps_schema_and_metadata(pool, structure, tmp_path):
 
 def test_metadata_records_the_provenance(pool, labels, structure):
     meta = pool.metadata
-    assert meta["schema_version"] == 1 and meta["kind"] == "pool"
+    assert meta["schema_version"] == 2 and meta["kind"] == "pool"
+    assert meta["digest"].startswith("sha256:") and len(meta["digest"]) == 7 + 64
     assert meta["package"] == "tensegrity_rs" and meta["version"]
     s = meta["structure"]
     assert s["num_nodes"] == 12 and s["members"] == structure.members.tolist()
@@ -110,6 +112,7 @@ def test_metadata_records_the_provenance(pool, labels, structure):
     assert c["converged"] == int(pool.frame["converged"].sum())
     lm = labels.metadata
     assert lm["kind"] == "openings" and lm["pool"]["digest"] == meta["digest"]
+    assert lm["digest"].startswith("sha256:") and lm["digest"] != meta["digest"]
     assert lm["labelling"] == {"criterion": "rest_lengths", "clearance": 0.0}
     assert lm["sampling"]["seed"] == 7 and lm["sampling"]["count"] == N_OPEN
     assert lm["counts"]["fitted"] + lm["counts"]["unfitted"] == N_OPEN
@@ -562,15 +565,15 @@ def rewrite(src: Path, dst: Path, edit_meta=None, edit_frame=None) -> Path:
         text = json.dumps(meta)
     if edit_frame:
         frame = edit_frame(frame)
-    frame.write_parquet(dst, metadata={"tensegrity_rs": text})
+    frame.write_parquet(dst, compression="snappy", metadata={"tensegrity_rs": text})
     return dst
 
 
 def test_reading_rejects_mismatched_or_damaged_files(pool, labels, structure, tmp_path):
     path = pool.write(tmp_path / "pool.parquet")
-    v2 = rewrite(path, tmp_path / "v2.parquet", edit_meta=lambda m: m.update(schema_version=2))
-    with raises(r"v2\.parquet.*schema_version 2"):
-        tr.Pool.read(v2)
+    v3 = rewrite(path, tmp_path / "v3.parquet", edit_meta=lambda m: m.update(schema_version=3))
+    with raises(r"v3\.parquet.*schema_version 3, this version of tensegrity_rs reads \[1, 2\]"):
+        tr.Pool.read(v3)
     other = structure.with_actuated(np.arange(30) < 12)
     with raises(r"pool\.parquet.*another structure.*actuated"):
         tr.Pool.read(path, other)
@@ -605,10 +608,235 @@ def test_reading_rejects_mismatched_or_damaged_files(pool, labels, structure, tm
     renamed = rewrite(
         lab, tmp_path / "renamed.parquet", edit_frame=lambda f: f.rename({"width": "gap"})
     )
-    with raises(r"renamed\.parquet.*columns"):
+    with raises(r"renamed\.parquet: has no column \"width\".*extra column \"gap\""):
         tr.Openings.read(renamed)
     another = tr.generate_pool(structure, 20, seed=99, progress=False)
     with raises("pool"):
         tr.Openings.read(lab, pool=another)
     with raises("pool"):
         tr.training_arrays(labels, another)
+
+
+# Files: digests, exclusive writes, temporary files, edited frames, counts, odd files ----------
+
+V1 = ROOT / "tests" / "data" / "v1"
+"""Schema version 1 files written by the version 1 ``tensegrity-gen`` (pool --count 12
+--seed 3; openings --count 10 --seed 4; inverse), to check that they still read."""
+
+
+def flipped_reads(obj, cls, path: Path, flips: int = 300) -> dict[str, int]:
+    """Reads ``path`` with one bit flipped at ``flips`` places spread over the file: how
+    many reads were refused and how many gave the written frame ('changed' must stay 0)."""
+    data = path.read_bytes()
+    out = {"refused": 0, "same": 0, "changed": 0}
+    for pos in range(0, len(data), max(1, len(data) // flips)):
+        b = bytearray(data)
+        b[pos] ^= 1 << (pos % 8)
+        q = path.with_name("flipped.parquet")
+        q.write_bytes(bytes(b))
+        try:
+            back = cls.read(q)
+        except tr.TensegrityInputError:
+            out["refused"] += 1
+            continue
+        out["same" if back.frame.equals(obj.frame) else "changed"] += 1
+    return out
+
+
+def test_no_single_bit_flip_reads_as_other_values(pool, structure, tmp_path):
+    """Version 1 openings files had no digest: most bit flips in their data read silently."""
+    small = tr.generate_pool(structure, 30, seed=1, progress=False)
+    cases = [
+        (small, tr.Pool, "pool"),
+        (tr.label_openings(small, 20, seed=2, clearance=0.2, progress=False), tr.Openings, "o"),
+        (tr.inverse_openings(small, progress=False), tr.Openings, "inverse"),
+    ]
+    for obj, cls, name in cases:
+        assert obj.metadata["digest"].startswith("sha256:")
+        counts = flipped_reads(obj, cls, obj.write(tmp_path / f"{name}.parquet"))
+        assert counts["changed"] == 0 and counts["refused"] > counts["same"] / 2, (name, counts)
+
+
+def test_digests_name_the_file_in_both_readers(gen, pool, labels, tmp_path):
+    path = pool.write(tmp_path / "pool.parquet")
+    edited = rewrite(
+        path,
+        tmp_path / "edited.parquet",
+        edit_frame=lambda f: f.with_columns(residual=pl.col("residual") * (1 + 2**-52)),
+    )
+    with raises(r"edited\.parquet: content does not match its digest sha256:"):
+        tr.Pool.read(edited)
+    r = run_gen(gen, "openings", "--pool", edited, "--count", 5, tmp_path / "o.parquet")
+    assert r.returncode == 2 and "edited.parquet: content does not match its digest" in r.stderr
+    lab = labels.write(tmp_path / "labels.parquet")
+    moved = rewrite(
+        lab,
+        tmp_path / "moved.parquet",
+        edit_frame=lambda f: f.with_columns(width=pl.col("width") * (1 + 1e-15)),
+    )
+    with raises(r"moved\.parquet: content does not match its digest"):
+        tr.Openings.read(moved)
+    # Labels still name their pool by its (SHA-256) digest.
+    assert (
+        tr.Openings.read(lab, pool=tr.Pool.read(path)).metadata["pool"]["digest"]
+        == (pool.metadata["digest"])
+    )
+
+
+def test_version_1_files_still_read(gen, tmp_path):
+    pool = tr.Pool.read(V1 / "pool.parquet")
+    assert pool.metadata["schema_version"] == 1 and pool.metadata["digest"].startswith("fnv1a64:")
+    labels = tr.Openings.read(V1 / "openings.parquet", pool=pool)
+    assert labels.counts["openings"] == len(labels) == 10
+    assert len(tr.Openings.read(V1 / "inverse.parquet", pool=pool)) == pool.counts["usable"]
+    # The version 1 pool digest (FNV-1a) is still checked, by both readers.
+    edited = rewrite(
+        V1 / "pool.parquet",
+        tmp_path / "edited.parquet",
+        edit_frame=lambda f: f.with_columns(energy=pl.col("energy") * 2),
+    )
+    with raises(r"edited\.parquet: content does not match its digest fnv1a64:"):
+        tr.Pool.read(edited)
+    r = run_gen(gen, "openings", "--pool", edited, "--count", 5, tmp_path / "o.parquet")
+    assert r.returncode == 2 and "digest" in r.stderr
+    r = run_gen(
+        gen, "openings", "--pool", V1 / "pool.parquet", "--count", 5, tmp_path / "o.parquet"
+    )
+    assert r.returncode == 0, r.stderr
+    # Written again, a version 1 pool is a version 2 file.
+    again = tr.Pool.read(pool.write(tmp_path / "again.parquet"))
+    assert again.metadata["schema_version"] == 2 and again.frame.equals(pool.frame)
+
+
+def test_of_two_writers_to_one_path_only_one_succeeds(gen, pool, tmp_path, monkeypatch):
+    path = tmp_path / "pool.parquet"
+    # Both writers pass the early check before either writes: the second still fails.
+    monkeypatch.setattr(datasets, "_check_destination", lambda path, overwrite: None)
+    pool.write(path)
+    before = path.read_bytes()
+    other = tr.generate_pool(pool.structure, 5, seed=1, progress=False)
+    with raises(r"pool\.parquet exists; pass --force"):
+        other.write(path)
+    assert path.read_bytes() == before and leftovers(tmp_path) == []
+    other.write(path, overwrite=True)
+    assert len(tr.Pool.read(path)) == 5
+    # Concurrent CLI writers: exactly one wins, the others say the file exists.
+    out = tmp_path / "cli.parquet"
+    job = [str(gen), "pool", "--count", "3000", "--threads", "1", "--quiet", str(out)]
+    procs = [subprocess.Popen(job, stderr=subprocess.PIPE, text=True) for _ in range(4)]
+    results = [(p.wait(timeout=300), p.stderr.read()) for p in procs]
+    assert sorted(rc for rc, _ in results) == [0, 2, 2, 2], results
+    assert all("exists" in err for rc, err in results if rc), results
+    assert len(tr.Pool.read(out)) == 3000 and leftovers(tmp_path) == []
+
+
+def test_temporary_files_are_short_named_and_ignored(gen, pool, tmp_path):
+    long = "p" * 240 + ".parquet"  # 248 bytes: '.NAME.PID.tmp' would pass the 255 limit
+    assert len(tr.Pool.read(pool.write(tmp_path / long))) == len(pool)
+    r = run_gen(gen, "pool", "--count", 10, tmp_path / ("c" * 240 + ".parquet"))
+    assert r.returncode == 0, r.stderr
+    assert leftovers(tmp_path) == []
+    # What a killed writer leaves behind does not disturb the next writers and readers.
+    stale = tmp_path / ".tensegrity-999999-0123456789abcdef.tmp"
+    stale.write_bytes(b"half a parquet file")
+    pool.write(tmp_path / long, overwrite=True)
+    r = run_gen(gen, "inverse", "--pool", tmp_path / long, tmp_path / "inverse.parquet")
+    assert r.returncode == 0, r.stderr
+    assert leftovers(tmp_path) == [stale.name]
+
+
+def test_edited_frames_write_files_that_read_back(gen, pool, labels, tmp_path):
+    edited = tr.Pool(pool.frame, pool._text, pool.structure)
+    edited.frame = edited.frame.with_columns(energy=pl.col("energy") * 2).slice(10, 50)
+    assert edited.counts["samples"] == 50 and edited.metadata["digest"] != pool.metadata["digest"]
+    back = tr.Pool.read(edited.write(tmp_path / "edited.parquet"))
+    assert back.frame.equals(edited.frame) and back.metadata == edited.metadata
+    # An in-place edit is seen when writing, too.
+    edited.frame[0, "energy"] = 123.0
+    assert tr.Pool.read(edited.write(tmp_path / "in_place.parquet")).frame["energy"][0] == 123.0
+    # Labels made from the edited pool name it, and the CLI reads it.
+    lab = tr.label_openings(edited, 20, seed=1, progress=False)
+    assert lab.metadata["pool"]["digest"] == edited.metadata["digest"]
+    r = run_gen(gen, "openings", "--pool", tmp_path / "edited.parquet", "--count", 20, "--seed", 1,
+                tmp_path / "o.parquet")  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert tr.Openings.read(tmp_path / "o.parquet", pool=back).frame.equals(lab.frame)
+    head = tr.Openings(labels.frame.head(7), labels._text, labels.structure)
+    assert tr.Openings.read(head.write(tmp_path / "head.parquet")).counts["openings"] == 7
+    # Frames that no file may hold are refused when set, with what is wrong.
+    with raises(r"^frame: has an extra column \"extra\""):
+        edited.frame = edited.frame.with_columns(extra=pl.lit(1))
+    with raises(r"^frame: column \"iterations\" is Int32, expected UInt32"):
+        edited.frame = edited.frame.with_columns(iterations=pl.lit(3))
+    with raises(r"^frame: column \"converged\" has 1 null value"):
+        edited.frame = edited.frame.with_columns(
+            converged=pl.when(pl.int_range(pl.len()) == 0).then(None).otherwise("converged")
+        )
+    with raises(r"^frame: row 0: fitted is false but sample_id is set"):
+        head.frame = head.frame.with_columns(fitted=pl.lit(False))
+    assert len(edited) == 50 and len(head) == 7  # unchanged by the refused frames
+
+
+def test_counts_are_checked_against_the_rows(gen, pool, labels, tmp_path):
+    path = pool.write(tmp_path / "pool.parquet")
+
+    def bump(key):
+        return lambda m: m["counts"].update({key: m["counts"][key] + 1})
+
+    for key in ("samples", "usable", "converged", "stable"):
+        bad = rewrite(path, tmp_path / f"{key}.parquet", edit_meta=bump(key))
+        want = rf"{key}\.parquet: counts\.{key} is \d+ in the metadata but the rows have \d+"
+        with raises(want):
+            tr.Pool.read(bad)
+        r = run_gen(gen, "inverse", "--pool", bad, tmp_path / "inverse.parquet")
+        assert r.returncode == 2 and f"counts.{key} is" in r.stderr, r.stderr
+    lab = labels.write(tmp_path / "labels.parquet")
+    for key in ("openings", "fitted"):
+        bad = rewrite(lab, tmp_path / f"{key}.parquet", edit_meta=bump(key))
+        with raises(rf"counts\.{key} is \d+ in the metadata"):
+            tr.Openings.read(bad)
+
+
+def test_both_readers_refuse_extra_columns_and_nulls(gen, pool, tmp_path):
+    path = pool.write(tmp_path / "pool.parquet")
+    first_null = pl.when(pl.int_range(pl.len()) == 0).then(None)
+    cases = {
+        "extra": (
+            lambda f: f.with_columns(extra=pl.lit(1.0)),
+            'has an extra column "extra" (not in the pool schema)',
+        ),
+        "converged": (
+            lambda f: f.with_columns(converged=first_null.otherwise("converged")),
+            'column "converged" has 1 null value(s) (it is not nullable)',
+        ),
+        "positions": (
+            lambda f: f.with_columns(positions=first_null.otherwise("positions")),
+            'column "positions" has 1 null value(s)',
+        ),
+        "missing": (lambda f: f.drop("energy"), 'has no column "energy" (Float64)'),
+    }
+    for name, (edit, message) in cases.items():
+        bad = rewrite(path, tmp_path / f"{name}.parquet", edit_frame=edit)
+        with pytest.raises(tr.TensegrityInputError) as e:
+            tr.Pool.read(bad)
+        assert f"{name}.parquet: {message}" in str(e.value), str(e.value)
+        r = run_gen(gen, "openings", "--pool", bad, "--count", 5, tmp_path / "o.parquet")
+        assert r.returncode == 2 and f"{name}.parquet: {message}" in r.stderr, r.stderr
+
+
+def test_readers_open_only_regular_files(gen, tmp_path):
+    fifo = tmp_path / "fifo.parquet"
+    os.mkfifo(fifo)
+    for path in (fifo, tmp_path):
+        with raises("is not a regular file"):
+            tr.Pool.read(path)
+        with raises("is not a regular file"):
+            tr.Openings.read(path)
+        for cmd in ("openings", "inverse"):
+            r = subprocess.run(
+                [str(gen), cmd, "--pool", str(path), "--quiet", str(tmp_path / "o.parquet")],
+                capture_output=True,
+                text=True,
+                timeout=60,  # a FIFO used to block here for ever
+            )
+            assert r.returncode == 2 and "is not a regular file" in r.stderr, r.stderr

@@ -6,10 +6,13 @@
 //! count, the chunking, or the sharding of the job.
 //!
 //! The Parquet reader and writer used by the CLI live in [`parquet`] (feature `cli`);
-//! the Python package writes the same schema with polars and uses the metadata built here.
+//! the Python package writes the same schema with polars and uses the metadata built here,
+//! the checks and digest of [`table`] and the file placement of [`files`].
 
+pub mod files;
 #[cfg(feature = "cli")]
 pub mod parquet;
+pub mod table;
 
 use crate::batch::map_batch;
 use crate::equilibrium::{solve_batch, SolverSettings, Start};
@@ -19,9 +22,14 @@ use crate::geometry::{min_width_opening, svd_opening, width};
 use crate::structure::{Member, MemberKind, Structure};
 use serde_json::{json, Value};
 use std::ops::Range;
+pub use table::{Column, Kind, Table, Values};
 
-/// The version of the file layout and metadata described in `docs/dataset-schema.md`.
-pub const SCHEMA_VERSION: u64 = 1;
+/// The version of the file layout and metadata described in `docs/dataset-schema.md`,
+/// written by both writers.
+pub const SCHEMA_VERSION: u64 = 2;
+/// The versions both readers read: 2, and 1 (its pools' FNV-1a digest checked, its labels
+/// unchecked: version 1 labels carry no digest).
+pub const READABLE_SCHEMA_VERSIONS: [u64; 2] = [1, 2];
 /// The Parquet key-value metadata key holding the provenance JSON.
 pub const METADATA_KEY: &str = "tensegrity_rs";
 
@@ -264,82 +272,42 @@ impl PoolData {
         self.energy.extend(other.energy);
     }
 
-    /// Checks the column lengths agree with each other and with `structure`.
-    pub fn check(&self, structure: &Structure) -> Result<()> {
-        let n = self.len();
-        let columns = [
-            (
-                "rest_lengths",
-                self.rest_lengths.len(),
-                n * structure.num_members(),
-            ),
-            ("positions", self.positions.len(), n * structure.dof()),
-            ("converged", self.converged.len(), n),
-            ("stable", self.stable.len(), n),
-            ("iterations", self.iterations.len(), n),
-            ("residual", self.residual.len(), n),
-            ("energy", self.energy.len(), n),
+    /// The pool as a [`Table`], checked against `structure` (column lengths).
+    pub fn table(&self, structure: &Structure) -> Result<Table> {
+        let columns = vec![
+            Column::new(Values::U64(self.sample_id.clone())),
+            Column::new(Values::F64List(self.rest_lengths.clone())),
+            Column::new(Values::F64List(self.positions.clone())),
+            Column::new(Values::Bool(self.converged.clone())),
+            Column::new(Values::Bool(self.stable.clone())),
+            Column::new(Values::U32(self.iterations.clone())),
+            Column::new(Values::F64(self.residual.clone())),
+            Column::new(Values::F64(self.energy.clone())),
         ];
-        for (name, got, want) in columns {
-            if got != want {
-                return Err(InputError::new(
-                    name,
-                    format!("has {got} values, expected {want} for {n} samples"),
-                ));
-            }
-        }
-        Ok(())
+        Table::new(Kind::Pool, structure, columns).map_err(|e| InputError::new("pool", e))
     }
 
-    /// A content digest of every column (FNV-1a, 64 bit, over little-endian bytes).
-    ///
-    /// Stored in the pool's metadata, checked when the pool is read, and copied into
-    /// every labels file made from the pool, so labels cannot silently meet another pool.
-    pub fn digest(&self) -> String {
-        let mut h = Fnv::new();
-        h.write(&(self.len() as u64).to_le_bytes());
-        self.sample_id
-            .iter()
-            .for_each(|v| h.write(&v.to_le_bytes()));
-        for col in [&self.rest_lengths, &self.positions] {
-            col.iter().for_each(|v| h.write(&v.to_bits().to_le_bytes()));
-        }
-        for col in [&self.converged, &self.stable] {
-            col.iter().for_each(|&v| h.write(&[v as u8]));
-        }
-        self.iterations
-            .iter()
-            .for_each(|v| h.write(&v.to_le_bytes()));
-        for col in [&self.residual, &self.energy] {
-            col.iter().for_each(|v| h.write(&v.to_bits().to_le_bytes()));
-        }
-        format!("fnv1a64:{:016x}", h.0)
-    }
-
-    /// Sample counts for the metadata and for reports.
-    pub fn counts(&self) -> Value {
-        let count = |flags: &[bool]| flags.iter().filter(|&&f| f).count();
-        let usable = self.usable();
-        json!({
-            "samples": self.len(),
-            "converged": count(&self.converged),
-            "stable": count(&self.stable),
-            "usable": count(&usable),
-            "excluded": self.len() - count(&usable),
-        })
-    }
-}
-
-struct Fnv(u64);
-
-impl Fnv {
-    fn new() -> Self {
-        Self(0xcbf2_9ce4_8422_2325)
-    }
-
-    fn write(&mut self, bytes: &[u8]) {
-        for &b in bytes {
-            self.0 = (self.0 ^ b as u64).wrapping_mul(0x0000_0100_0000_01B3);
+    /// The pool held by a pool [`Table`].
+    pub fn from_table(table: Table) -> Result<Self> {
+        let kind = table.kind();
+        let values: Vec<Values> = table.into_columns().into_iter().map(|c| c.values).collect();
+        match <[Values; 8]>::try_from(values) {
+            Ok(
+                [Values::U64(sample_id), Values::F64List(rest_lengths), Values::F64List(positions), Values::Bool(converged), Values::Bool(stable), Values::U32(iterations), Values::F64(residual), Values::F64(energy)],
+            ) => Ok(Self {
+                sample_id,
+                rest_lengths,
+                positions,
+                converged,
+                stable,
+                iterations,
+                residual,
+                energy,
+            }),
+            _ => Err(InputError::new(
+                "pool",
+                format!("is a {} table, not a pool", kind.name()),
+            )),
         }
     }
 }
@@ -410,8 +378,24 @@ impl OpeningsData {
         self.opening_id.is_empty()
     }
 
-    pub fn fitted(&self) -> usize {
-        self.sample_id.iter().filter(|s| s.is_some()).count()
+    /// The openings as a [`Table`] (`fitted` where a label is present).
+    pub fn table(&self, structure: &Structure) -> Result<Table> {
+        let fitted: Vec<bool> = self.sample_id.iter().map(Option::is_some).collect();
+        let columns = vec![
+            Column::new(Values::U64(self.opening_id.clone())),
+            Column::new(Values::F64List(self.directions.clone())),
+            Column::new(Values::F64(self.widths.clone())),
+            Column::new(Values::Bool(fitted.clone())),
+            Column {
+                values: Values::U64(self.sample_id.iter().map(|v| v.unwrap_or(0)).collect()),
+                valid: Some(fitted),
+            },
+            Column {
+                values: Values::F64(self.label_width.iter().map(|v| v.unwrap_or(0.0)).collect()),
+                valid: Some(self.label_width.iter().map(Option::is_some).collect()),
+            },
+        ];
+        Table::new(Kind::Openings, structure, columns).map_err(|e| InputError::new("openings", e))
     }
 }
 
@@ -432,6 +416,17 @@ impl InverseData {
 
     pub fn is_empty(&self) -> bool {
         self.sample_id.is_empty()
+    }
+
+    /// The openings as a [`Table`].
+    pub fn table(&self, structure: &Structure) -> Result<Table> {
+        let columns = vec![
+            Column::new(Values::U64(self.sample_id.clone())),
+            Column::new(Values::F64List(self.directions.clone())),
+            Column::new(Values::F64(self.widths.clone())),
+            Column::new(Values::Str(vec![self.method.clone(); self.len()])),
+        ];
+        Table::new(Kind::Inverse, structure, columns).map_err(|e| InputError::new("inverse", e))
     }
 }
 
@@ -911,13 +906,9 @@ pub struct PoolJob {
     pub shard: Option<Shard>,
 }
 
-/// The metadata of a pool file.
-pub fn pool_metadata(
-    structure: &Structure,
-    job: &PoolJob,
-    settings: &SolverSettings,
-    pool: &PoolData,
-) -> Value {
+/// The metadata of a pool file, without its content fields: writing a file seals it
+/// ([`table::seal`]: counts, digest).
+pub fn pool_metadata(structure: &Structure, job: &PoolJob, settings: &SolverSettings) -> Value {
     let range = job_range(job.count, job.shard);
     let mut map = common_metadata("pool", structure);
     map.insert(
@@ -941,8 +932,6 @@ pub fn pool_metadata(
             "frame": "body",
         }),
     );
-    map.insert("counts".into(), pool.counts());
-    map.insert("digest".into(), json!(pool.digest()));
     Value::Object(map)
 }
 
@@ -985,14 +974,9 @@ pub struct OpeningsJob {
     pub sampling: OpeningsSampling,
 }
 
-/// The metadata of a direct-fitting openings file made from the pool `pool_meta`.
-pub fn openings_metadata(
-    structure: &Structure,
-    pool_meta: &Value,
-    job: &OpeningsJob,
-    openings: usize,
-    fitted: usize,
-) -> Value {
+/// The metadata of a direct-fitting openings file made from the pool `pool_meta`, without
+/// its content fields ([`table::seal`]).
+pub fn openings_metadata(structure: &Structure, pool_meta: &Value, job: &OpeningsJob) -> Value {
     let range = job_range(job.count, job.shard);
     let mut map = common_metadata("openings", structure);
     let sampled = |name: &str, description: &str| {
@@ -1046,25 +1030,16 @@ pub fn openings_metadata(
     );
     map.insert("solver".into(), pool_meta["solver"].clone());
     map.insert("pool".into(), pool_identity(pool_meta));
-    map.insert(
-        "counts".into(),
-        json!({"openings": openings, "fitted": fitted, "unfitted": openings - fitted}),
-    );
     Value::Object(map)
 }
 
-/// The metadata of an inverse-fitting file made from the pool `pool_meta`.
-pub fn inverse_metadata(
-    structure: &Structure,
-    pool_meta: &Value,
-    method: &str,
-    count: usize,
-) -> Value {
+/// The metadata of an inverse-fitting file made from the pool `pool_meta`, without its
+/// content fields ([`table::seal`]).
+pub fn inverse_metadata(structure: &Structure, pool_meta: &Value, method: &str) -> Value {
     let mut map = common_metadata("inverse", structure);
     map.insert("sampling".into(), json!({"method": method}));
     map.insert("solver".into(), pool_meta["solver"].clone());
     map.insert("pool".into(), pool_identity(pool_meta));
-    map.insert("counts".into(), json!({"openings": count}));
     Value::Object(map)
 }
 
@@ -1097,10 +1072,10 @@ pub fn parse_metadata(
         ))
     })?;
     let version = meta["schema_version"].as_u64();
-    if version != Some(SCHEMA_VERSION) {
+    if !version.is_some_and(|v| READABLE_SCHEMA_VERSIONS.contains(&v)) {
         return Err(fail(format!(
-            "has schema_version {}, this version of tensegrity_rs reads {SCHEMA_VERSION}",
-            meta["schema_version"]
+            "has schema_version {}, this version of tensegrity_rs reads {:?}",
+            meta["schema_version"], READABLE_SCHEMA_VERSIONS
         )));
     }
     if meta["kind"].as_str() != Some(kind) {
@@ -1306,9 +1281,9 @@ mod tests {
         let mut two = generate_pool(&s, 0.05, 11, 0..10, &settings, 2).unwrap();
         two.extend(generate_pool(&s, 0.05, 11, 10..24, &settings, 3).unwrap());
         assert_eq!(one, two);
-        assert_eq!(one.digest(), two.digest());
-        one.check(&s).unwrap();
-        let counts = one.counts();
+        let table = one.table(&s).unwrap();
+        assert_eq!(table.digest(), two.table(&s).unwrap().digest());
+        let counts = table.counts();
         assert_eq!(counts["samples"], 24);
         assert_eq!(
             counts["usable"].as_u64().unwrap() + counts["excluded"].as_u64().unwrap(),
@@ -1330,7 +1305,14 @@ mod tests {
         }
         let mut changed = one.clone();
         changed.positions[5] += 1e-15;
-        assert_ne!(changed.digest(), one.digest());
+        assert_ne!(changed.table(&s).unwrap().digest(), table.digest());
+        assert_eq!(PoolData::from_table(table).unwrap(), one);
+        changed.energy.pop();
+        let e = changed.table(&s).unwrap_err();
+        assert!(
+            e.problem.contains("\"energy\" has 23 values, expected 24"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -1522,10 +1504,15 @@ mod tests {
             count: 8,
             shard: Some(Shard { index: 0, count: 2 }),
         };
-        let text = pool_metadata(&s, &job, &settings, &pool).to_string();
+        let table = pool.table(&s).unwrap();
+        let mut meta = pool_metadata(&s, &job, &settings);
+        table::seal(&mut meta, &table);
+        let text = meta.to_string();
         let meta = parse_metadata("pool", "p.parquet", &text, "pool", Some(&s)).unwrap();
         assert_eq!(meta["sampling"]["shard"], "0/2");
-        assert_eq!(meta["digest"], json!(pool.digest()));
+        assert_eq!(meta["digest"], json!(table.digest()));
+        assert_eq!(meta["counts"]["samples"], 4);
+        table::verify(&meta, &table).unwrap();
         let rebuilt = structure_from_json(&meta["structure"]).unwrap();
         assert_eq!(structure_json(&rebuilt), structure_json(&s));
 
@@ -1534,9 +1521,11 @@ mod tests {
         let other = s.with_actuated(&[true; 30]).unwrap();
         let e = parse_metadata("pool", "p.parquet", &text, "pool", Some(&other)).unwrap_err();
         assert!(e.problem.contains("actuated"), "{e}");
-        let v2 = text.replace("\"schema_version\":1", "\"schema_version\":2");
-        let e = parse_metadata("pool", "p.parquet", &v2, "pool", None).unwrap_err();
-        assert!(e.problem.contains("schema_version 2"), "{e}");
+        let v1 = text.replace("\"schema_version\":2", "\"schema_version\":1");
+        parse_metadata("pool", "p.parquet", &v1, "pool", None).unwrap();
+        let v3 = text.replace("\"schema_version\":2", "\"schema_version\":3");
+        let e = parse_metadata("pool", "p.parquet", &v3, "pool", None).unwrap_err();
+        assert!(e.problem.contains("schema_version 3, this version"), "{e}");
         let e = parse_metadata("pool", "p.parquet", "{not json", "pool", None).unwrap_err();
         assert!(e.problem.contains("not valid JSON"));
     }

@@ -3,7 +3,7 @@
 
 use clap::{Parser, Subcommand};
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Instant;
 use tensegrity::dataset::{
     self, parquet as pq, Cursor, Distribution, InverseData, InverseMethod, OpeningsData,
@@ -239,7 +239,7 @@ fn pool(args: &PoolArgs) -> Result<()> {
     };
     dataset::check_settings(&settings)?;
     let (threads, shard, range) = (out.threads()?, job.shard()?, job.range(args.count)?);
-    pq::check_destination("out", &out.out, out.force)?;
+    dataset::files::check_destination("out", &out.out, out.force)?;
     let mut data = dataset::PoolData::default();
     chunked("pool", range, CHUNK, out.quiet, |r| {
         let part =
@@ -256,11 +256,8 @@ fn pool(args: &PoolArgs) -> Result<()> {
             shard,
         },
         &settings,
-        &data,
     );
-    pq::write_pool(&out.out, &data, &structure, &meta, out.force)?;
-    report(&out.out, &meta["counts"]);
-    Ok(())
+    write(out, &data.table(&structure)?, meta)
 }
 
 fn openings(args: &OpeningsArgs) -> Result<()> {
@@ -275,7 +272,7 @@ fn openings(args: &OpeningsArgs) -> Result<()> {
         args.max_draws,
     )?;
     let (threads, shard, range) = (out.threads()?, job.shard()?, job.range(args.count)?);
-    pq::check_destination("out", &out.out, out.force)?;
+    dataset::files::check_destination("out", &out.out, out.force)?;
     let (structure, pool, pool_meta) = pq::read_pool(&args.pool, None)?;
     let usable = pool.usable();
     dataset::check_pool_arrays(
@@ -353,19 +350,15 @@ fn openings(args: &OpeningsArgs) -> Result<()> {
             clearance: args.clearance,
             sampling,
         },
-        data.len(),
-        data.fitted(),
     );
-    pq::write_openings(&out.out, &data, &meta, out.force)?;
-    report(&out.out, &meta["counts"]);
-    Ok(())
+    write(out, &data.table(&structure)?, meta)
 }
 
 fn inverse(args: &InverseArgs) -> Result<()> {
     let out = &args.out;
     let method = InverseMethod::parse(&args.method)?;
     let threads = out.threads()?;
-    pq::check_destination("out", &out.out, out.force)?;
+    dataset::files::check_destination("out", &out.out, out.force)?;
     let (structure, pool, pool_meta) = pq::read_pool(&args.pool, None)?;
     let usable = pool.usable();
     dataset::check_pool_arrays(&structure, None, &pool.positions, &usable)?;
@@ -387,14 +380,15 @@ fn inverse(args: &InverseArgs) -> Result<()> {
         data.widths.extend(widths);
         Ok(())
     })?;
-    let meta = dataset::inverse_metadata(&structure, &pool_meta, method.name(), data.len());
-    pq::write_inverse(&out.out, &data, &meta, out.force)?;
-    report(&out.out, &meta["counts"]);
-    Ok(())
+    let meta = dataset::inverse_metadata(&structure, &pool_meta, method.name());
+    write(out, &data.table(&structure)?, meta)
 }
 
-fn report(path: &Path, counts: &serde_json::Value) {
-    eprintln!("wrote {}: {counts}", path.display());
+/// Writes the table with its metadata sealed, and reports its counts.
+fn write(out: &Output, table: &dataset::Table, meta: serde_json::Value) -> Result<()> {
+    let meta = pq::write_table("out", &out.out, out.force, table, meta)?;
+    eprintln!("wrote {}: {}", out.out.display(), meta["counts"]);
+    Ok(())
 }
 
 fn main() {

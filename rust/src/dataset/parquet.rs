@@ -1,11 +1,14 @@
-//! Parquet files of the CLI (arrow writer): the schema of `docs/dataset-schema.md`.
+//! Parquet files of the CLI (arrow writer and reader): the schema of `docs/dataset-schema.md`.
 //!
-//! Writes are atomic: the table goes to a temporary file in the destination's directory,
-//! which is renamed over the destination only once complete; on any error it is removed.
+//! Writes are atomic and exclusive ([`super::files`]); reads check the file with the checks
+//! of [`super::table`], the same ones the Python package runs.
 
-use super::{parse_metadata, InverseData, OpeningsData, PoolData, METADATA_KEY};
+use super::table::{self, Column, ColumnType, Kind, Table, Values};
+use super::{files, parse_metadata, PoolData, METADATA_KEY};
 use crate::error::{InputError, Result};
 use crate::structure::Structure;
+use arrow_array::cast::AsArray;
+use arrow_array::types::{Float64Type, UInt32Type, UInt64Type};
 use arrow_array::{
     Array, ArrayRef, BooleanArray, FixedSizeListArray, Float64Array, RecordBatch, StringArray,
     UInt32Array, UInt64Array,
@@ -21,272 +24,195 @@ use std::fs::File;
 use std::path::Path;
 use std::sync::Arc;
 
-fn io_error(argument: &str, path: &Path, what: &str, e: impl std::fmt::Display) -> InputError {
-    InputError::new(argument, format!("{}: {what} ({e})", path.display()))
+fn with_nulls<T: Copy>(values: &[T], valid: &[bool]) -> Vec<Option<T>> {
+    values
+        .iter()
+        .zip(valid)
+        .map(|(v, &ok)| ok.then_some(*v))
+        .collect()
 }
 
-/// Checks that `path` can be written: its directory exists and, unless `overwrite`, the
-/// file does not. Call it before long work so that a bad destination fails fast.
-pub fn check_destination(argument: &str, path: &Path, overwrite: bool) -> Result<()> {
-    let parent = match path.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p,
-        _ => Path::new("."),
+fn arrow_array(ty: ColumnType, column: &Column) -> ArrayRef {
+    let item = || Arc::new(Field::new("item", DataType::Float64, true));
+    let k = match ty {
+        ColumnType::F64List(k) => k,
+        _ => 1,
     };
-    if !parent.is_dir() {
-        return Err(InputError::new(
-            argument,
-            format!(
-                "{}: the directory {} does not exist",
-                path.display(),
-                parent.display()
-            ),
-        ));
+    match (&column.values, column.valid.as_deref()) {
+        (Values::U64(v), None) => Arc::new(UInt64Array::from(v.clone())),
+        (Values::U64(v), Some(ok)) => Arc::new(UInt64Array::from(with_nulls(v, ok))),
+        (Values::U32(v), None) => Arc::new(UInt32Array::from(v.clone())),
+        (Values::U32(v), Some(ok)) => Arc::new(UInt32Array::from(with_nulls(v, ok))),
+        (Values::F64(v), None) => Arc::new(Float64Array::from(v.clone())),
+        (Values::F64(v), Some(ok)) => Arc::new(Float64Array::from(with_nulls(v, ok))),
+        (Values::Bool(v), None) => Arc::new(BooleanArray::from(v.clone())),
+        (Values::Bool(v), Some(ok)) => Arc::new(BooleanArray::from(with_nulls(v, ok))),
+        (Values::Str(v), valid) => Arc::new(
+            v.iter()
+                .enumerate()
+                .map(|(i, s)| valid.is_none_or(|ok| ok[i]).then_some(s.as_str()))
+                .collect::<StringArray>(),
+        ),
+        (Values::F64List(v), None) => Arc::new(FixedSizeListArray::new(
+            item(),
+            k as i32,
+            Arc::new(Float64Array::from(v.clone())),
+            None,
+        )),
+        (Values::F64List(v), Some(ok)) => {
+            Arc::new(
+                FixedSizeListArray::from_iter_primitive::<Float64Type, _, _>(
+                    v.chunks(k.max(1)).zip(ok).map(|(row, &present)| {
+                        present.then(|| row.iter().map(|&x| Some(x)).collect::<Vec<_>>())
+                    }),
+                    k as i32,
+                ),
+            )
+        }
     }
-    if path.exists() && !overwrite {
-        return Err(InputError::new(
-            argument,
-            format!(
-                "{} exists; pass --force (overwrite=True) to replace it",
-                path.display()
-            ),
-        ));
-    }
-    Ok(())
 }
 
-fn list_array(values: &[f64], size: usize) -> ArrayRef {
-    Arc::new(FixedSizeListArray::new(
-        Arc::new(Field::new("item", DataType::Float64, true)),
-        size as i32,
-        Arc::new(Float64Array::from(values.to_vec())),
-        None,
-    ))
-}
-
-fn write_atomic(
+/// Writes `table` to `path` (atomically, exclusively unless `overwrite`) with the metadata
+/// `meta` sealed from the table ([`table::seal`]: counts, digest, schema version), so a
+/// file's metadata always describes its rows; returns the sealed metadata. `argument` names
+/// the destination in errors.
+pub fn write_table(
     argument: &str,
     path: &Path,
     overwrite: bool,
-    columns: Vec<(&str, bool, ArrayRef)>,
-    metadata: &Value,
-) -> Result<()> {
-    check_destination(argument, path, overwrite)?;
-    let schema = Arc::new(Schema::new(
-        columns
-            .iter()
-            .map(|(name, nullable, a)| Field::new(*name, a.data_type().clone(), *nullable))
-            .collect::<Vec<_>>(),
-    ));
-    let batch = RecordBatch::try_new(schema.clone(), columns.into_iter().map(|c| c.2).collect())
-        .map_err(|e| io_error(argument, path, "could not assemble the table", e))?;
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{name}.{}.tmp", std::process::id()));
+    table: &Table,
+    mut meta: Value,
+) -> Result<Value> {
+    files::check_destination(argument, path, overwrite)?;
+    table::seal(&mut meta, table);
+    let (fields, arrays): (Vec<Field>, Vec<ArrayRef>) = table
+        .columns()
+        .map(|(spec, column)| {
+            let a = arrow_array(spec.ty, column);
+            (
+                Field::new(spec.name, a.data_type().clone(), spec.nullable),
+                a,
+            )
+        })
+        .unzip();
+    let schema = Arc::new(Schema::new(fields));
+    let batch = RecordBatch::try_new(schema.clone(), arrays)
+        .map_err(|e| files::io_error(argument, path, "could not assemble the table", e))?;
     let props = WriterProperties::builder()
         .set_compression(Compression::SNAPPY)
         .set_key_value_metadata(Some(vec![KeyValue::new(
             METADATA_KEY.to_string(),
-            metadata.to_string(),
+            meta.to_string(),
         )]))
         .build();
+    let (tmp, file) = files::create_temp(argument, path)?;
     let result = (|| {
-        let file = File::create(&tmp).map_err(|e| io_error(argument, path, "cannot create", e))?;
-        let mut writer = ArrowWriter::try_new(file, schema, Some(props))
-            .map_err(|e| io_error(argument, path, "cannot write", e))?;
-        writer
-            .write(&batch)
-            .map_err(|e| io_error(argument, path, "cannot write", e))?;
-        let file = writer
-            .into_inner()
-            .map_err(|e| io_error(argument, path, "cannot write", e))?;
+        let write = |e| files::io_error(argument, path, "cannot write", e);
+        let mut writer = ArrowWriter::try_new(file, schema, Some(props)).map_err(write)?;
+        writer.write(&batch).map_err(write)?;
+        let file = writer.into_inner().map_err(write)?;
         file.sync_all()
-            .map_err(|e| io_error(argument, path, "cannot write", e))?;
-        std::fs::rename(&tmp, path).map_err(|e| io_error(argument, path, "cannot rename", e))
+            .map_err(|e| files::io_error(argument, path, "cannot write", e))
     })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result
+    let result = result.and_then(|()| files::publish(argument, &tmp, path, overwrite));
+    let _ = std::fs::remove_file(&tmp);
+    result.map(|()| meta)
 }
 
-/// Writes a pool file; `metadata` from [`super::pool_metadata`].
-pub fn write_pool(
-    path: &Path,
-    pool: &PoolData,
-    structure: &Structure,
-    metadata: &Value,
-    overwrite: bool,
-) -> Result<()> {
-    pool.check(structure)?;
-    let columns: Vec<(&str, bool, ArrayRef)> = vec![
-        (
-            "sample_id",
-            false,
-            Arc::new(UInt64Array::from(pool.sample_id.clone())),
-        ),
-        (
-            "rest_lengths",
-            false,
-            list_array(&pool.rest_lengths, structure.num_members()),
-        ),
-        (
-            "positions",
-            false,
-            list_array(&pool.positions, structure.dof()),
-        ),
-        (
-            "converged",
-            false,
-            Arc::new(BooleanArray::from(pool.converged.clone())),
-        ),
-        (
-            "stable",
-            false,
-            Arc::new(BooleanArray::from(pool.stable.clone())),
-        ),
-        (
-            "iterations",
-            false,
-            Arc::new(UInt32Array::from(pool.iterations.clone())),
-        ),
-        (
-            "residual",
-            false,
-            Arc::new(Float64Array::from(pool.residual.clone())),
-        ),
-        (
-            "energy",
-            false,
-            Arc::new(Float64Array::from(pool.energy.clone())),
-        ),
-    ];
-    write_atomic("out", path, overwrite, columns, metadata)
-}
-
-/// Writes a direct-fitting openings file.
-pub fn write_openings(
-    path: &Path,
-    openings: &OpeningsData,
-    metadata: &Value,
-    overwrite: bool,
-) -> Result<()> {
-    let columns: Vec<(&str, bool, ArrayRef)> = vec![
-        (
-            "opening_id",
-            false,
-            Arc::new(UInt64Array::from(openings.opening_id.clone())),
-        ),
-        ("direction", false, list_array(&openings.directions, 3)),
-        (
-            "width",
-            false,
-            Arc::new(Float64Array::from(openings.widths.clone())),
-        ),
-        (
-            "fitted",
-            false,
-            Arc::new(BooleanArray::from(
-                openings
-                    .sample_id
-                    .iter()
-                    .map(Option::is_some)
-                    .collect::<Vec<_>>(),
-            )),
-        ),
-        (
-            "sample_id",
-            true,
-            Arc::new(UInt64Array::from(openings.sample_id.clone())),
-        ),
-        (
-            "label_width",
-            true,
-            Arc::new(Float64Array::from(openings.label_width.clone())),
-        ),
-    ];
-    write_atomic("out", path, overwrite, columns, metadata)
-}
-
-/// Writes an inverse-fitting file.
-pub fn write_inverse(
-    path: &Path,
-    inverse: &InverseData,
-    metadata: &Value,
-    overwrite: bool,
-) -> Result<()> {
-    let columns: Vec<(&str, bool, ArrayRef)> = vec![
-        (
-            "sample_id",
-            false,
-            Arc::new(UInt64Array::from(inverse.sample_id.clone())),
-        ),
-        ("direction", false, list_array(&inverse.directions, 3)),
-        (
-            "width",
-            false,
-            Arc::new(Float64Array::from(inverse.widths.clone())),
-        ),
-        (
-            "method",
-            false,
-            Arc::new(StringArray::from(vec![
-                inverse.method.as_str();
-                inverse.len()
-            ])),
-        ),
-    ];
-    write_atomic("out", path, overwrite, columns, metadata)
-}
-
-fn column<'a, T: 'static>(
-    batch: &'a RecordBatch,
-    path: &Path,
-    name: &str,
-    want: &str,
-) -> Result<&'a T> {
-    batch
-        .column_by_name(name)
-        .and_then(|c| c.as_any().downcast_ref::<T>())
-        .ok_or_else(|| {
-            InputError::new(
-                "pool",
-                format!(
-                    "{}: column {name:?} is missing or not {want}",
-                    path.display()
-                ),
-            )
-        })
-}
-
-fn list_values(batch: &RecordBatch, path: &Path, name: &str, size: usize) -> Result<Vec<f64>> {
-    let list: &FixedSizeListArray = column(batch, path, name, &format!("Array[f64, {size}]"))?;
-    let values = list.values().as_any().downcast_ref::<Float64Array>();
-    match values {
-        Some(v) if list.value_length() as usize == size && list.null_count() == 0 => {
-            let offset = list.offset() * size;
-            Ok(v.values()[offset..offset + list.len() * size].to_vec())
+/// The column type an Arrow dtype holds, if it is one of the schema's.
+fn column_type(t: &DataType) -> Option<ColumnType> {
+    Some(match t {
+        DataType::UInt64 => ColumnType::U64,
+        DataType::UInt32 => ColumnType::U32,
+        DataType::Float64 => ColumnType::F64,
+        DataType::Boolean => ColumnType::Bool,
+        DataType::Utf8 | DataType::LargeUtf8 | DataType::Utf8View => ColumnType::Str,
+        DataType::FixedSizeList(f, k) if *f.data_type() == DataType::Float64 => {
+            ColumnType::F64List(usize::try_from(*k).ok()?)
         }
-        _ => Err(InputError::new(
-            "pool",
-            format!(
-                "{}: column {name:?} is not Array[f64, {size}]",
-                path.display()
-            ),
-        )),
+        _ => return None,
+    })
+}
+
+/// Appends the rows of `array` (of the checked type `ty`) to `values`, their presence to
+/// `valid` (a list row is absent when it or any of its values is null).
+fn append(
+    ty: ColumnType,
+    array: &dyn Array,
+    values: &mut Values,
+    valid: &mut Vec<bool>,
+) -> Option<()> {
+    let rows = 0..array.len();
+    valid.extend(rows.clone().map(|i| array.is_valid(i)));
+    match values {
+        Values::U64(v) => v.extend(array.as_primitive_opt::<UInt64Type>()?.values().iter()),
+        Values::U32(v) => v.extend(array.as_primitive_opt::<UInt32Type>()?.values().iter()),
+        Values::F64(v) => v.extend(array.as_primitive_opt::<Float64Type>()?.values().iter()),
+        Values::Bool(v) => v.extend(array.as_boolean_opt()?.values().iter()),
+        Values::Str(v) => {
+            let text = |i| -> Option<String> {
+                let s = if let Some(a) = array.as_string_opt::<i32>() {
+                    a.value(i)
+                } else if let Some(a) = array.as_string_opt::<i64>() {
+                    a.value(i)
+                } else {
+                    array.as_string_view_opt()?.value(i)
+                };
+                Some(s.to_string())
+            };
+            for i in rows {
+                v.push(text(i)?);
+            }
+        }
+        Values::F64List(v) => {
+            let ColumnType::F64List(k) = ty else {
+                return None;
+            };
+            let list = array.as_fixed_size_list_opt()?;
+            let child = list.values();
+            let start = if list.is_empty() {
+                0
+            } else {
+                list.value_offset_at(0)
+            };
+            let floats = child.as_primitive_opt::<Float64Type>()?;
+            v.extend(&floats.values()[start..start + list.len() * k]);
+            let first = valid.len() - list.len();
+            for (row, ok) in valid[first..].iter_mut().enumerate() {
+                *ok = *ok && (0..k).all(|j| child.is_valid(start + row * k + j));
+            }
+        }
+    }
+    Some(())
+}
+
+fn empty(ty: ColumnType) -> Values {
+    match ty {
+        ColumnType::U64 => Values::U64(Vec::new()),
+        ColumnType::U32 => Values::U32(Vec::new()),
+        ColumnType::F64 => Values::F64(Vec::new()),
+        ColumnType::Bool => Values::Bool(Vec::new()),
+        ColumnType::Str => Values::Str(Vec::new()),
+        ColumnType::F64List(_) => Values::F64List(Vec::new()),
     }
 }
 
-/// Reads and validates a pool file: schema version, kind, structure (the given one, or
-/// the one stored in the file), columns, and the content digest.
-pub fn read_pool(
+/// Reads and checks a dataset file of `kind`: a regular file, Parquet, its metadata
+/// (schema version, kind, structure: the given one or the one stored in the file), its
+/// columns (names, dtypes, nulls) and its content against the metadata (counts, digest).
+/// `argument` names the file in errors. Returns the structure, the table and the metadata.
+pub fn read_table(
+    argument: &str,
     path: &Path,
+    kind: Kind,
     structure: Option<&Structure>,
-) -> Result<(Structure, PoolData, Value)> {
-    let file = File::open(path).map_err(|e| io_error("pool", path, "cannot open", e))?;
+) -> Result<(Structure, Table, Value)> {
+    files::check_regular_file(argument, path)?;
+    let shown = path.display().to_string();
+    let fail = |problem: String| InputError::new(argument, format!("{shown}: {problem}"));
+    let file = File::open(path).map_err(|e| files::io_error(argument, path, "cannot open", e))?;
     let builder = ParquetRecordBatchReaderBuilder::try_new(file)
-        .map_err(|e| io_error("pool", path, "is not a readable Parquet file", e))?;
+        .map_err(|e| files::io_error(argument, path, "is not a readable Parquet file", e))?;
     let text = builder
         .metadata()
         .file_metadata()
@@ -294,58 +220,121 @@ pub fn read_pool(
         .and_then(|kv| kv.iter().find(|k| k.key == METADATA_KEY))
         .and_then(|k| k.value.clone())
         .ok_or_else(|| {
-            InputError::new(
-                "pool",
-                format!(
-                    "{}: has no {METADATA_KEY:?} metadata (not a tensegrity_rs dataset)",
-                    path.display()
-                ),
-            )
+            fail(format!(
+                "has no {METADATA_KEY:?} metadata (not a tensegrity_rs dataset)"
+            ))
         })?;
-    let shown = path.display().to_string();
-    let meta = parse_metadata("pool", &shown, &text, "pool", structure)?;
+    let meta = parse_metadata(argument, &shown, &text, kind.name(), structure)?;
     let structure = match structure {
         Some(s) => s.clone(),
         None => super::structure_from_json(&meta["structure"])?,
     };
+    let found: Vec<(String, String)> = builder
+        .schema()
+        .fields()
+        .iter()
+        .map(|f| {
+            let ty = column_type(f.data_type());
+            let name = ty.map_or_else(|| f.data_type().to_string(), |t| t.to_string());
+            (f.name().clone(), name)
+        })
+        .collect();
+    table::check_columns(kind, &structure, &found).map_err(fail)?;
+    let specs = table::schema(kind, &structure);
+    let mut columns: Vec<(Values, Vec<bool>)> =
+        specs.iter().map(|s| (empty(s.ty), Vec::new())).collect();
     let reader = builder
         .build()
-        .map_err(|e| io_error("pool", path, "is not a readable Parquet file", e))?;
-    let (m, dof) = (structure.num_members(), structure.dof());
-    let mut pool = PoolData::default();
+        .map_err(|e| files::io_error(argument, path, "is not a readable Parquet file", e))?;
     for batch in reader {
-        let batch = batch.map_err(|e| io_error("pool", path, "is corrupted", e))?;
-        let ids: &UInt64Array = column(&batch, path, "sample_id", "u64")?;
-        let flags = |name| -> Result<Vec<bool>> {
-            let c: &BooleanArray = column(&batch, path, name, "bool")?;
-            Ok((0..c.len()).map(|k| c.value(k)).collect())
-        };
-        let floats = |name| -> Result<Vec<f64>> {
-            let c: &Float64Array = column(&batch, path, name, "f64")?;
-            Ok(c.values().to_vec())
-        };
-        let iterations: &UInt32Array = column(&batch, path, "iterations", "u32")?;
-        pool.extend(PoolData {
-            sample_id: ids.values().to_vec(),
-            rest_lengths: list_values(&batch, path, "rest_lengths", m)?,
-            positions: list_values(&batch, path, "positions", dof)?,
-            converged: flags("converged")?,
-            stable: flags("stable")?,
-            iterations: iterations.values().to_vec(),
-            residual: floats("residual")?,
-            energy: floats("energy")?,
-        });
+        let batch = batch.map_err(|e| files::io_error(argument, path, "is corrupted", e))?;
+        for (spec, (values, valid)) in specs.iter().zip(&mut columns) {
+            batch
+                .column_by_name(spec.name)
+                .and_then(|a| append(spec.ty, a.as_ref(), values, valid))
+                .ok_or_else(|| fail(format!("column {:?} is not {}", spec.name, spec.ty)))?;
+        }
     }
-    pool.check(&structure)?;
-    if meta["digest"].as_str() != Some(pool.digest().as_str()) {
-        return Err(InputError::new(
-            "pool",
-            format!(
-                "{}: content does not match its digest {} (corrupted or edited file)",
-                path.display(),
-                meta["digest"]
-            ),
-        ));
+    let columns = columns
+        .into_iter()
+        .map(|(values, valid)| Column {
+            values,
+            valid: (!valid.iter().all(|&v| v)).then_some(valid),
+        })
+        .collect();
+    let table = Table::new(kind, &structure, columns).map_err(fail)?;
+    table::verify(&meta, &table).map_err(fail)?;
+    Ok((structure, table, meta))
+}
+
+/// Reads and checks a pool file ([`read_table`]); `--pool` names it in errors.
+pub fn read_pool(
+    path: &Path,
+    structure: Option<&Structure>,
+) -> Result<(Structure, PoolData, Value)> {
+    let (structure, table, meta) = read_table("pool", path, Kind::Pool, structure)?;
+    Ok((structure, PoolData::from_table(table)?, meta))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::{InverseData, OpeningsData};
+    use crate::structure::six_bar;
+    use serde_json::json;
+
+    fn scratch(name: &str) -> std::path::PathBuf {
+        let dir =
+            std::env::temp_dir().join(format!("tensegrity-parquet-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
     }
-    Ok((structure, pool, meta))
+
+    fn meta(kind: &str) -> Value {
+        json!({
+            "schema_version": 2,
+            "kind": kind,
+            "structure": super::super::structure_json(&six_bar()),
+        })
+    }
+
+    #[test]
+    fn labels_round_trip_with_their_nulls_and_digest() {
+        let (s, dir) = (six_bar(), scratch("labels"));
+        let openings = OpeningsData {
+            opening_id: vec![4, 5, 6],
+            directions: vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+            widths: vec![0.5, 0.4, 0.3],
+            sample_id: vec![Some(2), None, Some(0)],
+            label_width: vec![Some(0.45), None, Some(0.29)],
+        };
+        let table = openings.table(&s).unwrap();
+        let path = dir.join("o.parquet");
+        let written = write_table("out", &path, false, &table, meta("openings")).unwrap();
+        assert_eq!(
+            written["counts"],
+            json!({"openings": 3, "fitted": 2, "unfitted": 1})
+        );
+        let (_, back, read) = read_table("labels", &path, Kind::Openings, Some(&s)).unwrap();
+        assert_eq!(back, table);
+        assert_eq!(read["digest"], json!(table.digest()));
+        let e = read_table("labels", &path, Kind::Pool, Some(&s)).unwrap_err();
+        assert!(e.problem.contains("expected a \"pool\" file"), "{e}");
+
+        let inverse = InverseData {
+            sample_id: vec![0, 3],
+            directions: vec![0.0, 0.0, 1.0, 0.0, 1.0, 0.0],
+            widths: vec![0.42, 0.43],
+            method: "svd".into(),
+        };
+        let table = inverse.table(&s).unwrap();
+        let path = dir.join("i.parquet");
+        write_table("out", &path, false, &table, meta("inverse")).unwrap();
+        let e = write_table("out", &path, false, &table, meta("inverse")).unwrap_err();
+        assert!(e.problem.contains("exists"), "{e}");
+        let (_, back, _) = read_table("labels", &path, Kind::Inverse, None).unwrap();
+        assert_eq!(back, table);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

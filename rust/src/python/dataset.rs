@@ -1,8 +1,10 @@
 use super::equilibrium::flat;
 use super::structure::PyStructure;
 use super::{array, thread_count};
+use crate::dataset::files;
+use crate::dataset::table::{self, Column, ColumnType, Kind, Table, Values};
 use crate::dataset::{
-    self, AuthorsSettings, Cursor, Distribution, OpeningsSampling, PoolData, PoolJob, Shard,
+    self, AuthorsSettings, Cursor, Distribution, OpeningsSampling, PoolJob, Shard,
 };
 use crate::equilibrium::SolverSettings;
 use crate::error::InputError;
@@ -10,6 +12,7 @@ use crate::fitting::Criterion;
 use numpy::{PyArray1, PyReadonlyArray1, PyReadonlyArrayDyn};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
+use std::path::PathBuf;
 use std::sync::Arc;
 
 fn shard(spec: Option<&str>) -> Result<Option<Shard>, InputError> {
@@ -28,30 +31,122 @@ fn column<'py, T: pyo3::FromPyObject<'py>>(
     }
 }
 
-/// A pool from a dict of numpy columns (the `Pool` frame's columns, flat lists as 2-D).
-fn pool_from_columns(s: &PyStructure, columns: &Bound<'_, PyDict>) -> PyResult<PoolData> {
-    let vec1 = |name: &str| -> PyResult<Vec<f64>> {
-        let a: PyReadonlyArrayDyn<'_, f64> = column(columns, name)?;
-        Ok(flat(name, &a)?.to_vec())
-    };
-    let bools = |name: &str| -> PyResult<Vec<bool>> {
-        let a: PyReadonlyArray1<'_, bool> = column(columns, name)?;
-        Ok(a.as_array().to_vec())
-    };
-    let ids: PyReadonlyArray1<'_, u64> = column(columns, "sample_id")?;
-    let iterations: PyReadonlyArray1<'_, u32> = column(columns, "iterations")?;
-    let pool = PoolData {
-        sample_id: ids.as_array().to_vec(),
-        rest_lengths: vec1("rest_lengths")?,
-        positions: vec1("positions")?,
-        converged: bools("converged")?,
-        stable: bools("stable")?,
-        iterations: iterations.as_array().to_vec(),
-        residual: vec1("residual")?,
-        energy: vec1("energy")?,
-    };
-    pool.check(&s.inner)?;
-    Ok(pool)
+fn kind(text: &str) -> Result<Kind, InputError> {
+    let meta = parse_json("metadata", text)?;
+    Kind::parse(meta["kind"].as_str().unwrap_or("")).map_err(|e| InputError::new("metadata", e))
+}
+
+/// A table of `kind` from a dict of numpy columns (list columns as 2-D arrays, strings as
+/// lists) and a dict of row-presence masks for the columns that have nulls.
+fn table_from_columns(
+    kind: Kind,
+    structure: &PyStructure,
+    columns: &Bound<'_, PyDict>,
+    valid: &Bound<'_, PyDict>,
+) -> PyResult<Result<Table, String>> {
+    let mut out = Vec::new();
+    for spec in table::schema(kind, &structure.inner) {
+        let name = spec.name;
+        let floats = || -> PyResult<Vec<f64>> {
+            let a: PyReadonlyArrayDyn<'_, f64> = column(columns, name)?;
+            Ok(flat(name, &a)?.to_vec())
+        };
+        let values = match spec.ty {
+            ColumnType::U64 => Values::U64(
+                column::<PyReadonlyArray1<'_, u64>>(columns, name)?
+                    .as_array()
+                    .to_vec(),
+            ),
+            ColumnType::U32 => Values::U32(
+                column::<PyReadonlyArray1<'_, u32>>(columns, name)?
+                    .as_array()
+                    .to_vec(),
+            ),
+            ColumnType::Bool => Values::Bool(
+                column::<PyReadonlyArray1<'_, bool>>(columns, name)?
+                    .as_array()
+                    .to_vec(),
+            ),
+            ColumnType::Str => Values::Str(column(columns, name)?),
+            ColumnType::F64 => Values::F64(floats()?),
+            ColumnType::F64List(_) => Values::F64List(floats()?),
+        };
+        let valid = match valid.get_item(name)? {
+            Some(_) => Some(
+                column::<PyReadonlyArray1<'_, bool>>(valid, name)?
+                    .as_array()
+                    .to_vec(),
+            ),
+            None => None,
+        };
+        out.push(Column { values, valid });
+    }
+    Ok(Table::new(kind, &structure.inner, out))
+}
+
+/// A problem of `file` (of the data in memory when `file` is empty).
+fn located(argument: &str, file: &str, problem: String) -> InputError {
+    match file {
+        "" => InputError::new(argument, problem),
+        _ => InputError::new(argument, format!("{file}: {problem}")),
+    }
+}
+
+/// The columns of a file of `kind`: `(name, dtype name, nullable)` in file order.
+#[pyfunction]
+fn dataset_schema(kind: &str, structure: &PyStructure) -> PyResult<Vec<(String, String, bool)>> {
+    let kind = Kind::parse(kind).map_err(|e| InputError::new("kind", e))?;
+    Ok(table::schema(kind, &structure.inner)
+        .iter()
+        .map(|c| (c.name.to_string(), c.ty.to_string(), c.nullable))
+        .collect())
+}
+
+/// Checks a file's `(name, dtype name)` columns against the schema of `kind`.
+#[pyfunction]
+fn check_columns(
+    argument: &str,
+    file: &str,
+    kind: &str,
+    structure: &PyStructure,
+    columns: Vec<(String, String)>,
+) -> PyResult<()> {
+    let kind = Kind::parse(kind).map_err(|e| InputError::new("kind", e))?;
+    table::check_columns(kind, &structure.inner, &columns)
+        .map_err(|e| located(argument, file, e).into())
+}
+
+/// The metadata `text` with its content fields (counts, digest, schema version) set from
+/// the columns, after checking them; `argument` names the data in errors.
+#[pyfunction]
+fn seal_metadata(
+    argument: &str,
+    text: &str,
+    structure: &PyStructure,
+    columns: &Bound<'_, PyDict>,
+    valid: &Bound<'_, PyDict>,
+) -> PyResult<String> {
+    let table = table_from_columns(kind(text)?, structure, columns, valid)?
+        .map_err(|e| InputError::new(argument, e))?;
+    let mut meta = parse_json("metadata", text)?;
+    table::seal(&mut meta, &table);
+    Ok(meta.to_string())
+}
+
+/// Checks the columns read from `file` and their content against its metadata `text`
+/// (counts, digest).
+#[pyfunction]
+fn verify_content(
+    argument: &str,
+    file: &str,
+    text: &str,
+    structure: &PyStructure,
+    columns: &Bound<'_, PyDict>,
+    valid: &Bound<'_, PyDict>,
+) -> PyResult<()> {
+    let fail = |e: String| located(argument, file, e);
+    let table = table_from_columns(kind(text)?, structure, columns, valid)?.map_err(fail)?;
+    Ok(table::verify(&parse_json("metadata", text)?, &table).map_err(fail)?)
 }
 
 /// A structure preset by name (`six-bar`, `prism-P`).
@@ -111,19 +206,12 @@ fn generate_pool_chunk<'py>(
     Ok(out)
 }
 
-/// The content digest of a pool given as numpy columns.
+/// The metadata JSON of a pool file (the same text the CLI writes), without its content
+/// fields: `seal_metadata` adds them.
 #[pyfunction]
-fn pool_digest(structure: &PyStructure, columns: &Bound<'_, PyDict>) -> PyResult<String> {
-    Ok(pool_from_columns(structure, columns)?.digest())
-}
-
-/// The metadata JSON of a pool file (the same text the CLI writes).
-#[pyfunction]
-#[pyo3(signature = (structure, columns, spread, seed, count, shard_spec, tol, max_iter))]
-#[allow(clippy::too_many_arguments)]
+#[pyo3(signature = (structure, spread, seed, count, shard_spec, tol, max_iter))]
 fn pool_metadata(
     structure: &PyStructure,
-    columns: &Bound<'_, PyDict>,
     spread: f64,
     seed: u64,
     count: usize,
@@ -131,7 +219,6 @@ fn pool_metadata(
     tol: f64,
     max_iter: usize,
 ) -> PyResult<String> {
-    let pool = pool_from_columns(structure, columns)?;
     let job = PoolJob {
         spread,
         seed,
@@ -143,7 +230,7 @@ fn pool_metadata(
         max_iter,
         ..SolverSettings::default()
     };
-    Ok(dataset::pool_metadata(&structure.inner, &job, &settings, &pool).to_string())
+    Ok(dataset::pool_metadata(&structure.inner, &job, &settings).to_string())
 }
 
 /// Checks a file's metadata text (schema version, kind, structure); returns the
@@ -363,11 +450,11 @@ fn inverse_openings<'py>(
     Ok((array(py, d, &[k, 3])?, array(py, w, &[k])?))
 }
 
-/// The metadata JSON of a direct-fitting openings file made from the pool `pool_metadata`.
-/// `distribution` is `given`, `tight` or `authors`; `authors` also takes `width_range`,
+/// The metadata JSON of a direct-fitting openings file made from the pool `pool_metadata`,
+/// without its content fields (`seal_metadata`). `distribution` is `given`, `tight` or `authors`; `authors` also takes `width_range`,
 /// `max_draws` and `candidates = (start, stop)`.
 #[pyfunction]
-#[pyo3(signature = (structure, pool_metadata, count, seed, shard_spec, criterion, clearance, distribution, openings, fitted, width_range=None, max_draws=None, candidates=None))]
+#[pyo3(signature = (structure, pool_metadata, count, seed, shard_spec, criterion, clearance, distribution, width_range=None, max_draws=None, candidates=None))]
 #[allow(clippy::too_many_arguments)]
 fn openings_metadata(
     structure: &PyStructure,
@@ -378,8 +465,6 @@ fn openings_metadata(
     criterion: &str,
     clearance: f64,
     distribution: &str,
-    openings: usize,
-    fitted: usize,
     width_range: Option<(f64, f64)>,
     max_draws: Option<u64>,
     candidates: Option<(u64, u64)>,
@@ -408,27 +493,59 @@ fn openings_metadata(
         sampling,
     };
     let pool = parse_json("pool", pool_metadata)?;
-    Ok(dataset::openings_metadata(&structure.inner, &pool, &job, openings, fitted).to_string())
+    Ok(dataset::openings_metadata(&structure.inner, &pool, &job).to_string())
 }
 
-/// The metadata JSON of an inverse-fitting file made from the pool `pool_metadata`.
+/// The metadata JSON of an inverse-fitting file made from the pool `pool_metadata`, without
+/// its content fields (`seal_metadata`).
 #[pyfunction]
 fn inverse_metadata(
     structure: &PyStructure,
     pool_metadata: &str,
     method: &str,
-    count: usize,
 ) -> PyResult<String> {
     let method = dataset::InverseMethod::parse(method)?;
     let pool = parse_json("pool", pool_metadata)?;
-    Ok(dataset::inverse_metadata(&structure.inner, &pool, method.name(), count).to_string())
+    Ok(dataset::inverse_metadata(&structure.inner, &pool, method.name()).to_string())
+}
+
+/// Checks that `path` can be written (its directory exists; unless `overwrite`, it does not).
+#[pyfunction]
+fn check_destination(argument: &str, path: PathBuf, overwrite: bool) -> PyResult<()> {
+    Ok(files::check_destination(argument, &path, overwrite)?)
+}
+
+/// Checks that `path` is a regular file before it is opened (a FIFO would block).
+#[pyfunction]
+fn check_regular_file(argument: &str, path: PathBuf) -> PyResult<()> {
+    Ok(files::check_regular_file(argument, &path)?)
+}
+
+/// Creates a new empty temporary file beside `path`; returns its path.
+#[pyfunction]
+fn create_temp(argument: &str, path: PathBuf) -> PyResult<PathBuf> {
+    Ok(files::create_temp(argument, &path)?.0)
+}
+
+/// Moves the complete temporary file `tmp` to `path`: exclusively (fails if `path` exists)
+/// unless `overwrite`; removes `tmp` either way.
+#[pyfunction]
+fn publish(argument: &str, tmp: PathBuf, path: PathBuf, overwrite: bool) -> PyResult<()> {
+    Ok(files::publish(argument, &tmp, &path, overwrite)?)
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(check_destination, m)?)?;
+    m.add_function(wrap_pyfunction!(check_regular_file, m)?)?;
+    m.add_function(wrap_pyfunction!(create_temp, m)?)?;
+    m.add_function(wrap_pyfunction!(publish, m)?)?;
     m.add_function(wrap_pyfunction!(structure_preset, m)?)?;
     m.add_function(wrap_pyfunction!(shard_range, m)?)?;
     m.add_function(wrap_pyfunction!(generate_pool_chunk, m)?)?;
-    m.add_function(wrap_pyfunction!(pool_digest, m)?)?;
+    m.add_function(wrap_pyfunction!(dataset_schema, m)?)?;
+    m.add_function(wrap_pyfunction!(check_columns, m)?)?;
+    m.add_function(wrap_pyfunction!(seal_metadata, m)?)?;
+    m.add_function(wrap_pyfunction!(verify_content, m)?)?;
     m.add_function(wrap_pyfunction!(pool_metadata, m)?)?;
     m.add_function(wrap_pyfunction!(parse_metadata, m)?)?;
     m.add_function(wrap_pyfunction!(check_pool_identity, m)?)?;

@@ -1,0 +1,622 @@
+//! Dataset tables in canonical form, and the checks of a file's columns and content.
+//!
+//! One owner for what a file may hold (`docs/dataset-schema.md`): the schema of each kind,
+//! the column checks (names, dtypes, nulls, lengths, label consistency), the counts and
+//! the SHA-256 content digest that the metadata stores, and their verification on read.
+//! The CLI's Parquet reader and writer ([`super::parquet`]) and the Python package (via
+//! the bindings) both build a [`Table`] and call these, so both languages refuse the same
+//! files with the same messages.
+
+use super::SCHEMA_VERSION;
+use crate::structure::Structure;
+use serde_json::{json, Value};
+use sha2::{Digest, Sha256};
+use std::fmt;
+
+/// The kinds of dataset file.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kind {
+    /// Equilibria from random rest lengths.
+    Pool,
+    /// Direct-fitting openings (eq. 10).
+    Openings,
+    /// Inverse-fitting openings (eq. 11).
+    Inverse,
+}
+
+impl Kind {
+    /// `pool`, `openings` or `inverse`.
+    pub fn parse(name: &str) -> std::result::Result<Self, String> {
+        match name {
+            "pool" => Ok(Self::Pool),
+            "openings" => Ok(Self::Openings),
+            "inverse" => Ok(Self::Inverse),
+            other => Err(format!(
+                "kind {other:?} is not a dataset kind (pool, openings or inverse)"
+            )),
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Pool => "pool",
+            Self::Openings => "openings",
+            Self::Inverse => "inverse",
+        }
+    }
+}
+
+/// The dtype of a column; its [`fmt::Display`] is the name both readers report.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ColumnType {
+    U64,
+    U32,
+    F64,
+    Bool,
+    Str,
+    /// `k` f64 per row: Arrow `FixedSizeList<Float64>`, polars `Array(Float64, k)`.
+    F64List(usize),
+}
+
+impl fmt::Display for ColumnType {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::U64 => write!(f, "UInt64"),
+            Self::U32 => write!(f, "UInt32"),
+            Self::F64 => write!(f, "Float64"),
+            Self::Bool => write!(f, "Boolean"),
+            Self::Str => write!(f, "String"),
+            Self::F64List(k) => write!(f, "Array[Float64, {k}]"),
+        }
+    }
+}
+
+/// One column of a kind's schema.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ColumnSpec {
+    pub name: &'static str,
+    pub ty: ColumnType,
+    /// Whether rows may be null (only the labels of unfitted openings).
+    pub nullable: bool,
+}
+
+/// The columns of a file of `kind`, in file order (`docs/dataset-schema.md`).
+pub fn schema(kind: Kind, structure: &Structure) -> Vec<ColumnSpec> {
+    use ColumnType::*;
+    let col = |name, ty| ColumnSpec {
+        name,
+        ty,
+        nullable: false,
+    };
+    match kind {
+        Kind::Pool => vec![
+            col("sample_id", U64),
+            col("rest_lengths", F64List(structure.num_members())),
+            col("positions", F64List(structure.dof())),
+            col("converged", Bool),
+            col("stable", Bool),
+            col("iterations", U32),
+            col("residual", F64),
+            col("energy", F64),
+        ],
+        Kind::Openings => vec![
+            col("opening_id", U64),
+            col("direction", F64List(3)),
+            col("width", F64),
+            col("fitted", Bool),
+            ColumnSpec {
+                nullable: true,
+                ..col("sample_id", U64)
+            },
+            ColumnSpec {
+                nullable: true,
+                ..col("label_width", F64)
+            },
+        ],
+        Kind::Inverse => vec![
+            col("sample_id", U64),
+            col("direction", F64List(3)),
+            col("width", F64),
+            col("method", Str),
+        ],
+    }
+}
+
+/// Checks a file's columns, given as `(name, dtype name)` in any order, against the schema
+/// of `kind`: every column present with its dtype ([`ColumnType`]'s display), no other.
+/// Returns every problem found, joined, or `Ok`.
+pub fn check_columns(
+    kind: Kind,
+    structure: &Structure,
+    columns: &[(String, String)],
+) -> std::result::Result<(), String> {
+    let specs = schema(kind, structure);
+    let mut problems = Vec::new();
+    for spec in &specs {
+        let want = spec.ty.to_string();
+        match columns.iter().find(|(name, _)| name == spec.name) {
+            None => problems.push(format!("has no column {:?} ({want})", spec.name)),
+            Some((_, got)) if *got != want => {
+                problems.push(format!("column {:?} is {got}, expected {want}", spec.name))
+            }
+            Some(_) => {}
+        }
+    }
+    for (name, _) in columns {
+        if !specs.iter().any(|s| s.name == name) {
+            problems.push(format!(
+                "has an extra column {name:?} (not in the {} schema)",
+                kind.name()
+            ));
+        }
+    }
+    match problems.is_empty() {
+        true => Ok(()),
+        false => Err(problems.join("; ")),
+    }
+}
+
+/// The values of a column; a [`ColumnType::F64List`] column is flat, row-major.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Values {
+    U64(Vec<u64>),
+    U32(Vec<u32>),
+    F64(Vec<f64>),
+    Bool(Vec<bool>),
+    Str(Vec<String>),
+    F64List(Vec<f64>),
+}
+
+impl Values {
+    fn fits(&self, ty: ColumnType) -> bool {
+        matches!(
+            (self, ty),
+            (Values::U64(_), ColumnType::U64)
+                | (Values::U32(_), ColumnType::U32)
+                | (Values::F64(_), ColumnType::F64)
+                | (Values::Bool(_), ColumnType::Bool)
+                | (Values::Str(_), ColumnType::Str)
+                | (Values::F64List(_), ColumnType::F64List(_))
+        )
+    }
+
+    fn len(&self) -> usize {
+        match self {
+            Values::U64(v) => v.len(),
+            Values::U32(v) => v.len(),
+            Values::F64(v) | Values::F64List(v) => v.len(),
+            Values::Bool(v) => v.len(),
+            Values::Str(v) => v.len(),
+        }
+    }
+}
+
+/// A column: its values and, where some row is null, which rows are present (a [`Table`]
+/// sets the values of null rows to zero, so equal tables hold equal values).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Column {
+    pub values: Values,
+    pub valid: Option<Vec<bool>>,
+}
+
+impl Column {
+    /// A column without nulls.
+    pub fn new(values: Values) -> Self {
+        Self {
+            values,
+            valid: None,
+        }
+    }
+
+    fn is_valid(&self, row: usize) -> bool {
+        self.valid.as_ref().is_none_or(|v| v[row])
+    }
+
+    /// Sets the values of null rows (of `width` values each) to zero.
+    fn clear_nulls(&mut self, width: usize) {
+        let Some(valid) = &self.valid else {
+            return;
+        };
+        for (row, _) in valid.iter().enumerate().filter(|(_, &ok)| !ok) {
+            match &mut self.values {
+                Values::U64(v) => v[row] = 0,
+                Values::U32(v) => v[row] = 0,
+                Values::Bool(v) => v[row] = false,
+                Values::Str(v) => v[row].clear(),
+                Values::F64(v) | Values::F64List(v) => v[row * width..(row + 1) * width].fill(0.0),
+            }
+        }
+    }
+}
+
+/// A checked table of one kind: its columns in schema order.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Table {
+    kind: Kind,
+    specs: Vec<ColumnSpec>,
+    columns: Vec<Column>,
+    rows: usize,
+}
+
+impl Table {
+    /// Checks `columns` (in schema order) against the schema of `kind`: dtypes, lengths,
+    /// no nulls outside nullable columns, and, for openings, that `fitted` is true exactly
+    /// where `sample_id` and `label_width` are present.
+    pub fn new(
+        kind: Kind,
+        structure: &Structure,
+        mut columns: Vec<Column>,
+    ) -> std::result::Result<Self, String> {
+        let specs = schema(kind, structure);
+        if columns.len() != specs.len() {
+            return Err(format!(
+                "has {} columns, the {} schema {}",
+                columns.len(),
+                kind.name(),
+                specs.len()
+            ));
+        }
+        let width = |spec: &ColumnSpec| match spec.ty {
+            ColumnType::F64List(k) => k,
+            _ => 1,
+        };
+        let rows = columns[0].values.len() / width(&specs[0]).max(1);
+        for (spec, column) in specs.iter().zip(&mut columns) {
+            let name = spec.name;
+            if !column.values.fits(spec.ty) {
+                return Err(format!("column {name:?} is not {}", spec.ty));
+            }
+            let (got, want) = (column.values.len(), rows * width(spec));
+            if got != want {
+                return Err(format!(
+                    "column {name:?} has {got} values, expected {want} for {rows} rows"
+                ));
+            }
+            if let Some(valid) = &column.valid {
+                if valid.len() != rows {
+                    return Err(format!(
+                        "column {name:?} has {} validity flags for {rows} rows",
+                        valid.len()
+                    ));
+                }
+                let nulls = valid.iter().filter(|&&v| !v).count();
+                if nulls > 0 && !spec.nullable {
+                    return Err(format!(
+                        "column {name:?} has {nulls} null value(s) (it is not nullable)"
+                    ));
+                }
+            }
+            column.clear_nulls(width(spec));
+        }
+        let table = Self {
+            kind,
+            specs,
+            columns,
+            rows,
+        };
+        if kind == Kind::Openings {
+            table.check_labels()?;
+        }
+        Ok(table)
+    }
+
+    fn check_labels(&self) -> std::result::Result<(), String> {
+        let fitted = self.bools("fitted").unwrap_or_default();
+        let (Some(id), Some(width)) = (self.column("sample_id"), self.column("label_width")) else {
+            return Ok(());
+        };
+        for (row, &f) in fitted.iter().enumerate() {
+            let (a, b) = (id.is_valid(row), width.is_valid(row));
+            if a != f || b != f {
+                let shown = |present| if present { "set" } else { "null" };
+                return Err(format!(
+                    "row {row}: fitted is {f} but sample_id is {} and label_width is {} \
+                     (labels are null exactly when fitted is false)",
+                    shown(a),
+                    shown(b)
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    pub fn kind(&self) -> Kind {
+        self.kind
+    }
+
+    pub fn rows(&self) -> usize {
+        self.rows
+    }
+
+    /// The columns with their specs, in schema order.
+    pub fn columns(&self) -> impl Iterator<Item = (&ColumnSpec, &Column)> {
+        self.specs.iter().zip(&self.columns)
+    }
+
+    /// Consumes the table: its columns in schema order.
+    pub fn into_columns(self) -> Vec<Column> {
+        self.columns
+    }
+
+    /// The column `name`, if the schema has it.
+    pub fn column(&self, name: &str) -> Option<&Column> {
+        self.columns().find(|(s, _)| s.name == name).map(|(_, c)| c)
+    }
+
+    fn bools(&self, name: &str) -> Option<&[bool]> {
+        match self.column(name).map(|c| &c.values) {
+            Some(Values::Bool(v)) => Some(v),
+            _ => None,
+        }
+    }
+
+    /// The counts stored in the metadata: pools `samples`, `converged`, `stable`, `usable`,
+    /// `excluded`; openings `openings`, `fitted`, `unfitted`; inverse `openings`.
+    pub fn counts(&self) -> Value {
+        let ones = |v: &[bool]| v.iter().filter(|&&b| b).count();
+        let flags = |name| self.bools(name).unwrap_or_default();
+        let n = self.rows;
+        match self.kind {
+            Kind::Pool => {
+                let (converged, stable) = (flags("converged"), flags("stable"));
+                let usable = converged.iter().zip(stable).filter(|(c, s)| **c && **s);
+                let usable = usable.count();
+                json!({
+                    "samples": n,
+                    "converged": ones(converged),
+                    "stable": ones(stable),
+                    "usable": usable,
+                    "excluded": n - usable,
+                })
+            }
+            Kind::Openings => {
+                let fitted = ones(flags("fitted"));
+                json!({"openings": n, "fitted": fitted, "unfitted": n - fitted})
+            }
+            Kind::Inverse => json!({ "openings": n }),
+        }
+    }
+
+    /// The content digest `sha256:<64 hex>`: SHA-256 over the canonical bytes of the table
+    /// (`docs/dataset-schema.md`): the kind, the row count, then column by column its name
+    /// and every row's value, little-endian, with a presence byte per row of a nullable
+    /// column (null rows hold zeros). It does not depend on how a file is encoded,
+    /// compressed or cut into pages.
+    pub fn digest(&self) -> String {
+        let mut h = Sha256::new();
+        let text = |h: &mut Sha256, s: &str| {
+            h.update((s.len() as u64).to_le_bytes());
+            h.update(s.as_bytes());
+        };
+        text(&mut h, self.kind.name());
+        h.update((self.rows as u64).to_le_bytes());
+        for (spec, column) in self.columns() {
+            text(&mut h, spec.name);
+            let width = column.values.len() / self.rows.max(1);
+            let mut bytes = Vec::with_capacity(column.values.len() * 8 + self.rows);
+            for row in 0..self.rows {
+                if spec.nullable {
+                    bytes.push(column.is_valid(row) as u8);
+                }
+                match &column.values {
+                    Values::U64(v) => bytes.extend(v[row].to_le_bytes()),
+                    Values::U32(v) => bytes.extend(v[row].to_le_bytes()),
+                    Values::Bool(v) => bytes.push(v[row] as u8),
+                    Values::F64(v) | Values::F64List(v) => v[row * width..(row + 1) * width]
+                        .iter()
+                        .for_each(|x| bytes.extend(x.to_bits().to_le_bytes())),
+                    Values::Str(v) => {
+                        bytes.extend((v[row].len() as u64).to_le_bytes());
+                        bytes.extend(v[row].as_bytes());
+                    }
+                }
+            }
+            h.update(&bytes);
+        }
+        let hex: String = h.finalize().iter().map(|b| format!("{b:02x}")).collect();
+        format!("sha256:{hex}")
+    }
+
+    /// The digest of schema version 1 pools: FNV-1a (64 bit) over the row count and every
+    /// column's little-endian bytes (booleans one byte), in column order. Kept only to
+    /// verify version-1 pool files.
+    fn fnv1a64(&self) -> String {
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        let mut write = |bytes: &[u8]| {
+            for &b in bytes {
+                h = (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01B3);
+            }
+        };
+        write(&(self.rows as u64).to_le_bytes());
+        for (_, column) in self.columns() {
+            match &column.values {
+                Values::U64(v) => v.iter().for_each(|x| write(&x.to_le_bytes())),
+                Values::U32(v) => v.iter().for_each(|x| write(&x.to_le_bytes())),
+                Values::Bool(v) => v.iter().for_each(|&x| write(&[x as u8])),
+                Values::F64(v) | Values::F64List(v) => {
+                    v.iter().for_each(|x| write(&x.to_bits().to_le_bytes()))
+                }
+                Values::Str(v) => v.iter().for_each(|s| write(s.as_bytes())),
+            }
+        }
+        format!("fnv1a64:{h:016x}")
+    }
+}
+
+/// Sets the content fields of `meta` from `table`: `counts`, `digest` and the current
+/// `schema_version`. Both writers seal the metadata they write, so a file's metadata always
+/// describes its rows, whatever was done to the data in memory.
+pub fn seal(meta: &mut Value, table: &Table) {
+    if let Value::Object(map) = meta {
+        map.insert("schema_version".into(), json!(SCHEMA_VERSION));
+        map.insert("counts".into(), table.counts());
+        map.insert("digest".into(), json!(table.digest()));
+    }
+}
+
+/// Checks a file's rows against its metadata (parsed by [`super::parse_metadata`], so of a
+/// readable `schema_version`): every count, then the content digest (`sha256` for version
+/// 2; for version 1, FNV-1a for pools and none for labels).
+pub fn verify(meta: &Value, table: &Table) -> std::result::Result<(), String> {
+    let counts = table.counts();
+    let mut wrong = Vec::new();
+    if let Value::Object(want) = &counts {
+        for (key, value) in want {
+            let stored = &meta["counts"][key];
+            if stored != value {
+                wrong.push(format!(
+                    "counts.{key} is {stored} in the metadata but the rows have {value}"
+                ));
+            }
+        }
+    }
+    if !wrong.is_empty() {
+        return Err(format!("{} (corrupted or edited file)", wrong.join("; ")));
+    }
+    let digest = match (meta["schema_version"].as_u64(), table.kind) {
+        (Some(1), Kind::Pool) => table.fnv1a64(),
+        (Some(1), _) => return Ok(()),
+        _ => table.digest(),
+    };
+    if meta["digest"].as_str() != Some(digest.as_str()) {
+        return Err(format!(
+            "content does not match its digest {} (corrupted or edited file)",
+            meta["digest"].as_str().unwrap_or("(none)")
+        ));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::structure::six_bar;
+
+    fn openings(fitted: Vec<bool>, ids: Option<Vec<bool>>) -> Vec<Column> {
+        let n = fitted.len();
+        vec![
+            Column::new(Values::U64((0..n as u64).collect())),
+            Column::new(Values::F64List(vec![1.0; 3 * n])),
+            Column::new(Values::F64(vec![0.5; n])),
+            Column::new(Values::Bool(fitted.clone())),
+            Column {
+                values: Values::U64(vec![7; n]),
+                valid: ids,
+            },
+            Column {
+                values: Values::F64(vec![0.4; n]),
+                valid: Some(fitted),
+            },
+        ]
+    }
+
+    /// Two openings, the first fitted.
+    fn two_openings(s: &Structure) -> Table {
+        let columns = openings(vec![true, false], Some(vec![true, false]));
+        Table::new(Kind::Openings, s, columns).unwrap()
+    }
+
+    #[test]
+    fn columns_are_checked_by_name_dtype_and_nothing_else() {
+        let s = six_bar();
+        let mut cols: Vec<(String, String)> = schema(Kind::Pool, &s)
+            .iter()
+            .map(|c| (c.name.to_string(), c.ty.to_string()))
+            .collect();
+        assert_eq!(cols[1].1, "Array[Float64, 30]");
+        assert!(check_columns(Kind::Pool, &s, &cols).is_ok());
+        cols.push(("extra".into(), "Int64".into()));
+        cols[3].1 = "UInt8".into();
+        cols.remove(0);
+        let e = check_columns(Kind::Pool, &s, &cols).unwrap_err();
+        assert!(e.contains("no column \"sample_id\" (UInt64)"), "{e}");
+        assert!(
+            e.contains("\"converged\" is UInt8, expected Boolean"),
+            "{e}"
+        );
+        assert!(
+            e.contains("extra column \"extra\" (not in the pool schema)"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn nulls_lengths_and_labels_are_checked() {
+        let s = six_bar();
+        let t = two_openings(&s);
+        assert_eq!(
+            t.counts(),
+            json!({"openings": 2, "fitted": 1, "unfitted": 1})
+        );
+        let e = Table::new(Kind::Openings, &s, openings(vec![true, false], None)).unwrap_err();
+        assert!(
+            e.contains("row 1: fitted is false but sample_id is set"),
+            "{e}"
+        );
+        let mut cols = openings(vec![true], None);
+        cols[3].valid = Some(vec![false]);
+        let e = Table::new(Kind::Openings, &s, cols).unwrap_err();
+        assert!(
+            e.contains("\"fitted\" has 1 null value(s) (it is not nullable)"),
+            "{e}"
+        );
+        let mut cols = openings(vec![true], None);
+        cols[1] = Column::new(Values::F64List(vec![1.0; 4]));
+        let e = Table::new(Kind::Openings, &s, cols).unwrap_err();
+        assert!(e.contains("\"direction\" has 4 values, expected 3"), "{e}");
+        let mut cols = openings(vec![true], None);
+        cols[2] = Column::new(Values::U32(vec![1]));
+        let e = Table::new(Kind::Openings, &s, cols).unwrap_err();
+        assert!(e.contains("\"width\" is not Float64"), "{e}");
+    }
+
+    #[test]
+    fn the_digest_sees_every_value_and_ignores_null_slots() {
+        let s = six_bar();
+        let table = |cols| Table::new(Kind::Openings, &s, cols).unwrap();
+        let d = two_openings(&s).digest();
+        assert!(d.starts_with("sha256:") && d.len() == 7 + 64, "{d}");
+        // What a null row's slot holds does not count.
+        let mut cols = openings(vec![true, false], Some(vec![true, false]));
+        cols[4].values = Values::U64(vec![7, 99]);
+        assert_eq!(table(cols).digest(), d);
+        // One bit of any value does.
+        for k in 0..6 {
+            let mut cols = openings(vec![true, false], Some(vec![true, false]));
+            match &mut cols[k].values {
+                Values::U64(v) => v[0] ^= 1,
+                Values::F64(v) | Values::F64List(v) => v[0] = f64::from_bits(v[0].to_bits() ^ 1),
+                Values::Bool(_) => {
+                    cols[3].values = Values::Bool(vec![true, true]);
+                    cols[4].valid = Some(vec![true, true]);
+                    cols[5].valid = Some(vec![true, true]);
+                }
+                _ => unreachable!(),
+            }
+            assert_ne!(table(cols).digest(), d, "column {k}");
+        }
+    }
+
+    #[test]
+    fn verify_names_counts_and_digest_and_seal_repairs_them() {
+        let s = six_bar();
+        let t = two_openings(&s);
+        let mut meta = json!({"schema_version": 1, "kind": "openings", "counts": {}});
+        seal(&mut meta, &t);
+        assert_eq!(meta["schema_version"], json!(SCHEMA_VERSION));
+        assert!(verify(&meta, &t).is_ok());
+        let mut bad = meta.clone();
+        bad["counts"]["fitted"] = json!(2);
+        let e = verify(&bad, &t).unwrap_err();
+        assert!(
+            e.contains("counts.fitted is 2 in the metadata but the rows have 1"),
+            "{e}"
+        );
+        let mut bad = meta.clone();
+        bad["digest"] = json!("sha256:00");
+        assert!(verify(&bad, &t).unwrap_err().contains("digest"));
+        // Version 1 labels carry no digest.
+        bad["schema_version"] = json!(1);
+        assert!(verify(&bad, &t).is_ok());
+    }
+}
