@@ -29,7 +29,7 @@ $(EXT_STAMP): $(STAMP) $(RUST_SOURCES) pyproject.toml
 	touch $@
 
 test: install
-	cargo test --release --quiet
+	cargo test --release --features cli --quiet
 	$(PY) -m pytest -q
 
 demo: install
