@@ -65,9 +65,7 @@ def best_of(f, repeats: int):
 
 def np_sampled_min_width(x: np.ndarray, d: np.ndarray, chunk: int = 2048) -> float:
     """The least width of (n, 3) ``x`` over the unit directions ``d`` (K, 3)."""
-    return min(
-        float(np.ptp(x @ d[s : s + chunk].T, axis=0).min()) for s in range(0, len(d), chunk)
-    )
+    return min(float(np.ptp(x @ d[s : s + chunk].T, axis=0).min()) for s in range(0, len(d), chunk))
 
 
 def clouds(sizes, directions: int, repeats: int, seed: int) -> None:
@@ -82,8 +80,8 @@ def clouds(sizes, directions: int, repeats: int, seed: int) -> None:
         sphere = rng.normal(size=(n, 3))
         sphere /= np.linalg.norm(sphere, axis=1, keepdims=True)
         for name, x in (("cube", rng.uniform(-1.0, 1.0, (n, 3))), ("sphere", sphere)):
-            (_, ours), t_ours = best_of(lambda: tr.min_width_opening(x), repeats)
-            sampled, t_np = best_of(lambda: np_sampled_min_width(x, d), repeats)
+            (_, ours), t_ours = best_of(lambda x=x: tr.min_width_opening(x), repeats)
+            sampled, t_np = best_of(lambda x=x: np_sampled_min_width(x, d), repeats)
             assert ours <= sampled + 1e-12, (name, n, ours, sampled)
             print(
                 f"  {name:6} n={n:5}: ours {t_ours * 1e3:8.2f} ms (width {ours:.6f}); "

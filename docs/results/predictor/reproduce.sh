@@ -29,9 +29,12 @@ for dist in authors tight; do
     # validation; 100 of its 1500 epochs and 5 of its 20 repeats (CPU time), accuracy every 10.
     train "${data[@]}" --clearance 0 --profile paper --set epochs=100 --set repeats=5 \
         --set eval_every=10 --layouts all --label "paper-grid-100ep-$dist"
-    # The paper's protocol in full for its best layout [80 80 60 50], 5 of its 20 repeats.
-    train "${data[@]}" --clearance 0 --profile paper --set repeats=5 --set eval_every=50 \
-        --label "paper-1500ep-$dist"
+    # The paper's protocol in full for its best layout [80 80 60 50], 5 of its 20 repeats,
+    # on the authors' openings only, the comparison with the paper's 92.3% (CPU time).
+    if [ "$dist" = authors ]; then
+        train "${data[@]}" --clearance 0 --profile paper --set repeats=5 --set eval_every=50 \
+            --label "paper-1500ep-$dist"
+    fi
     # Our default protocol, unmodified (3% clearance labels, sign-invariant input, one class
     # per label configuration, early stopping on FK-verified validation accuracy, test split).
     train "${data[@]}" --profile default --label "default-$dist"
@@ -41,5 +44,5 @@ for f in "$out"/*/runs.parquet; do
     cp "$f" "docs/results/predictor/$(basename "$(dirname "$f")").runs.parquet"
 done
 headline=paper-grid-100ep-authors,paper-1500ep-authors,default-authors
-headline+=,paper-grid-100ep-tight,paper-1500ep-tight,default-tight
+headline+=,paper-grid-100ep-tight,default-tight
 "$py" -m tensegrity_rs.plotting "$out" docs/figures "$headline"
