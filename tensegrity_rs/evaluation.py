@@ -1,7 +1,6 @@
-"""FK-verified accuracy (the paper's criterion 9) and the Table-1 results table.
-
-A prediction is accurate when its rest lengths, solved from the nominal configuration, give
-a converged, stable equilibrium whose width along the opening's normal is at most ``h``.
+"""Results of trained predictors: FK-verified rows per run, baselines, accuracy by
+difficulty, Table 1 and the other study tables. The FK check itself lives in
+:mod:`tensegrity_rs.verification`, below both training and this module.
 
 Example:
     >>> import numpy as np, tensegrity_rs as tr
@@ -15,7 +14,6 @@ Example:
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 
@@ -23,91 +21,14 @@ import numpy as np
 import polars as pl
 from numpy.typing import ArrayLike, NDArray
 
-from tensegrity_rs import _core
-from tensegrity_rs.equilibrium import solve_equilibrium
 from tensegrity_rs.openings import check_openings
-from tensegrity_rs.structure import Structure
+from tensegrity_rs.verification import FitCheck as FitCheck  # re-exported (public API)
+from tensegrity_rs.verification import difficulty, fk_verify
+from tensegrity_rs.verification import fk_accuracy as fk_accuracy
+from tensegrity_rs.verification import opening_widths as opening_widths
 
 if TYPE_CHECKING:
     from tensegrity_rs.training import LayoutResult
-
-
-@dataclass(frozen=True)
-class FitCheck:
-    """Per-opening result of :func:`fk_verify`: the solved shape and the criterion parts."""
-
-    accurate: NDArray[np.bool_]
-    converged: NDArray[np.bool_]
-    stable: NDArray[np.bool_]
-    width: NDArray[np.float64]
-    positions: NDArray[np.float64]
-
-
-def opening_widths(positions: ArrayLike, directions: ArrayLike) -> NDArray[np.float64]:
-    """Width ``max(a.r) - min(a.r)`` of shapes (B, n, 3) along unit normals (B, 3).
-
-    Example:
-        >>> opening_widths(np.array([[[0, 0, 0], [0, 0, 2.0]]]), np.array([[0, 0, 1.0]]))
-        array([2.])
-    """
-    p = np.einsum("bnd,bd->bn", np.asarray(positions, float), np.asarray(directions, float))
-    return p.max(axis=1) - p.min(axis=1)
-
-
-def fk_verify(
-    structure: Structure,
-    rest_lengths: ArrayLike,
-    directions: ArrayLike,
-    widths: ArrayLike,
-    *,
-    threads: int | None = None,
-) -> FitCheck:
-    """Solve FK from the nominal shape for actuated rest lengths (B, k) and test the fit.
-
-    Identical rest-length rows are solved once (a classifier predicts few distinct ones);
-    all the rest go to a single batched :func:`solve_equilibrium` call.
-
-    Example: see the module docstring.
-    """
-    u = np.atleast_2d(np.asarray(rest_lengths, dtype=np.float64))
-    a, h = check_openings(directions, widths)
-    k = len(structure.actuated_indices)
-    if u.shape != (len(h), k):
-        raise _core.TensegrityInputError(
-            f"rest_lengths: must have shape ({len(h)}, {k}) (one actuated row per opening), "
-            f"got {u.shape}"
-        )
-    if not np.isfinite(u).all():
-        raise _core.TensegrityInputError("rest_lengths: must be finite")
-    unique, inverse = np.unique(u, axis=0, return_inverse=True)
-    eq = solve_equilibrium(structure, structure.full_rest_lengths(unique), threads=threads)
-    inverse = inverse.reshape(-1)
-    pos = eq.positions[inverse]
-    width = opening_widths(pos, a)
-    conv, stab = eq.converged[inverse], eq.stable[inverse]
-    return FitCheck(conv & stab & (width <= h), conv, stab, width, pos)
-
-
-def fk_accuracy(
-    structure: Structure, rest_lengths: ArrayLike, directions: ArrayLike, widths: ArrayLike
-) -> NDArray[np.float64]:
-    """FK-verified accuracy of each of R predictors: rest lengths (R, K, k) on K openings.
-
-    All R*K solves go to one :func:`fk_verify` call.
-
-    Example:
-        >>> import tensegrity_rs as tr
-        >>> s = tr.six_bar()
-        >>> fk_accuracy(s, np.full((1, 2, 24), 0.25), [[0, 0, 1.0]] * 2, [0.6, 0.3]).tolist()
-        [0.5]
-    """
-    u = np.asarray(rest_lengths, dtype=np.float64)
-    if u.ndim != 3:
-        raise _core.TensegrityInputError(f"rest_lengths: must be (R, K, k), got {u.shape}")
-    r, kk = u.shape[:2]
-    a, h = check_openings(directions, widths)
-    chk = fk_verify(structure, u.reshape(r * kk, -1), np.tile(a, (r, 1)), np.tile(h, r))
-    return chk.accurate.reshape(r, kk).mean(axis=1)
 
 
 # Difficulty bins: slack s = h / w_nominal(a) (s >= 1 passes undeformed) and tightness
@@ -118,37 +39,6 @@ METHODS = ("network", "nominal", "nearest", "label")
 """What a row of :func:`evaluate` / :func:`baseline_runs` measures: a trained ``network``,
 or a baseline: always the ``nominal`` rest lengths, the label of the ``nearest`` training
 opening (sign-invariant encoding), or the ``label`` itself solved again from nominal."""
-
-
-def difficulty(
-    structure: Structure,
-    directions: ArrayLike,
-    widths: ArrayLike,
-    tightest_width: ArrayLike | None = None,
-) -> dict[str, NDArray[np.float64]]:
-    """Slack ``h / w_nominal(a)`` and tightness ``h / w_tightest(a)`` of openings.
-
-    ``tightest_width`` (K,) is the narrowest width any pool configuration reaches along
-    each normal (:func:`~tensegrity_rs.openings.narrowest_along`); without it the
-    tightness is NaN.
-
-    Example:
-        >>> import tensegrity_rs as tr
-        >>> d = difficulty(tr.six_bar(), [[0, 0, 1.0]], [0.3], tightest_width=[0.25])
-        >>> round(float(d["tightness"][0]), 2), bool(d["slack"][0] < 1)
-        (1.2, True)
-    """
-    a, h = check_openings(directions, widths)
-    nominal = opening_widths(
-        np.broadcast_to(structure.nominal_positions, (len(h), *structure.nominal_positions.shape)),
-        a,
-    )
-    tight = np.full(len(h), np.nan) if tightest_width is None else np.asarray(tightest_width, float)
-    if tight.shape != h.shape:
-        raise _core.TensegrityInputError(
-            f"tightest_width: must have shape {h.shape}, got {tight.shape}"
-        )
-    return {"slack": h / nominal, "tightness": h / tight}
 
 
 def _bin_counts(values: NDArray, accurate: NDArray, edges: Sequence[float]) -> tuple[list, list]:

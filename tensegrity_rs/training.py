@@ -35,6 +35,7 @@ from tensegrity_rs.predictor import (
     encode,
 )
 from tensegrity_rs.structure import Structure
+from tensegrity_rs.verification import fk_accuracy
 
 # The 16 hidden layouts of the paper's Table 1, by name.
 LAYOUTS: dict[str, tuple[int, ...]] = {
@@ -629,8 +630,6 @@ def train_layout(
 
     accuracy_fn = None
     if prof.eval_every:
-        from tensegrity_rs.evaluation import fk_accuracy
-
         val = split.validation
         k = len(structure.actuated_indices)
 
