@@ -19,8 +19,8 @@ class Equilibrium:
     """Result of :func:`solve_equilibrium`; per-sample failure is data, not an exception.
 
     Batched input gives ``positions`` (B, n, 3) and the rest (B,); unbatched input gives
-    (n, 3) and scalars. ``status`` is one of ``converged``, ``maxiterations``,
-    ``linesearchfailed`` or ``diverged``.
+    (n, 3) and scalars. ``status`` is one of ``converged``, ``max_iterations``,
+    ``line_search_failed``, ``diverged`` or ``cancelled``.
     """
 
     positions: NDArray[np.float64]

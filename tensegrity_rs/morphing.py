@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import re
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -89,7 +88,7 @@ def certify(
         structure._core, rest, back, a, h, float(margin),
         integer(max_iter, "max_iter", 0, ITER_MAX), (float(low), float(high)), _threads(threads),
     )  # fmt: skip
-    source = np.array([re.sub(r"(?<!^)(?=[A-Z])", "_", s).lower() for s in out.pop("source")])
+    source = np.array(out.pop("source"))
     return MorphResult(clearance=h - out["width"], source=source, **out)
 
 

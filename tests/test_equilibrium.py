@@ -147,7 +147,7 @@ def test_per_sample_initial_guesses(robot, random_rest) -> None:
 def test_non_convergence_is_a_flag_not_an_exception(robot, random_rest) -> None:
     eq = tr.solve_equilibrium(robot, random_rest[:4], max_iter=1)
     assert not eq.converged.any()
-    assert (eq.status == "maxiterations").all()
+    assert (eq.status == "max_iterations").all()
     assert (eq.iterations == 1).all()
 
 

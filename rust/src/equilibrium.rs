@@ -67,6 +67,19 @@ pub enum Status {
     Cancelled,
 }
 
+impl Status {
+    /// The snake_case name that crosses into Python and files.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Converged => "converged",
+            Self::MaxIterations => "max_iterations",
+            Self::LineSearchFailed => "line_search_failed",
+            Self::Diverged => "diverged",
+            Self::Cancelled => "cancelled",
+        }
+    }
+}
+
 /// Per-solve report: failure is data, not an error.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SolveReport {

@@ -53,6 +53,19 @@ pub enum MorphSource {
     CannotFit,
 }
 
+impl MorphSource {
+    /// The snake_case name that crosses into Python.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Proposal => "proposal",
+            Self::Repaired => "repaired",
+            Self::Fallback => "fallback",
+            Self::FallbackRepaired => "fallback_repaired",
+            Self::CannotFit => "cannot_fit",
+        }
+    }
+}
+
 #[derive(Clone, Debug)]
 pub struct MorphOutcome {
     pub rest_lengths: Vec<f64>,

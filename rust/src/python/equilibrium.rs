@@ -182,7 +182,7 @@ fn solve_equilibrium<'py>(
         "status",
         reports
             .iter()
-            .map(|r| format!("{:?}", r.status).to_lowercase())
+            .map(|r| r.status.as_str())
             .collect::<Vec<_>>(),
     )?;
     Ok(out)

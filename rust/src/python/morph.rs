@@ -116,7 +116,7 @@ fn certify<'py>(
         "iterations",
         PyArray1::from_iter(py, out.iter().map(|o| o.iterations as i64)),
     )?;
-    let sources: Vec<String> = out.iter().map(|o| format!("{:?}", o.source)).collect();
+    let sources: Vec<&str> = out.iter().map(|o| o.source.as_str()).collect();
     dict.set_item("source", sources)?;
     Ok(dict)
 }
