@@ -508,10 +508,11 @@ def estimate_seconds(
     profile: str | Profile,
     *,
     device: str | torch.device | None = None,
-    steps: int = 3,
+    steps: int = 5,
 ) -> dict[str, float]:
     """Estimated training time (s) of each layout, measured rather than guessed: a few
-    timed training steps of the stacked network with all repeats (after a warm-up step)
+    timed training steps of the stacked network with all repeats (after a warm-up step;
+    their median, so that one step slowed by other work on the machine does not count)
     and one validation forward pass, scaled to the profile's steps and epochs, plus the
     FK-verified validation accuracy every ``eval_every`` epochs (the time of one batch of
     solves, scaled to the repeats' predictions; a classifier's are at most one per class).
@@ -557,16 +558,17 @@ def estimate_seconds(
         xb = torch.as_tensor(xs[rows], dtype=torch.float32, device=dev)
         yb = torch.as_tensor(ys[rows], dtype=torch.float32, device=dev)
         cb = torch.as_tensor(cls[rows], device=dev)
-        for i in range(steps + 1):
-            if i == 1:  # the first step warms up kernels and allocations
-                _synchronise(dev)
-                t0 = time.perf_counter()
+        times = []
+        for _ in range(steps + 1):  # the first step warms up kernels and allocations
+            _synchronise(dev)
+            t0 = time.perf_counter()
             loss = _loss(net(xb), yb, cb, protos, prof)
             opt.zero_grad(set_to_none=True)
             loss.sum().backward()
             opt.step()
-        _synchronise(dev)
-        t_step = (time.perf_counter() - t0) / steps
+            _synchronise(dev)
+            times.append(time.perf_counter() - t0)
+        t_step = float(np.median(times[1:]))  # robust to a step slowed by other work
         t0 = time.perf_counter()
         with torch.no_grad():
             net(xv, chunk=prof.batch_size)
