@@ -133,7 +133,9 @@ def main(argv: list[str] | None = None) -> Path:
     results, runs, history = {}, [], []
     for label, (clearance, profile) in protocols.items():
         arrays = datasets[clearance][1]
-        res = train_layout(robot, arrays, args.layout, profile, progress=progress)
+        provenance = {"distribution": "tight", "clearance": clearance}
+        res = train_layout(robot, arrays, args.layout, profile, progress=progress,
+                           provenance=provenance)  # fmt: skip
         results[label] = (res, arrays)
         runs += [evaluate([res], arrays, label), baseline_runs(res, arrays, label)]
         history.append(history_frame([res], label))
