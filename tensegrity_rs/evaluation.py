@@ -3,12 +3,8 @@ difficulty, Table 1 and the other study tables. The FK check itself lives in
 :mod:`tensegrity_rs.verification`, below both training and this module.
 
 Example:
-    >>> import numpy as np, tensegrity_rs as tr
-    >>> s = tr.six_bar()
-    >>> u = np.full((2, 24), 0.25)
-    >>> chk = fk_verify(s, u, [[0, 0, 1.0], [0, 0, 1.0]], [0.6, 0.3])
-    >>> chk.accurate.tolist()
-    [True, False]
+    >>> METHODS  # what a result row measures: a network or one of the baselines
+    ('network', 'nominal', 'nearest', 'label')
 """
 
 from __future__ import annotations
