@@ -246,7 +246,7 @@ def train_command(args: argparse.Namespace) -> int:
             )
     all_runs = pl.concat(runs)
     print(table1(all_runs))
-    print(headline_table(all_runs, layouts[-1] if "80-80-60-50" not in layouts else "80-80-60-50"))
+    print(headline_table(all_runs, "80-80-60-50" if "80-80-60-50" in layouts else layouts[0]))
     print(f"results: {paths['runs']}, {paths['history']}, {paths['table']}")
     return 0
 
