@@ -19,7 +19,7 @@ import numpy as np
 import torch
 
 import tensegrity_rs as tr
-from tensegrity_rs.evaluation import opening_widths
+from tensegrity_rs.openings import width
 from tensegrity_rs.training import LAYOUTS, get_profile, train_layout
 
 
@@ -32,7 +32,7 @@ def synthetic_arrays(structure: tr.Structure, count: int, configs: int, seed: in
     label = rng.integers(0, configs, count)
     a = rng.normal(size=(count, 3))
     a /= np.linalg.norm(a, axis=1, keepdims=True)
-    h = opening_widths(eq.positions[label], a) * 1.02
+    h = width(eq.positions[label], a, paired=True) * 1.02
     return {
         "directions": a,
         "widths": h,

@@ -93,8 +93,10 @@ def widths(
     num_nodes: int,
     directions: NDArray[np.float64],
     threads: int | None,
+    paired: bool = False,
 ) -> NDArray[np.float64]:
-    """(B, D) widths of (B, n, 3) positions along (D, 3) directions (normalised)."""
+    """(B, D) widths of (B, n, 3) positions along (D, 3) directions (normalised);
+    ``paired``: (B,) widths of configuration b along direction b (D == B)."""
 
 def svd_openings(
     positions: NDArray[np.float64], num_nodes: int, threads: int | None

@@ -255,7 +255,8 @@ def evaluate_command(args: argparse.Namespace) -> int:
     """FK-verified accuracy of a saved predictor on a set of labelled openings, overall and
     on the openings that need morphing (slack h / w_nominal < 1), beside the always-nominal
     baseline (which passes exactly the openings with slack >= 1)."""
-    from tensegrity_rs.evaluation import difficulty, fk_verify, opening_widths
+    from tensegrity_rs.evaluation import difficulty, fk_verify
+    from tensegrity_rs.openings import width
     from tensegrity_rs.predictor import Predictor
 
     pred = Predictor.load(args.model)
@@ -268,7 +269,7 @@ def evaluate_command(args: argparse.Namespace) -> int:
     rest, pos = pred.predict(a, h)
     chk = fk_verify(pred.structure, rest, a, h)
     morph = difficulty(pred.structure, a, h)["slack"] < 1
-    labels_fit = opening_widths(arrays["positions"], a) <= h
+    labels_fit = width(arrays["positions"], a, paired=True) <= h
     shape_err = np.sqrt(((chk.positions - pos) ** 2).sum(-1).mean())
     on_morph = f"{chk.accurate[morph].mean():.4f}" if morph.any() else "-"
     print(

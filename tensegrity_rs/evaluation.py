@@ -21,7 +21,6 @@ from tensegrity_rs.openings import check_openings
 from tensegrity_rs.verification import FitCheck as FitCheck  # re-exported (public API)
 from tensegrity_rs.verification import difficulty, fk_verify
 from tensegrity_rs.verification import fk_accuracy as fk_accuracy
-from tensegrity_rs.verification import opening_widths as opening_widths
 
 if TYPE_CHECKING:
     from tensegrity_rs.training import LayoutResult

@@ -87,21 +87,30 @@ def check_openings(
 
 
 def width(
-    positions: ArrayLike, direction: ArrayLike, *, threads: int | None = None
+    positions: ArrayLike,
+    direction: ArrayLike,
+    *,
+    paired: bool = False,
+    threads: int | None = None,
 ) -> float | NDArray[np.float64]:
     """Width of configurations along directions (eq. 9): ``max a.r - min a.r``.
 
     ``positions`` is (n, 3) or (B, n, 3) and ``direction`` (3,) or (D, 3) (normalised
     here). The result has shape ``batch(positions) + batch(direction)``: a float for one
-    configuration and one direction, (B,), (D,) or (B, D) otherwise.
+    configuration and one direction, (B,), (D,) or (B, D) otherwise. With ``paired=True``
+    configuration b is measured along direction b only: (B, n, 3) and (B, 3) give (B,).
 
     Example:
         >>> import numpy as np, tensegrity_rs as tr
         >>> cube = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
         >>> round(tr.width(cube, [0, 0, 2]), 12), round(tr.width(cube, [1, 1, 0]), 12)
         (1.0, 1.414213562373)
+        >>> tr.width(np.stack([cube, 2 * cube]), [[0, 0, 1], [1, 0, 0]], paired=True).tolist()
+        [1.0, 2.0]
     """
     x, d = _configurations(positions), _directions(direction)
+    if paired:  # the count check (one direction per configuration) is the core's
+        return _core.widths(x, x.shape[-2], d.reshape(-1, 3), _threads(threads), paired=True)
     out = _core.widths(x, x.shape[-2], d.reshape(-1, 3), _threads(threads))
     shape = x.shape[:-2] + d.shape[:-1]
     return float(out[0, 0]) if shape == () else out.reshape(shape)

@@ -22,7 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from tensegrity_rs import _core
 from tensegrity_rs.equilibrium import solve_equilibrium
-from tensegrity_rs.openings import check_openings
+from tensegrity_rs.openings import check_openings, width
 from tensegrity_rs.structure import Structure
 
 
@@ -35,17 +35,6 @@ class FitCheck:
     stable: NDArray[np.bool_]
     width: NDArray[np.float64]
     positions: NDArray[np.float64]
-
-
-def opening_widths(positions: ArrayLike, directions: ArrayLike) -> NDArray[np.float64]:
-    """Width ``max(a.r) - min(a.r)`` of shapes (B, n, 3) along unit normals (B, 3).
-
-    Example:
-        >>> opening_widths(np.array([[[0, 0, 0], [0, 0, 2.0]]]), np.array([[0, 0, 1.0]]))
-        array([2.])
-    """
-    p = np.einsum("bnd,bd->bn", np.asarray(positions, float), np.asarray(directions, float))
-    return p.max(axis=1) - p.min(axis=1)
 
 
 def fk_verify(
@@ -77,9 +66,9 @@ def fk_verify(
     eq = solve_equilibrium(structure, structure.full_rest_lengths(unique), threads=threads)
     inverse = inverse.reshape(-1)
     pos = eq.positions[inverse]
-    width = opening_widths(pos, a)
+    w = width(pos, a, paired=True, threads=threads)
     conv, stab = eq.converged[inverse], eq.stable[inverse]
-    return FitCheck(conv & stab & (width <= h), conv, stab, width, pos)
+    return FitCheck(conv & stab & (w <= h), conv, stab, w, pos)
 
 
 def fk_accuracy(
@@ -123,10 +112,7 @@ def difficulty(
         (1.2, True)
     """
     a, h = check_openings(directions, widths)
-    nominal = opening_widths(
-        np.broadcast_to(structure.nominal_positions, (len(h), *structure.nominal_positions.shape)),
-        a,
-    )
+    nominal = width(structure.nominal_positions, a)
     tight = np.full(len(h), np.nan) if tightest_width is None else np.asarray(tightest_width, float)
     if tight.shape != h.shape:
         raise _core.TensegrityInputError(

@@ -59,6 +59,19 @@ def test_width_matches_numpy_with_broadcast_shapes() -> None:
     assert tr.width(x[0] + [3.0, -2.0, 1.0], 7.5 * d[0]) == pytest.approx(single, rel=1e-12)
 
 
+def test_paired_width_is_the_diagonal_of_all_pairs() -> None:
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=(6, 7, 3))
+    d = rng.normal(size=(6, 3))
+    got = tr.width(x, d, paired=True, threads=2)
+    assert got.shape == (6,)
+    np.testing.assert_allclose(got, np.diag(np_width(x, d)), rtol=1e-13, atol=1e-14)
+    with pytest.raises(tr.TensegrityInputError, match="one direction per configuration"):
+        tr.width(x, d[:5], paired=True)
+    with pytest.raises(tr.TensegrityInputError, match="zero vector"):
+        tr.width(x, np.zeros((6, 3)), paired=True)
+
+
 def test_width_is_rotation_covariant() -> None:
     rng = np.random.default_rng(2)
     x = rng.normal(size=(9, 3))

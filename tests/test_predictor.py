@@ -10,7 +10,7 @@ import pytest
 import torch
 
 import tensegrity_rs as tr
-from tensegrity_rs.evaluation import evaluate, fk_accuracy, history_frame, opening_widths, table1
+from tensegrity_rs.evaluation import evaluate, fk_accuracy, history_frame, table1
 from tensegrity_rs.predictor import Predictor, StackedMLP, encode
 from tensegrity_rs.training import (
     LAYOUTS,
@@ -21,6 +21,12 @@ from tensegrity_rs.training import (
     split_indices,
     train_layout,
 )
+
+
+def opening_widths(positions: np.ndarray, directions: np.ndarray) -> np.ndarray:
+    """Independent numpy width of shape b along direction b (checks the Rust width)."""
+    p = np.einsum("bnd,bd->bn", np.asarray(positions, float), np.asarray(directions, float))
+    return p.max(axis=1) - p.min(axis=1)
 
 
 @pytest.fixture(scope="module")

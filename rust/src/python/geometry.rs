@@ -42,23 +42,34 @@ fn usable_flags(
     }
 }
 
-/// (B, D) widths of B configurations along D directions (normalised here).
+/// Widths of B configurations: along all D directions, (B, D); or, `paired`, configuration
+/// b along direction b only, (B,) (FK verification: one opening per configuration).
 #[pyfunction]
+#[pyo3(signature = (positions, num_nodes, directions, threads, paired = false))]
 fn widths<'py>(
     py: Python<'py>,
     positions: PyReadonlyArrayDyn<'_, f64>,
     num_nodes: usize,
     directions: PyReadonlyArrayDyn<'_, f64>,
     threads: Option<usize>,
+    paired: bool,
 ) -> PyResult<Bound<'py, PyAny>> {
     let x = flat("positions", &positions)?;
     let count = configurations("positions", x, num_nodes)?;
     let dirs = unit_directions("direction", flat("direction", &directions)?)?;
     let (dof, d) = (3 * num_nodes, dirs.len() / 3);
+    if paired && d != count {
+        return Err(InputError::new(
+            "direction",
+            format!("paired widths need one direction per configuration: {d} for {count}"),
+        )
+        .into());
+    }
+    let per_sample = if paired { 1 } else { d };
     let threads = thread_count(threads)?;
     let out = interruptible(
         py,
-        count.saturating_mul(d).saturating_mul(num_nodes),
+        count.saturating_mul(per_sample).saturating_mul(num_nodes),
         |cancel| {
             try_map_batch(
                 count,
@@ -66,7 +77,12 @@ fn widths<'py>(
                 cancel,
                 || (),
                 |_, b| {
-                    dirs.chunks_exact(3)
+                    let mine = if paired {
+                        &dirs[3 * b..3 * b + 3]
+                    } else {
+                        &dirs[..]
+                    };
+                    mine.chunks_exact(3)
                         .map(|a| geometry::width(&x[b * dof..(b + 1) * dof], &[a[0], a[1], a[2]]))
                         .collect::<Vec<f64>>()
                 },
@@ -74,7 +90,8 @@ fn widths<'py>(
             .unwrap_or_default() // None only when cancelled, and then this is not returned
         },
     )?;
-    array(py, out.concat(), &[count, d])
+    let shape: &[usize] = if paired { &[count] } else { &[count, d] };
+    array(py, out.concat(), shape)
 }
 
 /// Openings of B configurations: ((B, 3) directions, (B,) widths), SVD or exact.
