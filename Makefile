@@ -30,6 +30,8 @@ $(EXT_STAMP): $(STAMP) $(RUST_SOURCES) pyproject.toml
 
 test: install
 	cargo test --release --features cli --quiet
+	# the stubs must match the compiled module (names, signatures, defaults)
+	$(PY) -m mypy.stubtest tensegrity_rs._core --ignore-disjoint-bases
 	$(PY) -m pytest -q
 
 demo: install

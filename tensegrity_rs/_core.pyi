@@ -1,9 +1,54 @@
 """Type stubs of the compiled module ``tensegrity_rs._core`` (rust/src/python/)."""
 
-from typing import Any
+from typing import Any, final
 
 import numpy as np
 from numpy.typing import NDArray
+
+__all__ = [
+    "MAX_PRISM_STRUTS",
+    "MAX_THREADS",
+    "Structure",
+    "TensegrityInputError",
+    "best_fit",
+    "certify",
+    "check_columns",
+    "check_destination",
+    "check_pool_identity",
+    "check_regular_file",
+    "create_temp",
+    "criterion_costs",
+    "dataset_schema",
+    "energy",
+    "equilibrium_jacobian",
+    "fit_polytope",
+    "forces",
+    "generate_pool_chunk",
+    "inverse_kinematics",
+    "inverse_metadata",
+    "inverse_openings",
+    "label_openings",
+    "min_width_openings",
+    "narrowest_along",
+    "openings_metadata",
+    "openings_settings",
+    "parse_metadata",
+    "parse_width_range",
+    "pool_metadata",
+    "prism",
+    "publish",
+    "sample_authors_openings",
+    "sample_openings",
+    "seal_metadata",
+    "shard_range",
+    "six_bar",
+    "solve_equilibrium",
+    "stiffness_matrix",
+    "structure_preset",
+    "svd_openings",
+    "verify_content",
+    "widths",
+]
 
 MAX_THREADS: int
 """The most worker threads a call takes (1024)."""
@@ -13,16 +58,17 @@ MAX_PRISM_STRUTS: int
 class TensegrityInputError(ValueError):
     """Bad input: the message names the argument and what is wrong with it."""
 
+@final
 class Structure:
-    def __init__(
-        self,
+    def __new__(
+        cls,
         members: NDArray[np.int64],
         is_rod: NDArray[np.bool_],
         stiffness: NDArray[np.float64],
         rest_lengths: NDArray[np.float64],
         actuated: NDArray[np.bool_],
         initial_guess: NDArray[np.float64],
-    ) -> None: ...
+    ) -> Structure: ...
     @property
     def num_nodes(self) -> int: ...
     @property
