@@ -1,6 +1,6 @@
 """Type stubs of the compiled module ``tensegrity_rs._core`` (rust/src/python/)."""
 
-from typing import Any, final
+from typing import Any, Literal, final
 
 import numpy as np
 from numpy.typing import NDArray
@@ -19,6 +19,7 @@ __all__ = [
     "create_temp",
     "criterion_costs",
     "dataset_schema",
+    "default_settings",
     "energy",
     "equilibrium_jacobian",
     "fit_polytope",
@@ -105,9 +106,12 @@ def solve_equilibrium(
     tol: float,
     max_iter: int,
     threads: int | None,
-    frame: str,
+    frame: Literal["body", "solver"],
     dense_max_nodes: int,
 ) -> dict[str, Any]: ...
+def default_settings() -> dict[str, dict[str, Any]]:
+    """The Rust defaults of every settings struct, by struct and field."""
+
 def equilibrium_jacobian(
     structure: Structure,
     rest_lengths: NDArray[np.float64],
@@ -163,7 +167,7 @@ def criterion_costs(
     structure: Structure,
     pool_rest_lengths: NDArray[np.float64],
     pool_positions: NDArray[np.float64],
-    criterion: str,
+    criterion: Literal["rest_lengths", "shape"],
 ) -> NDArray[np.float64]:
     """(N,) best-fit costs ('rest_lengths' or 'shape')."""
 
@@ -173,7 +177,7 @@ def best_fit(
     pool_positions: NDArray[np.float64],
     directions: NDArray[np.float64],
     widths: NDArray[np.float64],
-    criterion: str,
+    criterion: Literal["rest_lengths", "shape"],
     usable: NDArray[np.bool_] | None,
     threads: int | None,
 ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
@@ -272,7 +276,7 @@ def label_openings(
     usable: NDArray[np.bool_],
     directions: NDArray[np.float64],
     widths: NDArray[np.float64],
-    criterion: str,
+    criterion: Literal["rest_lengths", "shape"],
     clearance: float,
     threads: int | None,
 ) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64]]: ...
@@ -285,7 +289,7 @@ def openings_metadata(
     count: int,
     seed: int,
     shard_spec: str | None,
-    criterion: str,
+    criterion: Literal["rest_lengths", "shape"],
     clearance: float,
     distribution: str,
     width_range: tuple[float, float] | None = None,

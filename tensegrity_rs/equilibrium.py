@@ -3,15 +3,20 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from tensegrity_rs import _core
-from tensegrity_rs._checks import ITER_MAX, floats, integer
+from tensegrity_rs._checks import floats, integer
 from tensegrity_rs._checks import threads as _threads
 from tensegrity_rs.structure import Structure
+
+SOLVER_DEFAULTS: dict[str, Any] = _core.default_settings()["solver"]
+"""The solver's defaults, as the Rust core defines them (``tol``, ``max_iter``, ...)."""
+
+Frame = Literal["body", "solver"]
 
 
 @dataclass(frozen=True)
@@ -42,11 +47,11 @@ def solve_equilibrium(
     rest_lengths: ArrayLike,
     initial: ArrayLike | None = None,
     *,
-    tol: float = 1e-9,
-    max_iter: int = 100,
+    tol: float = SOLVER_DEFAULTS["tol"],
+    max_iter: int = SOLVER_DEFAULTS["max_iter"],
     threads: int | None = None,
-    frame: Literal["body", "solver"] = "body",
-    dense_max_nodes: int = 100,
+    frame: Frame = SOLVER_DEFAULTS["frame"],
+    dense_max_nodes: int = SOLVER_DEFAULTS["dense_max_nodes"],
 ) -> Equilibrium:
     """Stable equilibria for full rest-length vectors (m,) or (B, m), in member order.
 
@@ -88,7 +93,7 @@ def solve_equilibrium(
         rest.reshape(-1, structure.num_members),
         start,
         float(tol),
-        integer(max_iter, "max_iter", 1, ITER_MAX),
+        integer(max_iter, "max_iter"),
         _threads(threads),
         frame,
         integer(dense_max_nodes, "dense_max_nodes"),

@@ -14,8 +14,9 @@
 
 use crate::batch::Cancel;
 use crate::energy::{energy, energy_gradient, max_node_force};
+use crate::error::{InputError, Result};
 use crate::geometry::to_body_frame;
-use crate::linsolve::Tangent;
+use crate::linsolve::{check_dense_size, Tangent};
 use crate::structure::Structure;
 
 /// Which frame the returned positions are expressed in.
@@ -26,6 +27,8 @@ pub enum Frame {
     /// The raw solver output.
     Solver,
 }
+
+crate::names::named_enum!(Frame, "frame", { Body => "body", Solver => "solver" });
 
 /// Solver settings with the defaults users get from Python.
 #[derive(Clone, Debug)]
@@ -53,6 +56,31 @@ impl Default for SolverSettings {
     }
 }
 
+impl SolverSettings {
+    /// The one check of solver settings, called by every entry point (bindings, CLIs,
+    /// dataset jobs) before any solve of `structure`.
+    pub fn validate(&self, structure: &Structure) -> Result<()> {
+        if !(self.tol.is_finite() && self.tol > 0.0) {
+            return Err(InputError::new(
+                "tol",
+                format!("must be finite and > 0, got {}", self.tol),
+            ));
+        }
+        // Reports and pool files store iteration counts as uint32.
+        if !(1..=u32::MAX as usize).contains(&self.max_iter) {
+            return Err(InputError::new(
+                "max_iter",
+                format!(
+                    "must be between 1 and {} (iterations are stored as uint32), got {}",
+                    u32::MAX,
+                    self.max_iter
+                ),
+            ));
+        }
+        check_dense_size(structure.num_nodes(), self.dense_max_nodes)
+    }
+}
+
 /// Why a solve stopped.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Status {
@@ -67,18 +95,13 @@ pub enum Status {
     Cancelled,
 }
 
-impl Status {
-    /// The snake_case name that crosses into Python and files.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Self::Converged => "converged",
-            Self::MaxIterations => "max_iterations",
-            Self::LineSearchFailed => "line_search_failed",
-            Self::Diverged => "diverged",
-            Self::Cancelled => "cancelled",
-        }
-    }
-}
+crate::names::named_enum!(Status, "status", {
+    Converged => "converged",
+    MaxIterations => "max_iterations",
+    LineSearchFailed => "line_search_failed",
+    Diverged => "diverged",
+    Cancelled => "cancelled",
+});
 
 /// Per-solve report: failure is data, not an error.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -351,6 +374,38 @@ mod tests {
                     .sqrt()
             })
             .collect()
+    }
+
+    #[test]
+    fn settings_validate_names_the_bad_field() {
+        let s = six_bar();
+        assert!(SolverSettings::default().validate(&s).is_ok());
+        let bad = |settings: SolverSettings| settings.validate(&s).unwrap_err().argument;
+        for tol in [0.0, -1e-9, f64::NAN, f64::INFINITY] {
+            let settings = SolverSettings {
+                tol,
+                ..SolverSettings::default()
+            };
+            assert_eq!(bad(settings), "tol");
+        }
+        for max_iter in [0, u32::MAX as usize + 1] {
+            let settings = SolverSettings {
+                max_iter,
+                ..SolverSettings::default()
+            };
+            assert_eq!(bad(settings), "max_iter");
+        }
+        let big = prism(crate::linsolve::MAX_DENSE_NODES / 2 + 1).unwrap();
+        let dense = SolverSettings {
+            dense_max_nodes: usize::MAX,
+            ..SolverSettings::default()
+        };
+        assert_eq!(
+            dense.validate(&big).unwrap_err().argument,
+            "dense_max_nodes"
+        );
+        assert_eq!("body".parse::<Frame>().unwrap(), Frame::Body);
+        assert_eq!(Status::MaxIterations.as_str(), "max_iterations");
     }
 
     #[test]

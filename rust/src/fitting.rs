@@ -26,26 +26,10 @@ pub enum Criterion {
     Shape,
 }
 
-impl Criterion {
-    /// `"rest_lengths"` or `"shape"`; anything else is an error naming `criterion`.
-    pub fn parse(name: &str) -> Result<Self> {
-        match name {
-            "rest_lengths" => Ok(Self::RestLengths),
-            "shape" => Ok(Self::Shape),
-            other => Err(InputError::new(
-                "criterion",
-                format!("must be 'rest_lengths' or 'shape', got {other:?}"),
-            )),
-        }
-    }
-}
-
-impl std::str::FromStr for Criterion {
-    type Err = InputError;
-    fn from_str(s: &str) -> Result<Self> {
-        Self::parse(s)
-    }
-}
+crate::names::named_enum!(Criterion, "criterion", {
+    RestLengths => "rest_lengths",
+    Shape => "shape",
+});
 
 /// The cost of every pool configuration under `criterion` (lower is better).
 ///
@@ -548,13 +532,13 @@ mod tests {
 
     #[test]
     fn criterion_parses_and_rejects() {
-        assert_eq!(Criterion::parse("shape").unwrap(), Criterion::Shape);
+        assert_eq!("shape".parse::<Criterion>().unwrap(), Criterion::Shape);
         assert_eq!(
             "rest_lengths".parse::<Criterion>().unwrap(),
             Criterion::RestLengths
         );
         assert_eq!(
-            Criterion::parse("energy").unwrap_err().argument,
+            "energy".parse::<Criterion>().unwrap_err().argument,
             "criterion"
         );
     }

@@ -12,6 +12,7 @@ pub(crate) mod hull;
 pub mod kinematics;
 pub mod linsolve;
 pub mod morph;
+mod names;
 pub mod sensitivity;
 pub mod structure;
 

@@ -259,7 +259,7 @@ fn pool(args: &PoolArgs) -> Result<()> {
 
 fn openings(args: &OpeningsArgs) -> Result<()> {
     let (job, out) = (&args.job, &args.out);
-    let criterion = Criterion::parse(&args.criterion)?;
+    let criterion = args.criterion.parse::<Criterion>()?;
     dataset::check_clearance(args.clearance)?;
     let width_range = args.width_range.as_deref();
     let width_range = width_range.map(dataset::parse_width_range).transpose()?;

@@ -402,7 +402,7 @@ fn label_openings<'py>(
     clearance: f64,
     threads: Option<usize>,
 ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>, Bound<'py, PyAny>)> {
-    let criterion = Criterion::parse(criterion)?;
+    let criterion = criterion.parse::<Criterion>()?;
     let rest = flat("pool_rest_lengths", &pool_rest_lengths)?;
     let x = flat("pool_positions", &pool_positions)?;
     let ok = bools("usable", &usable)?;
@@ -474,7 +474,7 @@ fn openings_metadata(
     max_draws: Option<u64>,
     candidates: Option<(u64, u64)>,
 ) -> PyResult<String> {
-    let criterion = Criterion::parse(criterion)?;
+    let criterion = criterion.parse::<Criterion>()?;
     let sampling = match distribution {
         "given" => OpeningsSampling::Given,
         name => match Distribution::parse(name)?.settings(count, width_range, max_draws)? {

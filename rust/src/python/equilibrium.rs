@@ -1,4 +1,5 @@
 use super::structure::PyStructure;
+use super::convert::Wrap;
 use super::{array, interruptible, thread_count};
 use crate::energy as model;
 use crate::equilibrium::{solve_batch, Frame, SolverSettings, Start};
@@ -99,24 +100,13 @@ fn solve_equilibrium<'py>(
     tol: f64,
     max_iter: usize,
     threads: Option<usize>,
-    frame: &str,
+    frame: Wrap<Frame>,
     dense_max_nodes: usize,
 ) -> PyResult<Bound<'py, PyDict>> {
     let s = &structure.inner;
     let rest = flat("rest_lengths", &rest_lengths)?;
     s.check_rest_lengths("rest_lengths", rest)?;
     let count = rest.len() / s.num_members();
-    let frame = match frame {
-        "body" => Frame::Body,
-        "solver" => Frame::Solver,
-        other => {
-            return Err(InputError::new(
-                "frame",
-                format!("must be 'body' or 'solver', got {other:?}"),
-            )
-            .into())
-        }
-    };
     let threads = thread_count(threads)?;
     let initial = initial.as_ref().map(|a| flat("initial", a)).transpose()?;
     let start = match initial {
@@ -139,12 +129,11 @@ fn solve_equilibrium<'py>(
     let settings = SolverSettings {
         tol,
         max_iter,
-        frame,
+        frame: frame.0,
         dense_max_nodes,
         ..SolverSettings::default()
     };
-    crate::dataset::check_settings(&settings)?;
-    crate::linsolve::check_dense_size(s.num_nodes(), dense_max_nodes)?;
+    settings.validate(s)?;
     let effort = count.saturating_mul(max_iter).saturating_mul(s.dof());
     let (positions, reports) = interruptible(py, effort, |cancel| {
         let settings = SolverSettings {
@@ -188,7 +177,23 @@ fn solve_equilibrium<'py>(
     Ok(out)
 }
 
+/// The Rust defaults of every settings struct, by struct and field: Python signatures
+/// take their defaults from here, so each default is written once.
+#[pyfunction]
+fn default_settings(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
+    let solver = SolverSettings::default();
+    let solver_dict = PyDict::new(py);
+    solver_dict.set_item("tol", solver.tol)?;
+    solver_dict.set_item("max_iter", solver.max_iter)?;
+    solver_dict.set_item("frame", solver.frame.as_str())?;
+    solver_dict.set_item("dense_max_nodes", solver.dense_max_nodes)?;
+    let out = PyDict::new(py);
+    out.set_item("solver", solver_dict)?;
+    Ok(out)
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(default_settings, m)?)?;
     m.add_function(wrap_pyfunction!(energy, m)?)?;
     m.add_function(wrap_pyfunction!(forces, m)?)?;
     m.add_function(wrap_pyfunction!(stiffness_matrix, m)?)?;

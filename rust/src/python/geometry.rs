@@ -2,6 +2,7 @@
 
 use super::equilibrium::flat;
 use super::structure::PyStructure;
+use super::convert::Wrap;
 use super::{array, interruptible, thread_count};
 use crate::batch::try_map_batch;
 use crate::error::{check_finite, check_len, InputError};
@@ -198,9 +199,9 @@ fn criterion_costs<'py>(
     structure: &PyStructure,
     pool_rest_lengths: PyReadonlyArrayDyn<'_, f64>,
     pool_positions: PyReadonlyArrayDyn<'_, f64>,
-    criterion: &str,
+    criterion: Wrap<Criterion>,
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-    let criterion = Criterion::parse(criterion)?;
+    let criterion = criterion.0;
     let (rest, x, _) = pool(structure, &pool_rest_lengths, &pool_positions)?;
     let costs = fitting::criterion_costs(&structure.inner, rest, x, criterion);
     Ok(PyArray1::from_vec(py, costs))
@@ -220,11 +221,11 @@ fn best_fit<'py>(
     pool_positions: PyReadonlyArrayDyn<'_, f64>,
     directions: PyReadonlyArrayDyn<'_, f64>,
     widths: PyReadonlyArrayDyn<'_, f64>,
-    criterion: &str,
+    criterion: Wrap<Criterion>,
     usable: Option<PyReadonlyArray1<'_, bool>>,
     threads: Option<usize>,
 ) -> PyResult<Labels<'py>> {
-    let criterion = Criterion::parse(criterion)?;
+    let criterion = criterion.0;
     let (rest, x, count) = pool(structure, &pool_rest_lengths, &pool_positions)?;
     let h = flat("widths", &widths)?;
     let dirs = fitting::check_openings(flat("directions", &directions)?, h)?;

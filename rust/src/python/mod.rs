@@ -1,5 +1,6 @@
 //! pyo3 bindings: conversion and errors only, no logic. Compiled as `tensegrity_rs._core`.
 
+mod convert;
 mod dataset;
 mod equilibrium;
 mod geometry;
