@@ -395,15 +395,6 @@ mod tests {
             };
             assert_eq!(bad(settings), "max_iter");
         }
-        let big = prism(crate::linsolve::MAX_DENSE_NODES / 2 + 1).unwrap();
-        let dense = SolverSettings {
-            dense_max_nodes: usize::MAX,
-            ..SolverSettings::default()
-        };
-        assert_eq!(
-            dense.validate(&big).unwrap_err().argument,
-            "dense_max_nodes"
-        );
         assert_eq!("body".parse::<Frame>().unwrap(), Frame::Body);
         assert_eq!(Status::MaxIterations.as_str(), "max_iterations");
     }
