@@ -62,8 +62,8 @@ def numpy_labels(
     pool: tr.Pool, directions: np.ndarray, draws: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """Gaps from the width fractions ``draws`` and labels (pool row, -1: none)."""
-    s, x = pool.structure, pool.positions()
-    u = pool.actuated_rest_lengths()
+    s, x = pool.structure, pool.positions
+    u = pool.actuated_rest_lengths
     cost = np.linalg.norm(u - s.rest_lengths[s.actuated_indices], axis=1)
     cost = np.where(pool.usable, cost, np.inf)
     gaps, labels = np.empty(len(directions)), np.empty(len(directions), dtype=np.int64)
@@ -114,7 +114,7 @@ def main() -> None:
     # is recovered from ours' gap; the numpy timing then redoes the whole step).
     sub = labels.frame.head(NUMPY_OPENINGS)
     directions = np.ascontiguousarray(sub["direction"].to_numpy())
-    a, b = bounds(pool, widths(pool.positions(), directions), directions)
+    a, b = bounds(pool, widths(pool.positions, directions), directions)
     draws = (sub["width"].to_numpy() - a) / (b - a)
     t = time.perf_counter()
     gaps, np_labels = numpy_labels(pool, directions, draws)

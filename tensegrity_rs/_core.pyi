@@ -1,5 +1,6 @@
 """Type stubs of the compiled module ``tensegrity_rs._core`` (rust/src/python/)."""
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -144,17 +145,6 @@ def narrowest_along(
 # rest_lengths (N, m), positions (N, 3n), converged, stable (N,) bool, iterations (N,)
 # uint32, residual, energy (N,) float64.
 def structure_preset(name: str) -> Structure: ...
-def shard_range(count: int, spec: str | None = None) -> tuple[int, int]: ...
-def generate_pool_chunk(
-    structure: Structure,
-    spread: float,
-    seed: int,
-    start: int,
-    stop: int,
-    tol: float,
-    max_iter: int,
-    threads: int | None,
-) -> dict[str, NDArray[Any]]: ...
 def check_destination(argument: str, path: str, overwrite: bool) -> None: ...
 def check_regular_file(argument: str, path: str) -> None: ...
 def create_temp(argument: str, path: str) -> str: ...
@@ -175,73 +165,52 @@ def seal_metadata(
 def verify_content(
     argument: str, file: str, text: str, structure: Structure, columns: _Columns, valid: _Valid
 ) -> None: ...
-def pool_metadata(
-    structure: Structure,
-    spread: float,
-    seed: int,
-    count: int,
-    shard_spec: str | None,
-    tol: float,
-    max_iter: int,
-) -> str: ...
 def parse_metadata(
     argument: str, file: str, text: str, kind: str, structure: Structure | None = None
 ) -> Structure: ...
 def check_pool_identity(argument: str, labels: str, pool: str) -> None: ...
-def sample_openings(
-    structure: Structure,
-    pool_positions: NDArray[np.float64],
-    usable: NDArray[np.bool_],
-    seed: int,
-    start: int,
-    stop: int,
-    threads: int | None,
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]: ...
-def openings_settings(
-    distribution: str,
-    count: int,
-    width_range: tuple[float, float] | None = None,
-    max_draws: int | None = None,
-) -> tuple[tuple[float, float], int] | None: ...
 def parse_width_range(text: str) -> tuple[float, float]: ...
-def sample_authors_openings(
+
+# What a dataset job hands back: its columns, their row-presence masks and the metadata JSON
+# sealed from them; the callback it calls with (done, total) after every chunk.
+_Made = tuple[_Columns, _Valid, str]
+_ProgressCallback = Callable[[int, int], object] | None
+
+def pool_job(
     structure: Structure,
-    pool_positions: NDArray[np.float64],
-    usable: NDArray[np.bool_],
+    count: int,
+    spread: float,
     seed: int,
-    width_range: tuple[float, float],
-    max_draws: int,
-    clearance: float,
-    cursor: tuple[int, int],
-    start: int,
-    stop: int,
+    shard: str | None,
+    tol: float,
+    max_iter: int,
     threads: int | None,
-) -> tuple[NDArray[np.float64], NDArray[np.float64], int, tuple[int, int]]: ...
-def label_openings(
+    progress: _ProgressCallback = None,
+) -> _Made: ...
+def openings_job(
     structure: Structure,
-    pool_rest_lengths: NDArray[np.float64],
-    pool_positions: NDArray[np.float64],
-    usable: NDArray[np.bool_],
-    directions: NDArray[np.float64],
-    widths: NDArray[np.float64],
-    criterion: str,
-    clearance: float,
-    threads: int | None,
-) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64]]: ...
-def inverse_openings(
-    structure: Structure, positions: NDArray[np.float64], method: str, threads: int | None
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]: ...
-def openings_metadata(
-    structure: Structure,
+    pool_columns: _Columns,
+    pool_valid: _Valid,
     pool_metadata: str,
     count: int,
     seed: int,
-    shard_spec: str | None,
+    distribution: str,
+    width_range: tuple[float, float] | None,
+    max_draws: int | None,
     criterion: str,
     clearance: float,
-    distribution: str,
-    width_range: tuple[float, float] | None = None,
-    max_draws: int | None = None,
-    candidates: tuple[int, int] | None = None,
-) -> str: ...
-def inverse_metadata(structure: Structure, pool_metadata: str, method: str) -> str: ...
+    shard: str | None,
+    directions: NDArray[np.float64] | None,
+    widths: NDArray[np.float64] | None,
+    threads: int | None,
+    progress: _ProgressCallback = None,
+) -> _Made: ...
+def inverse_job(
+    structure: Structure,
+    pool_columns: _Columns,
+    pool_valid: _Valid,
+    pool_metadata: str,
+    method: str,
+    threads: int | None,
+    progress: _ProgressCallback = None,
+) -> _Made: ...

@@ -139,7 +139,7 @@ def load_arrays(args: argparse.Namespace, structure: Structure) -> tuple[dict, d
     }
     arrays = datasets.training_arrays(openings, pool)
     arrays["tightest_width"] = np.asarray(
-        narrowest_along(pool.positions(), arrays["directions"], pool.usable)
+        narrowest_along(pool.positions, arrays["directions"], pool.usable)
     )
     return arrays, provenance
 

@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Literal
 
@@ -36,19 +38,6 @@ from tensegrity_rs.structure import Structure
 METADATA_KEY = "tensegrity_rs"
 """The Parquet key-value metadata key that holds the provenance JSON."""
 
-_CHUNK = 2048
-_LABEL_CHUNK_MAX = 1 << 20
-"""Openings per labelling call at most, so that a huge job never allocates it all at once."""
-_POOL_COLUMNS = (
-    "sample_id",
-    "rest_lengths",
-    "positions",
-    "converged",
-    "stable",
-    "iterations",
-    "residual",
-    "energy",
-)
 _Error = _core.TensegrityInputError
 _SCALARS = {
     "UInt64": pl.UInt64(),
@@ -80,10 +69,20 @@ def _dtype_name(dtype: pl.DataType) -> str:
     return str(dtype)
 
 
-def _frame(kind: str, structure: Structure, columns: dict[str, Any]) -> pl.DataFrame:
+def _frame(
+    kind: str,
+    structure: Structure,
+    columns: dict[str, Any],
+    valid: dict[str, NDArray[np.bool_]],
+) -> pl.DataFrame:
+    """A frame of ``kind`` from a job's columns, null where ``valid`` says a row is absent."""
     schema = _schema(kind, structure)
-    return pl.DataFrame(
+    frame = pl.DataFrame(
         [pl.Series(name, columns[name], dtype=dtype) for name, dtype in schema.items()]
+    )
+    return frame.with_columns(
+        pl.when(pl.Series(present)).then(pl.col(name)).otherwise(None).alias(name)
+        for name, present in valid.items()
     )
 
 
@@ -199,6 +198,15 @@ class _Dataset:
         out.structure, out._frame, out._text, out._meta = structure, frame, text, json.loads(text)
         return out
 
+    @classmethod
+    def _from_job(
+        cls, made: tuple[dict[str, Any], dict[str, Any], str], structure: Structure
+    ) -> Any:
+        """An instance from what a Rust job made: its columns and the metadata it sealed
+        from them (so the columns need not travel back for their digest)."""
+        columns, valid, text = made
+        return cls._trusted(_frame(_kind(text) or "", structure, columns, valid), text, structure)
+
     @property
     def frame(self) -> pl.DataFrame:
         """The table (docs/dataset-schema.md); setting it re-checks it and updates the metadata."""
@@ -245,8 +253,20 @@ class _Dataset:
         return _write_atomic(frame, path, text, overwrite)
 
 
-def _bar(total: int, desc: str, progress: bool) -> tqdm:
-    return tqdm(total=total, desc=desc, unit="sample", disable=not progress, leave=False)
+@contextmanager
+def _progress(desc: str, progress: bool) -> Iterator[Callable[[int, int], None] | None]:
+    """A progress bar for a Rust job: the callback it calls with ``(done, total)`` after
+    every chunk (None without a bar, so the job never takes the GIL for it)."""
+    if not progress:
+        yield None
+        return
+    with tqdm(desc=desc, unit="sample", leave=False) as bar:
+
+        def update(done: int, total: int) -> None:
+            bar.total = total
+            bar.update(done - bar.n)
+
+        yield update
 
 
 class Pool(_Dataset):
@@ -261,7 +281,7 @@ class Pool(_Dataset):
     Example:
         >>> import tensegrity_rs as tr
         >>> pool = tr.generate_pool(tr.six_bar(), 8, progress=False)
-        >>> pool.positions().shape, pool.actuated_rest_lengths().shape, len(pool)
+        >>> pool.positions.shape, pool.actuated_rest_lengths.shape, len(pool)
         ((8, 12, 3), (8, 24), 8)
     """
 
@@ -284,17 +304,20 @@ class Pool(_Dataset):
         """(N,) converged and stable: the samples labelling may use."""
         return (self.frame["converged"] & self.frame["stable"]).to_numpy()
 
+    @property
     def positions(self) -> NDArray[np.float64]:
         """(N, n, 3) body-frame positions."""
         return self._array("positions").reshape(len(self), self.structure.num_nodes, 3)
 
+    @property
     def rest_lengths(self) -> NDArray[np.float64]:
         """(N, m) full rest-length vectors in member order."""
         return self._array("rest_lengths")
 
+    @property
     def actuated_rest_lengths(self) -> NDArray[np.float64]:
         """(N, k) rest lengths of the actuated members."""
-        return self.rest_lengths()[:, self.structure.actuated_indices]
+        return self.rest_lengths[:, self.structure.actuated_indices]
 
     def _array(self, name: str) -> NDArray[np.float64]:
         width = self.frame.schema[name].size  # type: ignore[attr-defined]
@@ -324,7 +347,7 @@ class Openings(_Dataset):
         >>> import tensegrity_rs as tr
         >>> pool = tr.generate_pool(tr.six_bar(), 16, progress=False)
         >>> inv = tr.inverse_openings(pool, progress=False)
-        >>> inv.kind, inv.directions().shape == (pool.counts["usable"], 3)
+        >>> inv.kind, inv.directions.shape == (pool.counts["usable"], 3)
         ('inverse', True)
     """
 
@@ -341,10 +364,12 @@ class Openings(_Dataset):
     def __repr__(self) -> str:
         return f"Openings(kind={self.kind!r}, counts={self.counts})"
 
+    @property
     def directions(self) -> NDArray[np.float64]:
         """(K, 3) unit normals."""
         return np.ascontiguousarray(self.frame["direction"].to_numpy(), dtype=np.float64)
 
+    @property
     def widths(self) -> NDArray[np.float64]:
         """(K,) gaps h."""
         return self.frame["width"].to_numpy()
@@ -397,37 +422,19 @@ def generate_pool(
     """
     count, seed = integer(count, "count", 1), integer(seed, "seed", 0, SEED_MAX)
     max_iter, threads = integer(max_iter, "max_iter", 1, ITER_MAX), _threads(threads)
-    start, stop = _core.shard_range(count, shard)
-    if start == stop:
-        raise _Error(f"shard: {shard!r} of a job of {count} is empty")
-    parts: list[dict[str, NDArray]] = []
-    with _bar(stop - start, "pool", progress) as bar:
-        for lo in range(start, stop, _CHUNK):
-            hi = min(lo + _CHUNK, stop)
-            parts.append(
-                _core.generate_pool_chunk(
-                    structure._core,
-                    float(spread),
-                    seed,
-                    lo,
-                    hi,
-                    float(tol),
-                    max_iter,
-                    threads,
-                )
-            )
-            bar.update(hi - lo)
-    columns = {name: np.concatenate([p[name] for p in parts]) for name in _POOL_COLUMNS}
-    text = _core.pool_metadata(
-        structure._core,
-        float(spread),
-        seed,
-        count,
-        shard,
-        float(tol),
-        max_iter,
-    )
-    return Pool(_frame("pool", structure, columns), text, structure)
+    with _progress("pool", progress) as report:
+        made = _core.pool_job(
+            structure._core,
+            count,
+            float(spread),
+            seed,
+            shard,
+            float(tol),
+            max_iter,
+            threads,
+            report,
+        )
+    return Pool._from_job(made, structure)
 
 
 def label_openings(
@@ -475,108 +482,42 @@ def label_openings(
         >>> wide.counts["fitted"], wide.metadata["sampling"]["width_range"]
         (16, [0.05, 1.05])
     """
-    usable = np.ascontiguousarray(pool.usable)
-    if not usable.any():
-        raise _Error(
-            f"pool: has no usable configurations ({len(pool)} samples, none converged and stable)"
-        )
-    s = pool.structure
-    rest, positions = pool.rest_lengths(), pool._array("positions")
-    given = directions is not None or widths is not None
     if width_range is not None:
         width_range = _pair(width_range, "width_range")
     if max_draws is not None:
         max_draws = integer(max_draws, "max_draws", 1, SEED_MAX)
     seed, threads = integer(seed, "seed", 0, SEED_MAX), _threads(threads)
-    if given:
-        if distribution != "tight":
-            raise _Error("distribution: does not apply to given openings (directions, widths)")
-        _core.openings_settings("tight", 1, width_range, max_draws)
-        if directions is None or widths is None:
-            raise _Error("directions: directions and widths must be given together")
-        dirs, h = floats(directions, "directions"), floats(widths, "widths")
+    dirs = None if directions is None else floats(directions, "directions")
+    h = None if widths is None else floats(widths, "widths")
+    if dirs is not None and h is not None:
         if dirs.ndim != 2 or dirs.shape[1] != 3 or h.shape != (dirs.shape[0],):
             raise _Error(
                 f"widths: directions must be (K, 3) and widths (K,), got {dirs.shape} and {h.shape}"
             )
-        start, stop = 0, dirs.shape[0]
-        count = stop
-        authors = None
+        count = dirs.shape[0]
     else:
         count = integer(count, "count", 1)
-        authors = _core.openings_settings(str(distribution), count, width_range, max_draws)
-        start, stop = _core.shard_range(count, shard)
-        if start == stop:
-            raise _Error(f"shard: {shard!r} of a job of {count} is empty")
-    # Each call prepares the pool once (minimum widths of every usable configuration), so
-    # labelling goes in at most four steps (the CLI does the same) of at most 2**20.
-    chunk = max(_CHUNK, min(-(-(stop - start) // 4), _LABEL_CHUNK_MAX))
-    parts: list[tuple[NDArray, ...]] = []
-    cursor, first = (0, 0), None
-    with _bar(stop - start, "openings", progress) as bar:
-        for lo in range(start, stop, chunk):
-            hi = min(lo + chunk, stop)
-            if given:
-                d, w = dirs[lo:hi], h[lo:hi]
-            elif authors is None:
-                d, w = _core.sample_openings(s._core, positions, usable, seed, lo, hi, threads)
-            else:
-                d, w, begin, cursor = _core.sample_authors_openings(
-                    s._core,
-                    positions,
-                    usable,
-                    seed,
-                    *authors,
-                    float(clearance),
-                    cursor,
-                    lo,
-                    hi,
-                    threads,
-                )
-                first = begin if first is None else first
-            d, index, label_width = _core.label_openings(
-                s._core,
-                rest,
-                positions,
-                usable,
-                d,
-                w,
-                criterion,
-                float(clearance),
-                threads,
-            )
-            parts.append((np.arange(lo, hi, dtype=np.uint64), d, w, index, label_width))
-            bar.update(hi - lo)
-    if not parts:
-        raise _Error("directions: no openings to label (K = 0)")
-    ids, d, w, index, label_width = (np.concatenate(c) for c in zip(*parts, strict=True))
-    fitted = index >= 0
-    sample_id = np.where(fitted, pool.sample_id[np.maximum(index, 0)], 0)
-    columns = {
-        "opening_id": ids,
-        "direction": d,
-        "width": w,
-        "fitted": fitted,
-        "sample_id": sample_id,
-        "label_width": label_width,
-    }
-    frame = _frame("openings", s, columns).with_columns(
-        pl.when(pl.col("fitted")).then(pl.col(c)).otherwise(None).alias(c)
-        for c in ("sample_id", "label_width")
-    )
-    text = _core.openings_metadata(
-        s._core,
-        pool._text,
-        count,
-        seed,
-        None if given else shard,
-        criterion,
-        float(clearance),
-        "given" if given else str(distribution),
-        *(authors or (None, None)),
-        None if authors is None else (first, cursor[0]),
-    )
-    return Openings(frame, text, s)
+    columns, valid = _columns("pool", pool.frame, pool.structure)
+    with _progress("openings", progress) as report:
+        made = _core.openings_job(
+            pool.structure._core,
+            columns,
+            valid,
+            pool._text,
+            count,
+            seed,
+            str(distribution),
+            width_range,
+            max_draws,
+            str(criterion),
+            float(clearance),
+            shard,
+            dirs,
+            h,
+            threads,
+            report,
+        )
+    return Openings._from_job(made, pool.structure)
 
 
 def inverse_openings(
@@ -594,39 +535,18 @@ def inverse_openings(
     Example:
         >>> import tensegrity_rs as tr
         >>> pool = tr.generate_pool(tr.six_bar(), 8, progress=False)
-        >>> svd = tr.inverse_openings(pool, progress=False).widths()
-        >>> exact = tr.inverse_openings(pool, "exact", progress=False).widths()
+        >>> svd = tr.inverse_openings(pool, progress=False).widths
+        >>> exact = tr.inverse_openings(pool, "exact", progress=False).widths
         >>> bool((exact <= svd + 1e-12).all())
         True
     """
-    usable = np.flatnonzero(pool.usable)
-    if usable.size == 0:
-        raise _Error(
-            f"pool: has no usable configurations ({len(pool)} samples, none converged and stable)"
+    threads = _threads(threads)
+    columns, valid = _columns("pool", pool.frame, pool.structure)
+    with _progress(f"inverse ({method})", progress) as report:
+        made = _core.inverse_job(
+            pool.structure._core, columns, valid, pool._text, str(method), threads, report
         )
-    positions, threads = pool._array("positions"), _threads(threads)
-    parts: list[tuple[NDArray, NDArray]] = []
-    with _bar(usable.size, f"inverse ({method})", progress) as bar:
-        for lo in range(0, usable.size, _CHUNK):
-            rows = usable[lo : lo + _CHUNK]
-            parts.append(
-                _core.inverse_openings(
-                    pool.structure._core,
-                    np.ascontiguousarray(positions[rows]),
-                    method,
-                    threads,
-                )
-            )
-            bar.update(rows.size)
-    d, w = (np.concatenate(c) for c in zip(*parts, strict=True))
-    columns = {
-        "sample_id": pool.sample_id[usable],
-        "direction": d,
-        "width": w,
-        "method": [method] * usable.size,
-    }
-    text = _core.inverse_metadata(pool.structure._core, pool._text, method)
-    return Openings(_frame("inverse", pool.structure, columns), text, pool.structure)
+    return Openings._from_job(made, pool.structure)
 
 
 def training_arrays(openings: Openings, pool: Pool) -> dict[str, NDArray]:
@@ -658,8 +578,8 @@ def training_arrays(openings: Openings, pool: Pool) -> dict[str, NDArray]:
     return {
         "directions": np.ascontiguousarray(frame["direction"].to_numpy(), dtype=np.float64),
         "widths": frame["width"].to_numpy(),
-        "rest_lengths": pool.actuated_rest_lengths()[rows],
-        "positions": pool.positions()[rows],
+        "rest_lengths": pool.actuated_rest_lengths[rows],
+        "positions": pool.positions[rows],
         "sample_id": label,
     }
 

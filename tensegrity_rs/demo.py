@@ -192,9 +192,9 @@ def main(argv: list[str] | None = None) -> Path:
     dirs = rng.standard_normal((2000, 3))
     dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
     gaps = rng.uniform(0.30, 0.45, 2000)
-    frozen = tr.best_fit(robot, pool.rest_lengths(), pool.positions(), dirs, gaps,
+    frozen = tr.best_fit(robot, pool.rest_lengths, pool.positions, dirs, gaps,
                          usable=pool.usable).fitted  # fmt: skip
-    narrowest = tr.min_width_opening(pool.positions()[pool.usable])[1].min()
+    narrowest = tr.min_width_opening(pool.positions[pool.usable])[1].min()
     turning = gaps >= narrowest
     lines += [
         "## Rotation-aware fitting",

@@ -120,7 +120,7 @@ def test_metadata_records_the_provenance(pool, labels, structure):
 
 
 def test_pool_rows_are_equilibria_in_the_body_frame(pool, structure):
-    rest, x = pool.rest_lengths(), pool.positions()
+    rest, x = pool.rest_lengths, pool.positions
     ok = pool.usable
     assert ok.mean() > 0.9
     nominal = structure.rest_lengths
@@ -280,11 +280,11 @@ def test_labels_are_the_best_fitting_usable_configuration(pool, structure, crite
         pool, N_OPEN, seed=3, criterion=criterion, clearance=clearance, progress=False
     )
     f = lab.frame
-    d, h = lab.directions(), lab.widths()
-    x, ok = pool.positions(), pool.usable
+    d, h = lab.directions, lab.widths
+    x, ok = pool.positions, pool.usable
     w = widths_along(x, d)
     if criterion == "rest_lengths":
-        u, u0 = pool.actuated_rest_lengths(), structure.rest_lengths[structure.actuated_indices]
+        u, u0 = pool.actuated_rest_lengths, structure.rest_lengths[structure.actuated_indices]
         cost = np.linalg.norm(u - u0, axis=1)
     else:
         cost = np.linalg.norm((x - structure.nominal_positions).reshape(len(x), -1), axis=1)
@@ -326,11 +326,11 @@ def test_authors_openings_are_all_fitted_in_range_and_deterministic(pool, author
         "start": 0,
         "stop": N_OPEN,
     }
-    h = authors.widths()
+    h = authors.widths
     assert np.all((h >= 0.05) & (h < 1.05))
     np.testing.assert_array_equal(f["label_width"].to_numpy() <= h, True)
     # Every kept opening fits some usable configuration.
-    w = widths_along(pool.positions()[pool.usable], authors.directions())
+    w = widths_along(pool.positions[pool.usable], authors.directions)
     assert np.all(w.min(axis=1) <= h)
     one = tr.label_openings(pool, N_OPEN, seed=7, distribution="authors", threads=1, progress=False)
     assert one.frame.equals(f) and one._text == authors._text
@@ -357,8 +357,8 @@ def test_authors_openings_are_mostly_wider_than_nominal(structure):
     """With the authors' wide widths most kept openings pass the undeformed robot anyway."""
     pool = tr.generate_pool(structure, 1000, spread=0.05, progress=False)
     lab = tr.label_openings(pool, 2000, seed=0, distribution="authors", progress=False)
-    nominal = widths_along(structure.nominal_positions[None], lab.directions())[:, 0]
-    share = float(np.mean(lab.widths() >= nominal))
+    nominal = widths_along(structure.nominal_positions[None], lab.directions)[:, 0]
+    share = float(np.mean(lab.widths >= nominal))
     assert 0.75 < share < 0.95, share  # about 0.87 (seeds 0-2: 0.87-0.89)
     drawn = lab.metadata["sampling"]["drawn"]
     assert 1.3 < drawn / 2000 < 1.9, drawn  # about 1.57 candidates per kept opening
@@ -369,15 +369,15 @@ def test_inverse_openings_are_tight_and_exact_is_tightest(pool):
     exact = tr.inverse_openings(pool, "exact", progress=False)
     rows = np.flatnonzero(pool.usable)
     assert len(svd) == len(rows) == len(exact)
-    x = pool.positions()[rows]
+    x = pool.positions[rows]
     for inv in (svd, exact):
-        along = np.einsum("kd,kid->ki", inv.directions(), x)
-        np.testing.assert_allclose(along.max(1) - along.min(1), inv.widths(), atol=1e-12)
-    assert np.all(exact.widths() <= svd.widths() + 1e-12)
+        along = np.einsum("kd,kid->ki", inv.directions, x)
+        np.testing.assert_allclose(along.max(1) - along.min(1), inv.widths, atol=1e-12)
+    assert np.all(exact.widths <= svd.widths + 1e-12)
     # No sampled direction is narrower than the exact minimum.
     dirs = np.random.default_rng(0).normal(size=(500, 3))
     dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
-    assert np.all(widths_along(x, dirs).min(axis=0) >= exact.widths() - 1e-12)
+    assert np.all(widths_along(x, dirs).min(axis=0) >= exact.widths - 1e-12)
 
 
 def test_training_arrays_are_the_labels(pool, labels, structure):
@@ -390,7 +390,7 @@ def test_training_arrays_are_the_labels(pool, labels, structure):
     np.testing.assert_allclose(proj.max(1) - proj.min(1), label_width, atol=1e-12)
     assert np.all(label_width <= a["widths"])
     rows = np.searchsorted(pool.sample_id, a["sample_id"])
-    np.testing.assert_array_equal(a["rest_lengths"], pool.actuated_rest_lengths()[rows])
+    np.testing.assert_array_equal(a["rest_lengths"], pool.actuated_rest_lengths[rows])
     inv = tr.training_arrays(tr.inverse_openings(pool, progress=False), pool)
     assert len(inv["widths"]) == pool.counts["usable"]
 
@@ -515,7 +515,7 @@ def test_bad_labelling_input_is_named(pool):
     with raises("no usable"):
         tr.inverse_openings(dead, progress=False)
     given = tr.label_openings(pool, directions=one * 3.0, widths=[0.6], progress=False)
-    assert given.directions().tolist() == one.tolist()
+    assert given.directions.tolist() == one.tolist()
     assert given.metadata["sampling"] == {
         "distribution": "given",
         "description": "given by the caller",

@@ -93,7 +93,7 @@ def test_pool_fallbacks_certify_every_opening_the_pool_can_fit(robot) -> None:
     pool = tr.generate_pool(robot, 400, seed=3, progress=False)
     labels = tr.label_openings(pool, 120, seed=4, progress=False)
     fitted = labels.frame["fitted"].to_numpy()
-    a, h = labels.directions()[fitted], labels.widths()[fitted]
+    a, h = labels.directions[fitted], labels.widths[fitted]
     fallbacks = pool_proposer(pool)(a, h)
     out = certify(robot, np.tile(robot.rest_lengths, (len(h), 1)), a, h, fallbacks=fallbacks)
     assert out.fitted.all()

@@ -3,11 +3,13 @@
 
 use clap::{Parser, Subcommand};
 use std::io::Write;
+use std::ops::ControlFlow;
 use std::path::PathBuf;
 use std::time::Instant;
+use tensegrity::dataset::labels::parse_width_range;
 use tensegrity::dataset::{
-    self, parquet as pq, Cursor, Distribution, InverseData, InverseMethod, OpeningsData,
-    OpeningsJob, OpeningsSampling, PoolJob, Shard,
+    self, jobs, parquet as pq, Dataset, Distribution, InverseMethod, OpeningsSettings,
+    PoolSettings, Sampling, Shard,
 };
 use tensegrity::equilibrium::SolverSettings;
 use tensegrity::fitting::Criterion;
@@ -133,49 +135,39 @@ struct InverseArgs {
     out: Output,
 }
 
-/// Items per progress step.
-const CHUNK: usize = 2048;
-
-/// Openings per labelling call: every call prepares the pool once (minimum widths of all
-/// usable configurations), so labelling goes in at most four steps, of at most 2^20
-/// openings so that a huge job never allocates all of them at once.
-fn label_chunk(count: usize) -> usize {
-    CHUNK.max(count.div_ceil(4).min(1 << 20))
-}
-
+/// The progress line on stderr.
 struct Progress {
     what: &'static str,
-    total: usize,
     start: Instant,
     quiet: bool,
 }
 
 impl Progress {
-    fn new(what: &'static str, total: usize, quiet: bool) -> Self {
+    fn new(what: &'static str, quiet: bool) -> Self {
         Self {
             what,
-            total,
             start: Instant::now(),
             quiet,
         }
     }
 
-    fn show(&self, done: usize) {
+    /// Shows `done` of `total`; the job never stops (Ctrl-C ends the process).
+    fn show(&self, done: usize, total: usize) -> ControlFlow<()> {
         if self.quiet {
-            return;
+            return ControlFlow::Continue(());
         }
         let secs = self.start.elapsed().as_secs_f64();
         let rate = done as f64 / secs.max(1e-9);
         eprint!(
-            "\r{}: {done}/{} ({:.0}%) {secs:.1} s, {rate:.0}/s   ",
+            "\r{}: {done}/{total} ({:.0}%) {secs:.1} s, {rate:.0}/s   ",
             self.what,
-            self.total,
-            100.0 * done as f64 / self.total.max(1) as f64
+            100.0 * done as f64 / total.max(1) as f64
         );
-        if done == self.total {
+        if done == total {
             eprintln!();
         }
         let _ = std::io::stderr().flush();
+        ControlFlow::Continue(())
     }
 }
 
@@ -183,209 +175,81 @@ impl Output {
     fn threads(&self) -> Result<usize> {
         tensegrity::batch::thread_count(self.threads)
     }
+
+    /// Runs `job` with a progress line, then writes what it made.
+    fn run(
+        &self,
+        what: &'static str,
+        job: impl FnOnce(usize, &mut jobs::Progress<'_>) -> Result<Option<Dataset>>,
+    ) -> Result<()> {
+        let threads = self.threads()?;
+        dataset::files::check_destination("out", &self.out, self.force)?;
+        let progress = Progress::new(what, self.quiet);
+        let made = job(threads, &mut |done, total| progress.show(done, total))?;
+        // The progress line never stops a job, so it always ends with its table.
+        let Some(Dataset { table, metadata }) = made else {
+            return Err(InputError::new(what, "was stopped before it finished"));
+        };
+        let meta = pq::write_table("out", &self.out, self.force, &table, metadata)?;
+        eprintln!("wrote {}: {}", self.out.display(), meta["counts"]);
+        Ok(())
+    }
 }
 
 impl Job {
     fn shard(&self) -> Result<Option<Shard>> {
         self.shard.as_deref().map(Shard::parse).transpose()
     }
-
-    /// The part of a job of `count` items this run does; an error if it is empty.
-    fn range(&self, count: usize) -> Result<std::ops::Range<usize>> {
-        if count == 0 {
-            return Err(InputError::new("count", "must be at least 1"));
-        }
-        let range = dataset::job_range(count, self.shard()?);
-        if range.is_empty() {
-            return Err(InputError::new(
-                "shard",
-                format!("{:?} of a job of {count} is empty", self.shard),
-            ));
-        }
-        Ok(range)
-    }
-}
-
-/// Runs `step` over `range` in chunks, with a progress line.
-fn chunked(
-    what: &'static str,
-    range: std::ops::Range<usize>,
-    chunk: usize,
-    quiet: bool,
-    mut step: impl FnMut(std::ops::Range<usize>) -> Result<()>,
-) -> Result<()> {
-    let progress = Progress::new(what, range.len(), quiet);
-    let mut lo = range.start;
-    while lo < range.end {
-        let hi = (lo + chunk).min(range.end);
-        step(lo..hi)?;
-        progress.show(hi - range.start);
-        lo = hi;
-    }
-    Ok(())
 }
 
 fn pool(args: &PoolArgs) -> Result<()> {
-    let (job, out) = (&args.job, &args.out);
     let structure = dataset::preset(&args.structure)?;
-    dataset::check_spread(&structure, args.spread)?;
-    let settings = SolverSettings {
-        tol: args.tol,
-        max_iter: args.max_iter,
-        ..SolverSettings::default()
-    };
-    dataset::check_settings(&settings)?;
-    let (threads, shard, range) = (out.threads()?, job.shard()?, job.range(args.count)?);
-    dataset::files::check_destination("out", &out.out, out.force)?;
-    let mut data = dataset::PoolData::default();
-    chunked("pool", range, CHUNK, out.quiet, |r| {
-        let part =
-            dataset::generate_pool(&structure, args.spread, job.seed, r, &settings, threads)?;
-        data.extend(part);
-        Ok(())
-    })?;
-    let meta = dataset::pool_metadata(
-        &structure,
-        &PoolJob {
-            spread: args.spread,
-            seed: job.seed,
-            count: args.count,
-            shard,
+    let settings = PoolSettings {
+        spread: args.spread,
+        seed: args.job.seed,
+        count: args.count,
+        solver: SolverSettings {
+            tol: args.tol,
+            max_iter: args.max_iter,
+            ..SolverSettings::default()
         },
-        &settings,
-    );
-    write(out, &data.table(&structure)?, meta)
+    };
+    settings.check(&structure)?;
+    let shard = args.job.shard()?;
+    args.out.run("pool", |threads, progress| {
+        jobs::pool_job(&structure, &settings, shard, threads, progress)
+    })
 }
 
 fn openings(args: &OpeningsArgs) -> Result<()> {
-    let (job, out) = (&args.job, &args.out);
     let criterion = Criterion::parse(&args.criterion)?;
-    dataset::check_clearance(args.clearance)?;
+    dataset::labels::check_clearance(args.clearance)?;
     let width_range = args.width_range.as_deref();
-    let width_range = width_range.map(dataset::parse_width_range).transpose()?;
-    let authors = Distribution::parse(&args.distribution)?.settings(
-        args.count,
-        width_range,
-        args.max_draws,
-    )?;
-    let (threads, shard, range) = (out.threads()?, job.shard()?, job.range(args.count)?);
-    dataset::files::check_destination("out", &out.out, out.force)?;
-    let (structure, pool, pool_meta) = pq::read_pool(&args.pool, None)?;
-    let usable = pool.usable();
-    dataset::check_pool_arrays(
-        &structure,
-        Some(&pool.rest_lengths),
-        &pool.positions,
-        &usable,
-    )?;
-    let mut data = OpeningsData::default();
-    let (mut cursor, mut first) = (Cursor::default(), None);
-    let chunk = label_chunk(range.len());
-    chunked("openings", range, chunk, out.quiet, |r| {
-        let (directions, widths) = match &authors {
-            None => dataset::sample_openings(
-                &structure,
-                &pool.positions,
-                &usable,
-                job.seed,
-                r.clone(),
-                threads,
-            )?,
-            Some(settings) => {
-                let part = dataset::sample_authors_openings(
-                    &structure,
-                    &pool.positions,
-                    &usable,
-                    job.seed,
-                    settings,
-                    args.clearance,
-                    cursor,
-                    r.clone(),
-                    threads,
-                )?;
-                first.get_or_insert(part.start);
-                cursor = part.cursor;
-                (part.directions, part.widths)
-            }
-        };
-        let (directions, labels) = dataset::label_openings(
-            &structure,
-            &pool.rest_lengths,
-            &pool.positions,
-            &usable,
-            &directions,
-            &widths,
-            criterion,
-            args.clearance,
-            threads,
-        )?;
-        data.opening_id.extend(r.map(|i| i as u64));
-        data.directions.extend(directions);
-        data.widths.extend(widths);
-        for label in labels {
-            data.sample_id
-                .push(label.map(|(row, _)| pool.sample_id[row]));
-            data.label_width.push(label.map(|(_, w)| w));
-        }
-        Ok(())
-    })?;
-    let sampling = match authors {
-        None => OpeningsSampling::Tight,
-        Some(settings) => OpeningsSampling::Authors {
-            settings,
-            candidates: first.unwrap_or(0)..cursor.candidate,
-        },
+    let width_range = width_range.map(parse_width_range).transpose()?;
+    let distribution = Distribution::parse(&args.distribution)?;
+    let sampling = Sampling::new(distribution, args.count, width_range, args.max_draws, None)?;
+    let settings = OpeningsSettings {
+        sampling,
+        seed: args.job.seed,
+        criterion,
+        clearance: args.clearance,
     };
-    let meta = dataset::openings_metadata(
-        &structure,
-        &pool_meta,
-        &OpeningsJob {
-            count: args.count,
-            seed: job.seed,
-            shard,
-            criterion: dataset::criterion_name(criterion).to_string(),
-            clearance: args.clearance,
-            sampling,
-        },
-    );
-    write(out, &data.table(&structure)?, meta)
+    let shard = args.job.shard()?;
+    dataset::shard::checked_range(args.count, shard)?;
+    args.out.run("openings", |threads, progress| {
+        let (structure, pool, pool_meta) = pq::read_pool(&args.pool, None)?;
+        jobs::openings_job(
+            &structure, &pool, &pool_meta, &settings, shard, threads, progress,
+        )
+    })
 }
 
 fn inverse(args: &InverseArgs) -> Result<()> {
-    let out = &args.out;
     let method = InverseMethod::parse(&args.method)?;
-    let threads = out.threads()?;
-    dataset::files::check_destination("out", &out.out, out.force)?;
-    let (structure, pool, pool_meta) = pq::read_pool(&args.pool, None)?;
-    let usable = pool.usable();
-    dataset::check_pool_arrays(&structure, None, &pool.positions, &usable)?;
-    let rows: Vec<usize> = (0..pool.len()).filter(|&b| usable[b]).collect();
-    let dof = structure.dof();
-    let mut data = InverseData {
-        method: method.name().to_string(),
-        ..InverseData::default()
-    };
-    chunked("inverse", 0..rows.len(), CHUNK, out.quiet, |r| {
-        let x: Vec<f64> = rows[r.clone()]
-            .iter()
-            .flat_map(|&b| pool.positions[b * dof..(b + 1) * dof].iter().copied())
-            .collect();
-        let (directions, widths) = dataset::inverse_openings(&structure, &x, method, threads)?;
-        data.sample_id
-            .extend(rows[r].iter().map(|&b| pool.sample_id[b]));
-        data.directions.extend(directions);
-        data.widths.extend(widths);
-        Ok(())
-    })?;
-    let meta = dataset::inverse_metadata(&structure, &pool_meta, method.name());
-    write(out, &data.table(&structure)?, meta)
-}
-
-/// Writes the table with its metadata sealed, and reports its counts.
-fn write(out: &Output, table: &dataset::Table, meta: serde_json::Value) -> Result<()> {
-    let meta = pq::write_table("out", &out.out, out.force, table, meta)?;
-    eprintln!("wrote {}: {}", out.out.display(), meta["counts"]);
-    Ok(())
+    args.out.run("inverse", |threads, progress| {
+        let (structure, pool, pool_meta) = pq::read_pool(&args.pool, None)?;
+        jobs::inverse_job(&structure, &pool, &pool_meta, method, threads, progress)
+    })
 }
 
 fn main() {

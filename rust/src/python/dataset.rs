@@ -1,10 +1,11 @@
 use super::equilibrium::flat;
 use super::structure::PyStructure;
 use super::{array, interruptible, thread_count};
-use crate::dataset::files;
+use crate::batch::Cancel;
 use crate::dataset::table::{self, Column, ColumnType, Kind, Table, Values};
 use crate::dataset::{
-    self, AuthorsSettings, Cursor, Distribution, OpeningsSampling, PoolJob, Shard,
+    self, files, jobs, Dataset, Distribution, InverseMethod, OpeningsSettings, PoolData,
+    PoolSettings, Sampling, Shard,
 };
 use crate::equilibrium::SolverSettings;
 use crate::error::InputError;
@@ -12,8 +13,9 @@ use crate::fitting::Criterion;
 use numpy::{PyArray1, PyReadonlyArray1, PyReadonlyArrayDyn};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
+use std::ops::ControlFlow;
 use std::path::PathBuf;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 
 fn shard(spec: Option<&str>) -> Result<Option<Shard>, InputError> {
     spec.map(Shard::parse).transpose()
@@ -157,87 +159,6 @@ fn structure_preset(name: &str) -> PyResult<PyStructure> {
     })
 }
 
-/// The `(start, stop)` global indices of a job of `count` that shard `spec` covers.
-#[pyfunction]
-#[pyo3(signature = (count, spec=None))]
-fn shard_range(count: usize, spec: Option<&str>) -> PyResult<(usize, usize)> {
-    let r = dataset::job_range(count, shard(spec)?);
-    Ok((r.start, r.end))
-}
-
-/// Samples and solves global samples `start..stop`: a dict of numpy columns.
-#[pyfunction]
-#[pyo3(signature = (structure, spread, seed, start, stop, tol, max_iter, threads))]
-#[allow(clippy::too_many_arguments)]
-fn generate_pool_chunk<'py>(
-    py: Python<'py>,
-    structure: &PyStructure,
-    spread: f64,
-    seed: u64,
-    start: usize,
-    stop: usize,
-    tol: f64,
-    max_iter: usize,
-    threads: Option<usize>,
-) -> PyResult<Bound<'py, PyDict>> {
-    let s = &structure.inner;
-    let threads = thread_count(threads)?;
-    let settings = SolverSettings {
-        tol,
-        max_iter,
-        ..SolverSettings::default()
-    };
-    let effort = (stop.saturating_sub(start)).saturating_mul(max_iter.saturating_mul(s.dof()));
-    let p = interruptible(py, effort, |cancel| {
-        let settings = SolverSettings {
-            cancel: cancel.clone(),
-            ..settings.clone()
-        };
-        dataset::generate_pool(s, spread, seed, start..stop.max(start), &settings, threads)
-    })??;
-    let b = p.len();
-    let out = PyDict::new(py);
-    out.set_item("sample_id", PyArray1::from_vec(py, p.sample_id))?;
-    out.set_item(
-        "rest_lengths",
-        array(py, p.rest_lengths, &[b, s.num_members()])?,
-    )?;
-    out.set_item("positions", array(py, p.positions, &[b, s.dof()])?)?;
-    out.set_item("converged", PyArray1::from_vec(py, p.converged))?;
-    out.set_item("stable", PyArray1::from_vec(py, p.stable))?;
-    out.set_item("iterations", PyArray1::from_vec(py, p.iterations))?;
-    out.set_item("residual", PyArray1::from_vec(py, p.residual))?;
-    out.set_item("energy", PyArray1::from_vec(py, p.energy))?;
-    Ok(out)
-}
-
-/// The metadata JSON of a pool file (the same text the CLI writes), without its content
-/// fields: `seal_metadata` adds them.
-#[pyfunction]
-#[pyo3(signature = (structure, spread, seed, count, shard_spec, tol, max_iter))]
-fn pool_metadata(
-    structure: &PyStructure,
-    spread: f64,
-    seed: u64,
-    count: usize,
-    shard_spec: Option<&str>,
-    tol: f64,
-    max_iter: usize,
-) -> PyResult<String> {
-    let job = PoolJob {
-        spread,
-        seed,
-        count,
-        shard: shard(shard_spec)?,
-    };
-    let settings = SolverSettings {
-        tol,
-        max_iter,
-        ..SolverSettings::default()
-    };
-    Ok(dataset::pool_metadata(&structure.inner, &job, &settings).to_string())
-}
-
 /// Checks a file's metadata text (schema version, kind, structure); returns the
 /// structure: the given one, or the one rebuilt from the metadata.
 #[pyfunction]
@@ -270,248 +191,216 @@ fn parse_json(argument: &str, text: &str) -> Result<serde_json::Value, InputErro
 #[pyfunction]
 fn check_pool_identity(argument: &str, labels: &str, pool: &str) -> PyResult<()> {
     let (labels, pool) = (parse_json(argument, labels)?, parse_json(argument, pool)?);
-    Ok(dataset::check_pool_identity(argument, &labels, &pool)?)
-}
-
-fn bools<'a>(name: &str, a: &'a PyReadonlyArray1<'_, bool>) -> Result<&'a [bool], InputError> {
-    a.as_slice()
-        .map_err(|_| InputError::new(name, "must be a contiguous 1-D bool array"))
-}
-
-/// Samples global openings `start..stop` against a pool: `(directions (K, 3), widths (K,))`.
-#[pyfunction]
-#[pyo3(signature = (structure, pool_positions, usable, seed, start, stop, threads))]
-#[allow(clippy::too_many_arguments)]
-fn sample_openings<'py>(
-    py: Python<'py>,
-    structure: &PyStructure,
-    pool_positions: PyReadonlyArrayDyn<'_, f64>,
-    usable: PyReadonlyArray1<'_, bool>,
-    seed: u64,
-    start: usize,
-    stop: usize,
-    threads: Option<usize>,
-) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
-    let (x, ok) = (
-        flat("pool_positions", &pool_positions)?,
-        bools("usable", &usable)?,
-    );
-    let threads = thread_count(threads)?;
-    let (d, w) = py.allow_threads(|| {
-        dataset::sample_openings(
-            &structure.inner,
-            x,
-            ok,
-            seed,
-            start..stop.max(start),
-            threads,
-        )
-    })?;
-    let k = w.len();
-    Ok((array(py, d, &[k, 3])?, array(py, w, &[k])?))
-}
-
-/// Checks a sampled openings job's options: `None` for `tight`, `(width_range, max_draws)`
-/// with the defaults filled in for `authors`.
-#[pyfunction]
-#[pyo3(signature = (distribution, count, width_range=None, max_draws=None))]
-fn openings_settings(
-    distribution: &str,
-    count: usize,
-    width_range: Option<(f64, f64)>,
-    max_draws: Option<u64>,
-) -> PyResult<Option<((f64, f64), u64)>> {
-    let settings = Distribution::parse(distribution)?.settings(count, width_range, max_draws)?;
-    Ok(settings.map(|s| (s.width_range, s.max_draws)))
+    Ok(dataset::metadata::check_pool_identity(
+        argument, &labels, &pool,
+    )?)
 }
 
 /// Reads a width range written `LO,HI` and checks it.
 #[pyfunction]
 fn parse_width_range(text: &str) -> PyResult<(f64, f64)> {
-    Ok(dataset::parse_width_range(text)?)
+    Ok(dataset::labels::parse_width_range(text)?)
 }
 
-/// The authors' openings with kept index `start..stop`, from `cursor = (candidate, kept)`:
-/// `(directions (K, 3), widths (K,), first candidate, cursor after)`.
+/// What a job hands to Python: `(columns, valid, metadata)`, the columns as numpy arrays
+/// (list columns 2-D, strings as lists), for the columns with nulls which rows are present,
+/// and the sealed metadata JSON.
+type Made<'py> = (Bound<'py, PyDict>, Bound<'py, PyDict>, String);
+
+fn to_python<'py>(py: Python<'py>, made: Dataset) -> PyResult<Made<'py>> {
+    let (columns, valid) = (PyDict::new(py), PyDict::new(py));
+    let rows = made.table.rows();
+    let specs: Vec<_> = made.table.columns().map(|(spec, _)| *spec).collect();
+    for (spec, column) in specs.iter().zip(made.table.into_columns()) {
+        let values = match (column.values, spec.ty) {
+            (Values::U64(v), _) => PyArray1::from_vec(py, v).into_any(),
+            (Values::U32(v), _) => PyArray1::from_vec(py, v).into_any(),
+            (Values::Bool(v), _) => PyArray1::from_vec(py, v).into_any(),
+            (Values::F64(v), _) => PyArray1::from_vec(py, v).into_any(),
+            (Values::F64List(v), ColumnType::F64List(k)) => array(py, v, &[rows, k])?,
+            (Values::F64List(v), _) => array(py, v, &[rows])?,
+            (Values::Str(v), _) => v.into_pyobject(py)?.into_any(),
+        };
+        columns.set_item(spec.name, values)?;
+        if let Some(present) = column.valid {
+            valid.set_item(spec.name, PyArray1::from_vec(py, present))?;
+        }
+    }
+    Ok((columns, valid, made.metadata.to_string()))
+}
+
+/// Runs `job` with the GIL released and hands back what it made. Between chunks the job
+/// calls `progress(done, total)` (a Python callable, may be None) and checks for signals:
+/// Ctrl-C stops it (also inside a chunk of solves, through the `Cancel` given to `job`),
+/// and an exception raised by either is raised here. `effort` is [`interruptible`]'s.
+fn run_job<'py, F>(
+    py: Python<'py>,
+    effort: usize,
+    progress: Option<PyObject>,
+    job: F,
+) -> PyResult<Made<'py>>
+where
+    F: Fn(&Cancel, &mut jobs::Progress<'_>) -> crate::Result<Option<Dataset>> + Send + Sync,
+{
+    let raised: Mutex<Option<PyErr>> = Mutex::new(None);
+    let made = interruptible(py, effort, |cancel| {
+        let mut report = |done: usize, total: usize| {
+            if cancel.is_cancelled() {
+                return ControlFlow::Break(());
+            }
+            let called = Python::with_gil(|py| {
+                if let Some(callback) = &progress {
+                    callback.call1(py, (done, total))?;
+                }
+                py.check_signals()
+            });
+            match called {
+                Ok(()) => ControlFlow::Continue(()),
+                Err(e) => {
+                    if let Ok(mut slot) = raised.lock() {
+                        *slot = Some(e);
+                    }
+                    ControlFlow::Break(())
+                }
+            }
+        };
+        job(cancel, &mut report)
+    })?;
+    if let Some(e) = raised.into_inner().ok().flatten() {
+        return Err(e);
+    }
+    match made? {
+        Some(made) => to_python(py, made),
+        // Only a Ctrl-C stops a job, and it raised above.
+        None => Err(InputError::new("progress", "the job was stopped before it finished").into()),
+    }
+}
+
+/// The pool a labelling job reads: its checked columns (`Pool._columns`) and metadata.
+fn pool_input(
+    structure: &PyStructure,
+    columns: &Bound<'_, PyDict>,
+    valid: &Bound<'_, PyDict>,
+    metadata: &str,
+) -> PyResult<(PoolData, serde_json::Value)> {
+    let table = table_from_columns(Kind::Pool, structure, columns, valid)?
+        .map_err(|e| InputError::new("pool", e))?;
+    Ok((PoolData::from_table(table)?, parse_json("pool", metadata)?))
+}
+
+/// Samples and solves shard `shard` of a pool job of `count` samples: `(columns, valid,
+/// metadata)`.
 #[pyfunction]
-#[pyo3(signature = (structure, pool_positions, usable, seed, width_range, max_draws, clearance, cursor, start, stop, threads))]
-#[allow(clippy::too_many_arguments, clippy::type_complexity)]
-fn sample_authors_openings<'py>(
+#[pyo3(signature = (structure, count, spread, seed, shard, tol, max_iter, threads, progress=None))]
+#[allow(clippy::too_many_arguments)]
+fn pool_job<'py>(
     py: Python<'py>,
     structure: &PyStructure,
-    pool_positions: PyReadonlyArrayDyn<'_, f64>,
-    usable: PyReadonlyArray1<'_, bool>,
+    count: usize,
+    spread: f64,
     seed: u64,
-    width_range: (f64, f64),
-    max_draws: u64,
-    clearance: f64,
-    cursor: (u64, u64),
-    start: usize,
-    stop: usize,
+    shard: Option<&str>,
+    tol: f64,
+    max_iter: usize,
     threads: Option<usize>,
-) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>, u64, (u64, u64))> {
-    let (x, ok) = (
-        flat("pool_positions", &pool_positions)?,
-        bools("usable", &usable)?,
-    );
-    let threads = thread_count(threads)?;
-    let settings = AuthorsSettings {
-        width_range,
-        max_draws,
+    progress: Option<PyObject>,
+) -> PyResult<Made<'py>> {
+    let s = &structure.inner;
+    let (threads, shard) = (thread_count(threads)?, self::shard(shard)?);
+    let settings = PoolSettings {
+        spread,
+        seed,
+        count,
+        solver: SolverSettings {
+            tol,
+            max_iter,
+            ..SolverSettings::default()
+        },
     };
-    let cursor = Cursor {
-        candidate: cursor.0,
-        kept: cursor.1,
-    };
-    let out = py.allow_threads(|| {
-        dataset::sample_authors_openings(
-            &structure.inner,
-            x,
-            ok,
-            seed,
-            &settings,
-            clearance,
-            cursor,
-            start..stop.max(start),
-            threads,
-        )
-    })?;
-    let k = out.widths.len();
-    Ok((
-        array(py, out.directions, &[k, 3])?,
-        array(py, out.widths, &[k])?,
-        out.start,
-        (out.cursor.candidate, out.cursor.kept),
-    ))
+    let effort = count.saturating_mul(max_iter.saturating_mul(s.dof()));
+    run_job(py, effort, progress, |cancel, progress| {
+        let settings = PoolSettings {
+            solver: SolverSettings {
+                cancel: cancel.clone(),
+                ..settings.solver.clone()
+            },
+            ..settings.clone()
+        };
+        jobs::pool_job(s, &settings, shard, threads, progress)
+    })
 }
 
-/// Direct fitting: `(directions (K, 3) normalised, pool row (K,) or -1, label width (K,) or
-/// NaN)`.
+/// Direct fitting against a pool (its checked columns and metadata): shard `shard` of
+/// `count` sampled openings of `distribution`, or the given `directions` (K, 3) and
+/// `widths` (K,). Returns `(columns, valid, metadata)`.
 #[pyfunction]
-#[pyo3(signature = (structure, pool_rest_lengths, pool_positions, usable, directions, widths, criterion, clearance, threads))]
+#[pyo3(signature = (structure, pool_columns, pool_valid, pool_metadata, count, seed, distribution, width_range, max_draws, criterion, clearance, shard, directions, widths, threads, progress=None))]
 #[allow(clippy::too_many_arguments)]
-fn label_openings<'py>(
+fn openings_job<'py>(
     py: Python<'py>,
     structure: &PyStructure,
-    pool_rest_lengths: PyReadonlyArrayDyn<'_, f64>,
-    pool_positions: PyReadonlyArrayDyn<'_, f64>,
-    usable: PyReadonlyArray1<'_, bool>,
-    directions: PyReadonlyArrayDyn<'_, f64>,
-    widths: PyReadonlyArrayDyn<'_, f64>,
-    criterion: &str,
-    clearance: f64,
-    threads: Option<usize>,
-) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>, Bound<'py, PyAny>)> {
-    let criterion = Criterion::parse(criterion)?;
-    let rest = flat("pool_rest_lengths", &pool_rest_lengths)?;
-    let x = flat("pool_positions", &pool_positions)?;
-    let ok = bools("usable", &usable)?;
-    let (d, w) = (flat("directions", &directions)?, flat("widths", &widths)?);
-    let threads = thread_count(threads)?;
-    let (d, labels) = py.allow_threads(|| {
-        dataset::label_openings(
-            &structure.inner,
-            rest,
-            x,
-            ok,
-            d,
-            w,
-            criterion,
-            clearance,
-            threads,
-        )
-    })?;
-    let k = labels.len();
-    let index: Vec<i64> = labels
-        .iter()
-        .map(|l| l.map_or(-1, |(i, _)| i as i64))
-        .collect();
-    let label_width: Vec<f64> = labels
-        .iter()
-        .map(|l| l.map_or(f64::NAN, |(_, w)| w))
-        .collect();
-    Ok((
-        array(py, d, &[k, 3])?,
-        PyArray1::from_vec(py, index).into_any(),
-        array(py, label_width, &[k])?,
-    ))
-}
-
-/// Inverse fitting of (B, 3n) positions: `(directions (B, 3), widths (B,))`.
-#[pyfunction]
-fn inverse_openings<'py>(
-    py: Python<'py>,
-    structure: &PyStructure,
-    positions: PyReadonlyArrayDyn<'_, f64>,
-    method: &str,
-    threads: Option<usize>,
-) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
-    let method = dataset::InverseMethod::parse(method)?;
-    let x = flat("positions", &positions)?;
-    let threads = thread_count(threads)?;
-    let (d, w) =
-        py.allow_threads(|| dataset::inverse_openings(&structure.inner, x, method, threads))?;
-    let k = w.len();
-    Ok((array(py, d, &[k, 3])?, array(py, w, &[k])?))
-}
-
-/// The metadata JSON of a direct-fitting openings file made from the pool `pool_metadata`,
-/// without its content fields (`seal_metadata`). `distribution` is `given`, `tight` or `authors`; `authors` also takes `width_range`,
-/// `max_draws` and `candidates = (start, stop)`.
-#[pyfunction]
-#[pyo3(signature = (structure, pool_metadata, count, seed, shard_spec, criterion, clearance, distribution, width_range=None, max_draws=None, candidates=None))]
-#[allow(clippy::too_many_arguments)]
-fn openings_metadata(
-    structure: &PyStructure,
+    pool_columns: &Bound<'py, PyDict>,
+    pool_valid: &Bound<'py, PyDict>,
     pool_metadata: &str,
     count: usize,
     seed: u64,
-    shard_spec: Option<&str>,
-    criterion: &str,
-    clearance: f64,
     distribution: &str,
     width_range: Option<(f64, f64)>,
     max_draws: Option<u64>,
-    candidates: Option<(u64, u64)>,
-) -> PyResult<String> {
-    let criterion = Criterion::parse(criterion)?;
-    let sampling = match distribution {
-        "given" => OpeningsSampling::Given,
-        name => match Distribution::parse(name)?.settings(count, width_range, max_draws)? {
-            None => OpeningsSampling::Tight,
-            Some(settings) => {
-                let (lo, hi) = candidates
-                    .ok_or_else(|| InputError::new("candidates", "is required for 'authors'"))?;
-                OpeningsSampling::Authors {
-                    settings,
-                    candidates: lo..hi,
-                }
-            }
-        },
+    criterion: &str,
+    clearance: f64,
+    shard: Option<&str>,
+    directions: Option<PyReadonlyArrayDyn<'py, f64>>,
+    widths: Option<PyReadonlyArrayDyn<'py, f64>>,
+    threads: Option<usize>,
+    progress: Option<PyObject>,
+) -> PyResult<Made<'py>> {
+    let s = &structure.inner;
+    let given = match (&directions, &widths) {
+        (Some(d), Some(w)) => Some((flat("directions", d)?.to_vec(), flat("widths", w)?.to_vec())),
+        (None, None) => None,
+        _ => {
+            let problem = "directions and widths must be given together";
+            return Err(InputError::new("directions", problem).into());
+        }
     };
-    let job = dataset::OpeningsJob {
-        count,
+    let distribution = Distribution::parse(distribution)?;
+    let settings = OpeningsSettings {
+        sampling: Sampling::new(distribution, count, width_range, max_draws, given)?,
         seed,
-        shard: shard(shard_spec)?,
-        criterion: dataset::criterion_name(criterion).to_string(),
+        criterion: Criterion::parse(criterion)?,
         clearance,
-        sampling,
     };
-    let pool = parse_json("pool", pool_metadata)?;
-    Ok(dataset::openings_metadata(&structure.inner, &pool, &job).to_string())
+    let (threads, shard) = (thread_count(threads)?, self::shard(shard)?);
+    let (pool, pool_meta) = pool_input(structure, pool_columns, pool_valid, pool_metadata)?;
+    let effort = settings.sampling.count().saturating_mul(s.dof());
+    run_job(py, effort, progress, |_, progress| {
+        jobs::openings_job(s, &pool, &pool_meta, &settings, shard, threads, progress)
+    })
 }
 
-/// The metadata JSON of an inverse-fitting file made from the pool `pool_metadata`, without
-/// its content fields (`seal_metadata`).
+/// Inverse fitting of every usable configuration of a pool (its checked columns and
+/// metadata): `(columns, valid, metadata)`.
 #[pyfunction]
-fn inverse_metadata(
+#[pyo3(signature = (structure, pool_columns, pool_valid, pool_metadata, method, threads, progress=None))]
+#[allow(clippy::too_many_arguments)]
+fn inverse_job<'py>(
+    py: Python<'py>,
     structure: &PyStructure,
+    pool_columns: &Bound<'py, PyDict>,
+    pool_valid: &Bound<'py, PyDict>,
     pool_metadata: &str,
     method: &str,
-) -> PyResult<String> {
-    let method = dataset::InverseMethod::parse(method)?;
-    let pool = parse_json("pool", pool_metadata)?;
-    Ok(dataset::inverse_metadata(&structure.inner, &pool, method.name()).to_string())
+    threads: Option<usize>,
+    progress: Option<PyObject>,
+) -> PyResult<Made<'py>> {
+    let s = &structure.inner;
+    let (method, threads) = (InverseMethod::parse(method)?, thread_count(threads)?);
+    let (pool, pool_meta) = pool_input(structure, pool_columns, pool_valid, pool_metadata)?;
+    let effort = pool.len().saturating_mul(s.dof());
+    run_job(py, effort, progress, |_, progress| {
+        jobs::inverse_job(s, &pool, &pool_meta, method, threads, progress)
+    })
 }
 
 /// Checks that `path` can be written (its directory exists; unless `overwrite`, it does not).
@@ -545,22 +434,15 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(create_temp, m)?)?;
     m.add_function(wrap_pyfunction!(publish, m)?)?;
     m.add_function(wrap_pyfunction!(structure_preset, m)?)?;
-    m.add_function(wrap_pyfunction!(shard_range, m)?)?;
-    m.add_function(wrap_pyfunction!(generate_pool_chunk, m)?)?;
+    m.add_function(wrap_pyfunction!(pool_job, m)?)?;
+    m.add_function(wrap_pyfunction!(openings_job, m)?)?;
+    m.add_function(wrap_pyfunction!(inverse_job, m)?)?;
     m.add_function(wrap_pyfunction!(dataset_schema, m)?)?;
     m.add_function(wrap_pyfunction!(check_columns, m)?)?;
     m.add_function(wrap_pyfunction!(seal_metadata, m)?)?;
     m.add_function(wrap_pyfunction!(verify_content, m)?)?;
-    m.add_function(wrap_pyfunction!(pool_metadata, m)?)?;
     m.add_function(wrap_pyfunction!(parse_metadata, m)?)?;
     m.add_function(wrap_pyfunction!(check_pool_identity, m)?)?;
-    m.add_function(wrap_pyfunction!(sample_openings, m)?)?;
-    m.add_function(wrap_pyfunction!(openings_settings, m)?)?;
     m.add_function(wrap_pyfunction!(parse_width_range, m)?)?;
-    m.add_function(wrap_pyfunction!(sample_authors_openings, m)?)?;
-    m.add_function(wrap_pyfunction!(label_openings, m)?)?;
-    m.add_function(wrap_pyfunction!(inverse_openings, m)?)?;
-    m.add_function(wrap_pyfunction!(openings_metadata, m)?)?;
-    m.add_function(wrap_pyfunction!(inverse_metadata, m)?)?;
     Ok(())
 }

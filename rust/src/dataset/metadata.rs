@@ -1,0 +1,344 @@
+//! The provenance metadata of dataset files: what made them, checked when they are read.
+
+use super::labels::{criterion_name, Distribution, InverseMethod, OpeningsSettings, Sampling};
+use super::pool::PoolSettings;
+use super::shard::{job_range, Shard};
+use super::{METADATA_KEY, READABLE_SCHEMA_VERSIONS, SCHEMA_VERSION};
+use crate::error::{check_finite, InputError, Result};
+use crate::structure::{Member, MemberKind, Structure};
+use serde_json::{json, Value};
+use std::ops::Range;
+
+/// The structure as stored in metadata: enough to rebuild it and to compare with another.
+pub fn structure_json(structure: &Structure) -> Value {
+    let members = structure.members();
+    json!({
+        "num_nodes": structure.num_nodes(),
+        "members": members.iter().map(|m| m.nodes.to_vec()).collect::<Vec<_>>(),
+        "is_rod": members.iter().map(|m| m.kind == MemberKind::Rod).collect::<Vec<_>>(),
+        "stiffness": members.iter().map(|m| m.stiffness).collect::<Vec<_>>(),
+        "rest_lengths": structure.rest_lengths(),
+        "actuated": members.iter().map(|m| m.actuated).collect::<Vec<_>>(),
+        "nominal_positions": structure.nominal_positions(),
+    })
+}
+
+fn common_metadata(kind: &str, structure: &Structure) -> serde_json::Map<String, Value> {
+    let mut map = serde_json::Map::new();
+    map.insert("schema_version".into(), json!(SCHEMA_VERSION));
+    map.insert("kind".into(), json!(kind));
+    map.insert("package".into(), json!("tensegrity_rs"));
+    map.insert("version".into(), json!(env!("CARGO_PKG_VERSION")));
+    map.insert("structure".into(), structure_json(structure));
+    map
+}
+
+/// The metadata of a pool file made by `settings` (shard `shard` of the job), without its
+/// content fields: writing a file seals it ([`super::table::seal`]: counts, digest).
+pub fn pool_metadata(
+    structure: &Structure,
+    settings: &PoolSettings,
+    shard: Option<Shard>,
+) -> Value {
+    let range = job_range(settings.count, shard);
+    let mut map = common_metadata("pool", structure);
+    map.insert(
+        "sampling".into(),
+        json!({
+            "distribution": "uniform in nominal +/- spread, actuated members only",
+            "spread": settings.spread,
+            "seed": settings.seed,
+            "count": settings.count,
+            "shard": shard.map(|s| s.spec()),
+            "start": range.start,
+            "stop": range.end,
+        }),
+    );
+    map.insert(
+        "solver".into(),
+        json!({
+            "tol": settings.solver.tol,
+            "max_iter": settings.solver.max_iter,
+            "start": "nominal",
+            "frame": "body",
+        }),
+    );
+    Value::Object(map)
+}
+
+/// The identity of a pool, copied into the labels made from it.
+fn pool_identity(pool_meta: &Value) -> Value {
+    json!({
+        "digest": pool_meta["digest"],
+        "samples": pool_meta["counts"]["samples"],
+        "usable": pool_meta["counts"]["usable"],
+        "sampling": pool_meta["sampling"],
+        "solver": pool_meta["solver"],
+    })
+}
+
+/// The metadata of a direct-fitting openings file made by `settings` (shard `shard` of the
+/// job) from the pool `pool_meta`, without its content fields ([`super::table::seal`]).
+/// `candidates` is the range of candidates the authors' openings of this file were drawn
+/// from ([`super::labels::AuthorsOpenings::start`] to the last cursor); the other samplings
+/// draw no candidates and ignore it.
+pub fn openings_metadata(
+    structure: &Structure,
+    pool_meta: &Value,
+    settings: &OpeningsSettings,
+    shard: Option<Shard>,
+    candidates: Range<u64>,
+) -> Value {
+    let count = settings.sampling.count();
+    let range = job_range(count, shard);
+    let mut map = common_metadata("openings", structure);
+    let sampled = |name: &str, description: &str| {
+        json!({
+            "distribution": name,
+            "description": description,
+            "seed": settings.seed,
+            "count": count,
+            "shard": shard.map(|s| s.spec()),
+            "start": range.start,
+            "stop": range.end,
+        })
+    };
+    let sampling = match &settings.sampling {
+        Sampling::Given { .. } => json!({
+            "distribution": "given",
+            "description": "given by the caller",
+            "count": count,
+        }),
+        Sampling::Tight { .. } => sampled(
+            Distribution::Tight.name(),
+            "directions uniform on the sphere; widths uniform between the narrowest width \
+             of any usable pool configuration along the direction and the nominal \
+             configuration's width along it",
+        ),
+        Sampling::Authors { authors, .. } => {
+            let mut v = sampled(
+                Distribution::Authors.name(),
+                "the paper's authors' distribution: directions uniform on the sphere; \
+                 widths uniform in width_range; a candidate is kept only when some usable \
+                 pool configuration fits it at the labelling limit (narrowest width along \
+                 the direction <= (1 - clearance) width), and the job's openings are its \
+                 first count kept candidates",
+            );
+            let (lo, hi) = authors.width_range;
+            v["width_range"] = json!([lo, hi]);
+            v["max_draws"] = json!(authors.max_draws);
+            v["drawn"] = json!(candidates.end.saturating_sub(candidates.start));
+            v["candidate_start"] = json!(candidates.start);
+            v["candidate_stop"] = json!(candidates.end);
+            v
+        }
+    };
+    map.insert("sampling".into(), sampling);
+    map.insert(
+        "labelling".into(),
+        json!({
+            "criterion": criterion_name(settings.criterion),
+            "clearance": settings.clearance,
+        }),
+    );
+    map.insert("solver".into(), pool_meta["solver"].clone());
+    map.insert("pool".into(), pool_identity(pool_meta));
+    Value::Object(map)
+}
+
+/// The metadata of an inverse-fitting file made from the pool `pool_meta`, without its
+/// content fields ([`super::table::seal`]).
+pub fn inverse_metadata(structure: &Structure, pool_meta: &Value, method: InverseMethod) -> Value {
+    let mut map = common_metadata("inverse", structure);
+    map.insert("sampling".into(), json!({"method": method.name()}));
+    map.insert("solver".into(), pool_meta["solver"].clone());
+    map.insert("pool".into(), pool_identity(pool_meta));
+    Value::Object(map)
+}
+
+/// Checks that a labels file's metadata names the pool whose metadata is `pool_meta`.
+pub fn check_pool_identity(argument: &str, labels_meta: &Value, pool_meta: &Value) -> Result<()> {
+    let (want, got) = (&pool_meta["digest"], &labels_meta["pool"]["digest"]);
+    if want != got {
+        return Err(InputError::new(
+            argument,
+            format!("was made from the pool with digest {got}, not this pool (digest {want})"),
+        ));
+    }
+    Ok(())
+}
+
+/// Reads a metadata JSON text and checks its schema version, kind and structure.
+///
+/// `argument` names what is being read and `file` where it came from, for the message.
+pub fn parse_metadata(
+    argument: &str,
+    file: &str,
+    text: &str,
+    kind: &str,
+    structure: Option<&Structure>,
+) -> Result<Value> {
+    let fail = |problem: String| InputError::new(argument, format!("{file}: {problem}"));
+    let meta: Value = serde_json::from_str(text).map_err(|e| {
+        fail(format!(
+            "the {METADATA_KEY:?} metadata is not valid JSON ({e})"
+        ))
+    })?;
+    let version = meta["schema_version"].as_u64();
+    if !version.is_some_and(|v| READABLE_SCHEMA_VERSIONS.contains(&v)) {
+        return Err(fail(format!(
+            "has schema_version {}, this version of tensegrity_rs reads {:?}",
+            meta["schema_version"], READABLE_SCHEMA_VERSIONS
+        )));
+    }
+    if meta["kind"].as_str() != Some(kind) {
+        return Err(fail(format!(
+            "is a {} file, expected a {kind:?} file",
+            meta["kind"]
+        )));
+    }
+    if let Some(s) = structure {
+        compare_structures(&structure_json(s), &meta["structure"]).map_err(|field| {
+            fail(format!(
+                "was made for another structure (its {field:?} differs from the given structure's)"
+            ))
+        })?;
+    } else {
+        structure_from_json(&meta["structure"]).map_err(|e| fail(e.to_string()))?;
+    }
+    Ok(meta)
+}
+
+/// The first field where two structure JSONs differ; positions compare to 1e-9.
+fn compare_structures(ours: &Value, theirs: &Value) -> std::result::Result<(), String> {
+    for field in [
+        "num_nodes",
+        "members",
+        "is_rod",
+        "stiffness",
+        "rest_lengths",
+        "actuated",
+    ] {
+        if ours[field] != theirs[field] {
+            return Err(field.to_string());
+        }
+    }
+    let close = match (
+        ours["nominal_positions"].as_array(),
+        theirs["nominal_positions"].as_array(),
+    ) {
+        (Some(a), Some(b)) => {
+            a.len() == b.len()
+                && a.iter()
+                    .zip(b)
+                    .all(|(x, y)| match (x.as_f64(), y.as_f64()) {
+                        (Some(x), Some(y)) => (x - y).abs() <= 1e-9,
+                        _ => false,
+                    })
+        }
+        _ => false,
+    };
+    if close {
+        Ok(())
+    } else {
+        Err("nominal_positions".to_string())
+    }
+}
+
+/// Rebuilds the structure stored in metadata, its nominal positions kept bit for bit (so
+/// that widths along nominal are the same as with the structure that made the file).
+pub fn structure_from_json(v: &Value) -> Result<Structure> {
+    let bad = |what: &str| {
+        InputError::new(
+            "structure",
+            format!("metadata field {what:?} is missing or malformed"),
+        )
+    };
+    let floats = |key: &str| -> Result<Vec<f64>> {
+        v[key]
+            .as_array()
+            .ok_or_else(|| bad(key))?
+            .iter()
+            .map(|x| x.as_f64().ok_or_else(|| bad(key)))
+            .collect()
+    };
+    let bools = |key: &str| -> Result<Vec<bool>> {
+        v[key]
+            .as_array()
+            .ok_or_else(|| bad(key))?
+            .iter()
+            .map(|x| x.as_bool().ok_or_else(|| bad(key)))
+            .collect()
+    };
+    let num_nodes = v["num_nodes"].as_u64().ok_or_else(|| bad("num_nodes"))? as usize;
+    let pairs = v["members"].as_array().ok_or_else(|| bad("members"))?;
+    let (is_rod, stiffness) = (bools("is_rod")?, floats("stiffness")?);
+    let (rest, actuated) = (floats("rest_lengths")?, bools("actuated")?);
+    let nominal = floats("nominal_positions")?;
+    let m = pairs.len();
+    if [is_rod.len(), stiffness.len(), rest.len(), actuated.len()] != [m; 4] {
+        return Err(bad("members"));
+    }
+    let mut members = Vec::with_capacity(m);
+    for (k, pair) in pairs.iter().enumerate() {
+        let node = |a: usize| pair.get(a).and_then(Value::as_u64).map(|x| x as usize);
+        let (Some(i), Some(j)) = (node(0), node(1)) else {
+            return Err(bad("members"));
+        };
+        members.push(Member::from_flags(
+            [i, j],
+            is_rod[k],
+            stiffness[k],
+            rest[k],
+            actuated[k],
+        ));
+    }
+    check_finite("structure.nominal_positions", &nominal)?;
+    Structure::with_nominal(num_nodes, members, &nominal)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::pool::generate_pool;
+    use crate::dataset::table;
+    use crate::equilibrium::SolverSettings;
+    use crate::structure::six_bar;
+
+    #[test]
+    fn metadata_round_trips_and_mismatches_are_named() {
+        let s = six_bar();
+        let settings = SolverSettings::default();
+        let pool = generate_pool(&s, 0.05, 1, 0..4, &settings, 1).unwrap();
+        let job = PoolSettings {
+            spread: 0.05,
+            seed: 1,
+            count: 8,
+            solver: settings,
+        };
+        let table = pool.table(&s).unwrap();
+        let mut meta = pool_metadata(&s, &job, Some(Shard { index: 0, count: 2 }));
+        table::seal(&mut meta, &table);
+        let text = meta.to_string();
+        let meta = parse_metadata("pool", "p.parquet", &text, "pool", Some(&s)).unwrap();
+        assert_eq!(meta["sampling"]["shard"], "0/2");
+        assert_eq!(meta["digest"], json!(table.digest()));
+        assert_eq!(meta["counts"]["samples"], 4);
+        table::verify(&meta, &table).unwrap();
+        let rebuilt = structure_from_json(&meta["structure"]).unwrap();
+        assert_eq!(structure_json(&rebuilt), structure_json(&s));
+
+        let e = parse_metadata("pool", "p.parquet", &text, "openings", Some(&s)).unwrap_err();
+        assert!(e.problem.contains("p.parquet") && e.problem.contains("openings"));
+        let other = s.with_actuated(&[true; 30]).unwrap();
+        let e = parse_metadata("pool", "p.parquet", &text, "pool", Some(&other)).unwrap_err();
+        assert!(e.problem.contains("actuated"), "{e}");
+        let v1 = text.replace("\"schema_version\":2", "\"schema_version\":1");
+        parse_metadata("pool", "p.parquet", &v1, "pool", None).unwrap();
+        let v3 = text.replace("\"schema_version\":2", "\"schema_version\":3");
+        let e = parse_metadata("pool", "p.parquet", &v3, "pool", None).unwrap_err();
+        assert!(e.problem.contains("schema_version 3, this version"), "{e}");
+        let e = parse_metadata("pool", "p.parquet", "{not json", "pool", None).unwrap_err();
+        assert!(e.problem.contains("not valid JSON"));
+    }
+}
