@@ -470,7 +470,8 @@ def label_openings(
     (actuated rest lengths closest to nominal, as in the authors' code) or ``"shape"``
     (body-frame positions closest to the nominal shape, as in the paper's text). Tight
     openings nothing fits are kept with ``fitted=False``. Pass ``directions`` (K, 3) and
-    ``widths`` (K,) to label given openings instead of sampled ones.
+    ``widths`` (K,) to label given openings instead of sampled ones (no ``shard``: they are
+    one job). Sampling and labelling run as one Rust job, in chunks, with a progress bar.
 
     Example:
         >>> import tensegrity_rs as tr

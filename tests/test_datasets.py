@@ -523,6 +523,57 @@ def test_bad_labelling_input_is_named(pool):
     }
 
 
+# The Rust jobs ----------------------------------------------------------------------------
+
+
+def test_jobs_seal_their_metadata_in_rust_without_a_round_trip(pool, labels, monkeypatch):
+    """Issue 10: the pool's columns went Rust -> Python -> Rust for their digest; the jobs
+    now seal the metadata from the table they made, and it matches the frame."""
+
+    def refused(*args: object) -> str:
+        raise AssertionError("a job's columns came back to Rust for their digest")
+
+    monkeypatch.setattr(datasets._core, "seal_metadata", refused)
+    fresh = tr.generate_pool(pool.structure, N_POOL, seed=5, progress=False)
+    again = tr.label_openings(fresh, N_OPEN, seed=7, progress=False)
+    inv = tr.inverse_openings(fresh, progress=False)
+    monkeypatch.undo()
+    assert fresh._text == pool._text and again._text == labels._text
+    for made in (fresh, again, inv):  # the digest the job sealed is the frame's own
+        assert made._sealed(made.frame)[1] == made._text
+
+
+def test_jobs_report_progress_and_stop_on_an_exception(structure, pool):
+    seen: list[tuple[int, int]] = []
+    made = tr._core.pool_job(
+        structure._core, 5000, 0.05, 1, "1/2", 1e-9, 100, 2, lambda *a: seen.append(a)
+    )
+    assert seen == [(2048, 2500), (2500, 2500)] and len(made[0]["sample_id"]) == 2500
+
+    class Stop(Exception):
+        pass
+
+    calls = []
+
+    def stop(done: int, total: int) -> None:
+        calls.append(done)
+        raise Stop
+
+    with pytest.raises(Stop):
+        tr._core.pool_job(structure._core, 5000, 0.05, 1, None, 1e-9, 100, 2, stop)
+    assert calls == [2048], "a stopped job runs no further chunk"
+    columns, valid = datasets._columns("pool", pool.frame, structure)
+    with pytest.raises(Stop):
+        tr._core.inverse_job(structure._core, columns, valid, pool._text, "svd", 1, stop)
+
+
+def test_given_openings_have_no_shards(pool):
+    with raises("^shard: does not apply to given openings"):
+        tr.label_openings(pool, directions=[[0, 0, 1.0]], widths=[0.5], shard="0/2", progress=False)
+    with raises("^directions: directions and widths must be given together"):
+        tr.label_openings(pool, directions=[[0, 0, 1.0]], progress=False)
+
+
 def test_files_are_never_half_written_or_overwritten(pool, tmp_path):
     with raises("does not exist"):
         pool.write(tmp_path / "missing" / "pool.parquet")
