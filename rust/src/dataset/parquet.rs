@@ -224,7 +224,7 @@ pub fn read_table(
                 "has no {METADATA_KEY:?} metadata (not a tensegrity_rs dataset)"
             ))
         })?;
-    let meta = parse_metadata(argument, &shown, &text, kind.name(), structure)?;
+    let meta = parse_metadata(argument, &shown, &text, kind.as_str(), structure)?;
     let structure = match structure {
         Some(s) => s.clone(),
         None => super::structure_from_json(&meta["structure"])?,

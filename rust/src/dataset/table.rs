@@ -24,27 +24,7 @@ pub enum Kind {
     Inverse,
 }
 
-impl Kind {
-    /// `pool`, `openings` or `inverse`.
-    pub fn parse(name: &str) -> std::result::Result<Self, String> {
-        match name {
-            "pool" => Ok(Self::Pool),
-            "openings" => Ok(Self::Openings),
-            "inverse" => Ok(Self::Inverse),
-            other => Err(format!(
-                "kind {other:?} is not a dataset kind (pool, openings or inverse)"
-            )),
-        }
-    }
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Pool => "pool",
-            Self::Openings => "openings",
-            Self::Inverse => "inverse",
-        }
-    }
-}
+crate::names::named_enum!(Kind, "kind", { Pool => "pool", Openings => "openings", Inverse => "inverse" });
 
 /// The dtype of a column; its [`fmt::Display`] is the name both readers report.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -146,7 +126,7 @@ pub fn check_columns(
         if !specs.iter().any(|s| s.name == name) {
             problems.push(format!(
                 "has an extra column {name:?} (not in the {} schema)",
-                kind.name()
+                kind.as_str()
             ));
         }
     }
@@ -252,7 +232,7 @@ impl Table {
             return Err(format!(
                 "has {} columns, the {} schema {}",
                 columns.len(),
-                kind.name(),
+                kind.as_str(),
                 specs.len()
             ));
         }
@@ -388,7 +368,7 @@ impl Table {
             h.update((s.len() as u64).to_le_bytes());
             h.update(s.as_bytes());
         };
-        text(&mut h, self.kind.name());
+        text(&mut h, self.kind.as_str());
         h.update((self.rows as u64).to_le_bytes());
         for (spec, column) in self.columns() {
             text(&mut h, spec.name);
