@@ -23,6 +23,18 @@ class Structure:
         actuated: NDArray[np.bool_],
         initial_guess: NDArray[np.float64],
     ) -> None: ...
+    @staticmethod
+    def from_nominal(
+        members: NDArray[np.int64],
+        is_rod: NDArray[np.bool_],
+        stiffness: NDArray[np.float64],
+        rest_lengths: NDArray[np.float64],
+        actuated: NDArray[np.bool_],
+        nominal_positions: NDArray[np.float64],
+    ) -> Structure: ...
+    def difference(self, other: Structure) -> str | None: ...
+    @property
+    def digest(self) -> str: ...
     @property
     def num_nodes(self) -> int: ...
     @property

@@ -9,7 +9,6 @@ whichever head (regression or classification over label configurations) produced
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 from dataclasses import dataclass, field
@@ -33,7 +32,10 @@ Encoding = Literal["raw", "sign_invariant"]
 Head = Literal["regression", "classification"]
 ENCODINGS: tuple[str, ...] = ("raw", "sign_invariant")
 HEADS: tuple[str, ...] = ("regression", "classification")
-CHECKPOINT_VERSION = 1
+CHECKPOINT_VERSION = 2
+# Version 1 stored a Python fingerprint of rounded values in place of the Rust digest; its
+# structure is still verified on load (Structure.from_nominal), its fingerprint is ignored.
+READABLE_CHECKPOINT_VERSIONS = (1, 2)
 
 
 def encode(directions: ArrayLike, widths: ArrayLike, encoding: Encoding) -> NDArray[np.float64]:
@@ -214,15 +216,19 @@ def decode(out: torch.Tensor, head: Head, prototypes: torch.Tensor, refine: bool
 
 
 def structure_description(structure: Structure) -> dict[str, Any]:
-    """JSON-ready description of a structure with a fingerprint that identifies it.
+    """JSON-ready description of a structure: its arrays and its digest.
+
+    The digest is :attr:`Structure.digest` (the Rust core's SHA-256 of the exact model
+    data); the nominal positions are stored so that loading rebuilds the structure without
+    solving (:meth:`Structure.from_nominal`).
 
     Example:
         >>> import tensegrity_rs as tr
         >>> d = structure_description(tr.six_bar())
-        >>> d["num_nodes"], d["num_actuated"], len(d["fingerprint"])
-        (12, 24, 64)
+        >>> d["num_nodes"], d["num_actuated"], d["digest"][:7]
+        (12, 24, 'sha256:')
     """
-    desc: dict[str, Any] = {
+    return {
         "num_nodes": structure.num_nodes,
         "num_members": structure.num_members,
         "num_actuated": len(structure.actuated_indices),
@@ -231,13 +237,9 @@ def structure_description(structure: Structure) -> dict[str, Any]:
         "stiffness": structure.stiffness.tolist(),
         "rest_lengths": structure.rest_lengths.tolist(),
         "actuated": structure.actuated.tolist(),
+        "nominal_positions": structure.nominal_positions.tolist(),
+        "digest": structure.digest,
     }
-    # Rounded so that a structure rebuilt from the same numbers gets the same fingerprint.
-    key = json.dumps({k: np.round(np.asarray(v, float), 12).tolist() for k, v in desc.items()})
-    desc["fingerprint"] = hashlib.sha256(key.encode()).hexdigest()
-    # The nominal shape is derived data (the start for rebuilding), not part of the identity.
-    desc["nominal_positions"] = structure.nominal_positions.tolist()
-    return desc
 
 
 class Predictor:
@@ -324,15 +326,14 @@ class Predictor:
             ...     print(str(e)[:52])
             structure: not the structure this predictor was trai
         """
-        other = structure_description(structure)
-        if other["fingerprint"] != self._structure_desc["fingerprint"]:
+        field = self.structure.difference(structure)
+        if field is not None:
             mine = self._structure_desc
             raise _core.TensegrityInputError(
-                f"{what}: not the structure this predictor was trained on (model: "
-                f"{mine['num_nodes']} nodes, {mine['num_members']} members, "
-                f"{mine['num_actuated']} actuated; given: {other['num_nodes']} nodes, "
-                f"{other['num_members']} members, {other['num_actuated']} actuated, or "
-                "different stiffness/rest lengths)"
+                f"{what}: not the structure this predictor was trained on (its {field} "
+                f"differs; model: {mine['num_nodes']} nodes, {mine['num_members']} members, "
+                f"{mine['num_actuated']} actuated; given: {structure.num_nodes} nodes, "
+                f"{structure.num_members} members, {len(structure.actuated_indices)} actuated)"
             )
 
     def morph(
@@ -420,13 +421,13 @@ class Predictor:
         try:
             meta = json.loads(meta_file.read_text())
             version = meta["checkpoint_version"]
-            if version != CHECKPOINT_VERSION:
+            if version not in READABLE_CHECKPOINT_VERSIONS:
                 raise ValueError(
-                    f"checkpoint_version {version!r}; this package reads version "
-                    f"{CHECKPOINT_VERSION}"
+                    f"checkpoint_version {version!r}; this package reads versions "
+                    f"{READABLE_CHECKPOINT_VERSIONS}"
                 )
             desc = meta["structure"]
-            structure = Structure(
+            structure = Structure.from_nominal(
                 desc["members"],
                 desc["is_rod"],
                 desc["stiffness"],
@@ -464,9 +465,9 @@ class Predictor:
             raise _core.TensegrityInputError(
                 f"path: {weights_file} holds non-finite values (NaN or inf) in {bad[0]}"
             )
-        if structure_description(structure)["fingerprint"] != desc.get("fingerprint"):
+        if version >= 2 and structure.digest != desc.get("digest"):
             raise _core.TensegrityInputError(
-                f"path: {meta_file} describes a structure that does not match its fingerprint"
+                f"path: {meta_file} describes a structure that does not match its digest"
             )
         if codec.out_mean.shape[0] != desc["num_actuated"] + 3 * desc["num_nodes"]:
             raise _core.TensegrityInputError(f"path: {weights_file} does not match its metadata")

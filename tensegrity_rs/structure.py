@@ -15,7 +15,12 @@ class Structure:
     """An immutable tensegrity: members, stiffness, rest lengths, actuated set, nominal shape.
 
     Build one from arrays, or use the presets :func:`six_bar` and :func:`prism`. The nominal
-    equilibrium is solved once, from ``initial_guess``, when the structure is made.
+    equilibrium is solved once, from ``initial_guess``, when the structure is made;
+    :meth:`from_nominal` rebuilds a structure from stored arrays without solving.
+
+    Two structures are equal (``==``, :meth:`difference`) when their model data are the
+    same exactly and their nominal positions agree within 1e-9 in every coordinate; equal
+    structures hash alike (:attr:`digest`).
 
     Example:
         >>> import numpy as np, tensegrity_rs as tr
@@ -33,27 +38,73 @@ class Structure:
         initial_guess: ArrayLike,
         actuated: ArrayLike | None = None,
     ) -> None:
-        members_arr = indices(members, "members")
-        if members_arr.ndim != 2:
-            raise _core.TensegrityInputError(
-                f"members: must have shape (m, 2), got {members_arr.shape}"
-            )
-        m = members_arr.shape[0]
-        flags = np.zeros(m, bool) if actuated is None else actuated
-        self._core = _core.Structure(
-            members_arr,
-            _vector(is_rod, bool, "is_rod"),
-            _vector(stiffness, np.float64, "stiffness"),
-            _vector(rest_lengths, np.float64, "rest_lengths"),
-            _vector(flags, bool, "actuated"),
-            _matrix(initial_guess, "initial_guess"),
-        )
+        model = _model_arrays(members, is_rod, stiffness, rest_lengths, actuated)
+        self._core = _core.Structure(*model, _matrix(initial_guess, "initial_guess"))
+
+    @classmethod
+    def from_nominal(
+        cls,
+        members: ArrayLike,
+        is_rod: ArrayLike,
+        stiffness: ArrayLike,
+        rest_lengths: ArrayLike,
+        nominal_positions: ArrayLike,
+        actuated: ArrayLike | None = None,
+    ) -> Structure:
+        """A structure from stored arrays, its ``nominal_positions`` (n, 3) kept bit for bit.
+
+        Nothing is solved: the positions must be centred, in balance at the nominal rest
+        lengths (net node force at most 1e-8) and stable, or TensegrityInputError names
+        ``nominal_positions``.
+
+        Example:
+            >>> s = six_bar()
+            >>> back = Structure.from_nominal(s.members, s.is_rod, s.stiffness,
+            ...                               s.rest_lengths, s.nominal_positions, s.actuated)
+            >>> back == s, bool((back.nominal_positions == s.nominal_positions).all())
+            (True, True)
+        """
+        model = _model_arrays(members, is_rod, stiffness, rest_lengths, actuated)
+        nominal = _matrix(nominal_positions, "nominal_positions")
+        return cls._wrap(_core.Structure.from_nominal(*model, nominal))
 
     @classmethod
     def _wrap(cls, core: _core.Structure) -> Structure:
         obj = cls.__new__(cls)
         obj._core = core
         return obj
+
+    # Identity ---------------------------------------------------------------------------
+    def difference(self, other: Structure) -> str | None:
+        """The first part in which ``other`` is another structure, or None when it is the same.
+
+        The parts: ``num_nodes``, ``members``, ``is_rod``, ``stiffness``, ``rest_lengths``,
+        ``actuated`` (compared exactly) and ``nominal_positions`` (within 1e-9: they are
+        solved, and solves on other CPUs may differ in the last bits).
+
+        Example:
+            >>> six_bar().difference(six_bar().with_actuated(np.arange(30) < 12))
+            'actuated'
+        """
+        return self._core.difference(other._core)
+
+    @property
+    def digest(self) -> str:
+        """``sha256:<hex>`` of the exact model data; nominal positions are left out.
+
+        Example:
+            >>> six_bar().digest == six_bar().digest, len(six_bar().digest)
+            (True, 71)
+        """
+        return self._core.digest
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Structure):
+            return NotImplemented
+        return self.difference(other) is None
+
+    def __hash__(self) -> int:
+        return hash(self.digest)
 
     # Properties -------------------------------------------------------------------------
     @property
@@ -258,6 +309,30 @@ def prism(p: int) -> Structure:
         6
     """
     return Structure._wrap(_core.prism(integer(p, "p", 3, _core.MAX_PRISM_STRUTS)))
+
+
+def _model_arrays(
+    members: ArrayLike,
+    is_rod: ArrayLike,
+    stiffness: ArrayLike,
+    rest_lengths: ArrayLike,
+    actuated: ArrayLike | None,
+) -> tuple[NDArray, ...]:
+    """The model's arrays in the binding's order (members, is_rod, stiffness, rest lengths,
+    actuated), converted and checked for dimension; no actuated set means none actuated."""
+    members_arr = indices(members, "members")
+    if members_arr.ndim != 2:
+        raise _core.TensegrityInputError(
+            f"members: must have shape (m, 2), got {members_arr.shape}"
+        )
+    flags = np.zeros(members_arr.shape[0], bool) if actuated is None else actuated
+    return (
+        members_arr,
+        _vector(is_rod, bool, "is_rod"),
+        _vector(stiffness, np.float64, "stiffness"),
+        _vector(rest_lengths, np.float64, "rest_lengths"),
+        _vector(flags, bool, "actuated"),
+    )
 
 
 def _vector(values: ArrayLike, dtype: type, name: str) -> NDArray:

@@ -120,6 +120,9 @@ def test_save_load_round_trip_gives_identical_predictions(structure, arrays, tmp
     assert meta["layout"] == [10, 10] and meta["profile"]["name"] == "quick"
     assert meta["structure"]["num_actuated"] == 24
     back.check_structure(structure)
+    # The same structure, read back without a solve: nominal positions bit for bit.
+    assert back.structure == structure and meta["structure"]["digest"] == structure.digest
+    np.testing.assert_array_equal(back.structure.nominal_positions, structure.nominal_positions)
     # A single opening comes back unbatched.
     u, r = back.predict(a[0], h[0])
     assert u.shape == (24,) and r.shape == (12, 3)
@@ -139,8 +142,16 @@ def test_bad_checkpoints_and_other_structures_raise(structure, arrays, tmp_path)
         Predictor.load(path)
     with pytest.raises(tr.TensegrityInputError, match="structure"):
         pred.check_structure(tr.prism(3))
-    with pytest.raises(tr.TensegrityInputError, match="structure"):
+    with pytest.raises(tr.TensegrityInputError, match="its actuated differs"):
         pred.check_structure(structure.with_actuated(np.arange(30) < 12))
+    # A tampered nominal or model in the metadata is refused, naming the file.
+    for part, edit in (("nominal_positions", 0.01), ("stiffness", 1e-9)):
+        path = pred.save(tmp_path / f"tampered-{part}")
+        meta = json.loads((path / "metadata.json").read_text())
+        meta["structure"][part][0] = np.add(meta["structure"][part][0], edit).tolist()
+        (path / "metadata.json").write_text(json.dumps(meta))
+        with pytest.raises(tr.TensegrityInputError, match="metadata.json"):
+            Predictor.load(path)
 
 
 def test_standardisation_uses_the_training_split_only(structure, arrays):

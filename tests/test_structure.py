@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import tensegrity_rs as tr
+from conftest import numpy_forces
 
 CABLES = [(0, 4), (0, 5), (0, 8), (0, 10), (1, 6), (1, 7), (1, 8), (1, 10), (2, 4), (2, 5),
           (2, 9), (2, 11), (3, 6), (3, 7), (3, 9), (3, 11), (4, 8), (4, 9), (5, 10), (5, 11),
@@ -179,3 +180,71 @@ def test_index_arguments_follow_the_integer_rule(robot: tr.Structure) -> None:
             robot.output_matrix(nodes, axes)
     with pytest.raises(tr.TensegrityInputError, match="actuated_rest_lengths.*complex"):
         robot.full_rest_lengths(np.full(24, 0.25 + 0j))
+
+
+def stored_arrays(s: tr.Structure) -> dict:
+    """The arrays a file or checkpoint stores, nominal positions included."""
+    return dict(
+        members=s.members,
+        is_rod=s.is_rod,
+        stiffness=s.stiffness,
+        rest_lengths=s.rest_lengths,
+        nominal_positions=s.nominal_positions,
+        actuated=s.actuated,
+    )
+
+
+def test_from_nominal_keeps_stored_positions_and_verifies_them(robot: tr.Structure) -> None:
+    back = tr.Structure.from_nominal(**stored_arrays(robot))
+    np.testing.assert_array_equal(back.nominal_positions, robot.nominal_positions)
+    assert back == robot and hash(back) == hash(robot) and back.digest == robot.digest
+    # An independent check of what was accepted: the numpy forces vanish at the nominal.
+    assert np.abs(numpy_forces(back, back.nominal_positions, back.rest_lengths)).max() < 1e-8
+    # Tampered: one node moved by 1e-6, then re-centred (so only the balance is wrong).
+    x = robot.nominal_positions.copy()
+    x[3, 1] += 1e-6
+    x -= x.mean(axis=0)
+    with pytest.raises(tr.TensegrityInputError, match="nominal_positions: .*net node force"):
+        tr.Structure.from_nominal(**{**stored_arrays(robot), "nominal_positions": x})
+    with pytest.raises(tr.TensegrityInputError, match="nominal_positions: are not centred"):
+        tr.Structure.from_nominal(
+            **{**stored_arrays(robot), "nominal_positions": robot.nominal_positions + 1e-6}
+        )
+    with pytest.raises(tr.TensegrityInputError, match=r"nominal_positions: must have shape"):
+        tr.Structure.from_nominal(
+            **{**stored_arrays(robot), "nominal_positions": robot.nominal_positions[:, :2]}
+        )
+    # The same wrong positions as a guess: the solve finds the nominal shape again.
+    again = tr.Structure(**{**custom_args(robot), "initial_guess": x})
+    np.testing.assert_allclose(lengths(again), lengths(robot), atol=1e-9)
+
+
+def lengths(s: tr.Structure) -> np.ndarray:
+    x = s.nominal_positions
+    return np.linalg.norm(x[s.members[:, 0]] - x[s.members[:, 1]], axis=1)
+
+
+def test_identity_is_exact_model_data_and_nominal_within_1e_9(robot: tr.Structure) -> None:
+    stiffer = robot.stiffness.copy()
+    stiffer[5] = np.nextafter(stiffer[5], np.inf)  # one ulp: another structure
+    other = tr.Structure(**{**custom_args(robot), "stiffness": stiffer})
+    assert other != robot and robot.difference(other) == "stiffness"
+    assert other.digest != robot.digest
+    fewer = robot.with_actuated(np.arange(30) < 12)
+    assert robot.difference(fewer) == "actuated" and fewer != robot
+    assert robot.difference(tr.prism(3)) == "num_nodes"
+    assert robot != "six-bar" and {robot: 1}[tr.six_bar()] == 1
+    # The preset rebuilt from its arrays and guess solves to the same structure.
+    assert tr.Structure(**custom_args(robot)) == robot
+
+
+def test_a_pool_file_reads_back_the_same_structure(tmp_path) -> None:
+    for s in (tr.six_bar(), tr.prism(5)):
+        path = tr.generate_pool(s, 4, progress=False).write(tmp_path / f"{s.num_nodes}.parquet")
+        back = tr.Pool.read(path).structure
+        assert back == s and back.digest == s.digest
+        np.testing.assert_array_equal(back.nominal_positions, s.nominal_positions)
+    with pytest.raises(tr.TensegrityInputError, match=r"another structure .*\"stiffness\""):
+        stiffer = s.stiffness.copy()
+        stiffer[0] *= 1 + 1e-15
+        tr.Pool.read(path, tr.Structure(**{**custom_args(s), "stiffness": stiffer}))

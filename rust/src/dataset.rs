@@ -114,10 +114,10 @@ impl Rng {
 /// A structure preset by name: `six-bar` or `prism-P` (P >= 3).
 pub fn preset(name: &str) -> Result<Structure> {
     if name == "six-bar" {
-        return Ok(crate::structure::six_bar());
+        return Ok(crate::presets::six_bar());
     }
     match name.strip_prefix("prism-").map(str::parse::<usize>) {
-        Some(Ok(p)) => crate::structure::prism(p),
+        Some(Ok(p)) => crate::presets::prism(p),
         _ => Err(InputError::new(
             "structure",
             format!("unknown preset {name:?} (expected six-bar or prism-P, e.g. prism-3)"),
@@ -1092,52 +1092,13 @@ pub fn parse_metadata(
             meta["kind"]
         )));
     }
-    if let Some(s) = structure {
-        compare_structures(&structure_json(s), &meta["structure"]).map_err(|field| {
-            fail(format!(
-                "was made for another structure (its {field:?} differs from the given structure's)"
-            ))
-        })?;
-    } else {
-        structure_from_json(&meta["structure"]).map_err(|e| fail(e.to_string()))?;
+    let stored = structure_from_json(&meta["structure"]).map_err(|e| fail(e.to_string()))?;
+    if let Some(field) = structure.and_then(|s| s.difference(&stored)) {
+        return Err(fail(format!(
+            "was made for another structure (its {field:?} differs from the given structure's)"
+        )));
     }
     Ok(meta)
-}
-
-/// The first field where two structure JSONs differ; positions compare to 1e-9.
-fn compare_structures(ours: &Value, theirs: &Value) -> std::result::Result<(), String> {
-    for field in [
-        "num_nodes",
-        "members",
-        "is_rod",
-        "stiffness",
-        "rest_lengths",
-        "actuated",
-    ] {
-        if ours[field] != theirs[field] {
-            return Err(field.to_string());
-        }
-    }
-    let close = match (
-        ours["nominal_positions"].as_array(),
-        theirs["nominal_positions"].as_array(),
-    ) {
-        (Some(a), Some(b)) => {
-            a.len() == b.len()
-                && a.iter()
-                    .zip(b)
-                    .all(|(x, y)| match (x.as_f64(), y.as_f64()) {
-                        (Some(x), Some(y)) => (x - y).abs() <= 1e-9,
-                        _ => false,
-                    })
-        }
-        _ => false,
-    };
-    if close {
-        Ok(())
-    } else {
-        Err("nominal_positions".to_string())
-    }
 }
 
 /// Rebuilds the structure stored in metadata, its nominal positions kept bit for bit (so
@@ -1195,7 +1156,7 @@ pub fn structure_from_json(v: &Value) -> Result<Structure> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::structure::six_bar;
+    use crate::presets::six_bar;
 
     #[test]
     fn splitmix_matches_its_reference_output() {

@@ -127,7 +127,7 @@ pub fn hessian_dense_mapped(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::structure::six_bar;
+    use crate::presets::six_bar;
 
     fn perturbed(structure: &Structure) -> (Vec<f64>, Vec<f64>) {
         let x: Vec<f64> = structure

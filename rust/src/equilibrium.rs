@@ -16,7 +16,7 @@ use crate::batch::Cancel;
 use crate::energy::{energy, energy_gradient, max_node_force};
 use crate::geometry::to_body_frame;
 use crate::linsolve::Tangent;
-use crate::structure::Structure;
+use crate::structure::{Member, Structure, SAME_NOMINAL_TOLERANCE};
 
 /// Which frame the returned positions are expressed in.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -335,10 +335,100 @@ pub fn solve_batch(
     (positions, reports)
 }
 
+// The nominal equilibrium ------------------------------------------------------------------
+
+/// Largest net node force a stored nominal equilibrium may carry when read back: ten times
+/// the default solve tolerance, room for the round-off of centring and of other CPUs.
+pub const NOMINAL_RESIDUAL_TOL: f64 = 1e-8;
+
+/// Validates the model and solves its nominal equilibrium from `initial_guess` (3n
+/// values): the stable equilibrium at the nominal rest lengths, centroid at the origin.
+pub fn nominal_equilibrium(
+    num_nodes: usize,
+    members: Vec<Member>,
+    initial_guess: &[f64],
+) -> crate::Result<Structure> {
+    let model = Structure::checked(num_nodes, members, initial_guess, "initial_guess")?;
+    let settings = SolverSettings {
+        frame: Frame::Solver,
+        max_iter: 500,
+        ..SolverSettings::default()
+    };
+    let mut positions = initial_guess.to_vec();
+    let mut workspace = Workspace::with_settings(&model, &settings);
+    let report = solve(
+        &model,
+        &model.rest_lengths(),
+        &mut positions,
+        &settings,
+        &mut workspace,
+    );
+    if !(report.converged && report.stable) {
+        return Err(crate::InputError::new(
+            "rest_lengths",
+            format!(
+                "the nominal rest lengths have no stable equilibrium near the initial guess \
+                 (converged={}, stable={}, residual={:.3e} after {} iterations)",
+                report.converged, report.stable, report.residual, report.iterations
+            ),
+        ));
+    }
+    crate::geometry::center(&mut positions);
+    Structure::new(num_nodes, model.members().to_vec(), &positions)
+}
+
+impl Structure {
+    /// The model with its nominal equilibrium given (read back from a dataset file or a
+    /// checkpoint) and kept bit for bit. Verified, not solved: the positions must be
+    /// centred (centroid within `SAME_NOMINAL_TOLERANCE`), carry a net node force of at
+    /// most [`NOMINAL_RESIDUAL_TOL`] at the nominal rest lengths (one gradient evaluation)
+    /// and be stable (one factorisation, the price of one Newton iteration; without it a
+    /// saddle would pass, and every solve from nominal and every morph certificate, a path
+    /// from nominal, would start on it).
+    pub fn with_nominal(
+        num_nodes: usize,
+        members: Vec<Member>,
+        nominal: &[f64],
+    ) -> crate::Result<Self> {
+        let structure = Structure::new(num_nodes, members, nominal)?;
+        let fail = |problem: String| Err(crate::InputError::new("nominal_positions", problem));
+        let off_centre = (0..3)
+            .map(|a| nominal.iter().skip(a).step_by(3).sum::<f64>() / num_nodes as f64)
+            .fold(0.0_f64, |m, c| m.max(c.abs()));
+        if off_centre > SAME_NOMINAL_TOLERANCE {
+            return fail(format!(
+                "are not centred (the centroid is {off_centre:.3e} from the origin, at most \
+                 {SAME_NOMINAL_TOLERANCE:e} allowed)"
+            ));
+        }
+        // No iteration: the residual and the stability at the stored positions, judged by
+        // the solver's own rules.
+        let settings = SolverSettings {
+            tol: NOMINAL_RESIDUAL_TOL,
+            max_iter: 0,
+            frame: Frame::Solver,
+            ..SolverSettings::default()
+        };
+        let mut x = nominal.to_vec();
+        let mut workspace = Workspace::with_settings(&structure, &settings);
+        let rest = structure.rest_lengths();
+        let report = solve(&structure, &rest, &mut x, &settings, &mut workspace);
+        if !(report.converged && report.stable) {
+            return fail(format!(
+                "are not a stable equilibrium at the nominal rest lengths (net node force \
+                 {:.3e}, at most {NOMINAL_RESIDUAL_TOL:e} allowed; stable={})",
+                report.residual, report.stable
+            ));
+        }
+        Ok(structure)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::structure::{prism, six_bar, MemberKind};
+    use crate::presets::{prism, six_bar};
+    use crate::structure::{Member, MemberKind};
 
     fn lengths(s: &Structure, x: &[f64]) -> Vec<f64> {
         s.members()
@@ -406,7 +496,7 @@ mod tests {
 
     #[test]
     fn prisms_past_the_stability_bound_are_refused_without_allocating() {
-        use crate::structure::MAX_PRISM_STRUTS;
+        use crate::presets::MAX_PRISM_STRUTS;
         assert!(prism(MAX_PRISM_STRUTS).is_ok());
         for p in [MAX_PRISM_STRUTS + 1, 1 << 31, usize::MAX] {
             let e = prism(p).expect_err("beyond the bound");
@@ -512,5 +602,72 @@ mod tests {
         for (k, (l, r)) in lengths(&s, &x).iter().zip(&rest).enumerate() {
             assert!((l - r).abs() < 1e-6 * r, "member {k}: length {l} rest {r}");
         }
+    }
+
+    /// Two cables hinged at node 1, at their rest lengths and centred: in balance, but
+    /// free to fold about the hinge.
+    fn hinge() -> (Vec<Member>, Vec<f64>) {
+        let cable = |i, j| Member::from_flags([i, j], false, 100.0, 1.0, true);
+        let mut x = vec![0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0, 1.0, 0.0];
+        crate::geometry::center(&mut x);
+        (vec![cable(0, 1), cable(1, 2)], x)
+    }
+
+    #[test]
+    fn the_nominal_constructor_solves_from_the_guess() {
+        let s = six_bar();
+        // From a rotated, shifted, distorted start it finds the same icosahedron.
+        let guess: Vec<f64> = s
+            .nominal_positions()
+            .chunks_exact(3)
+            .enumerate()
+            .flat_map(|(i, p)| [p[1] + 0.3, -p[0], p[2] * (1.0 + 0.02 * (i as f64).sin())])
+            .collect();
+        let again = nominal_equilibrium(12, s.members().to_vec(), &guess).expect("stable");
+        for (a, b) in lengths(&s, s.nominal_positions())
+            .iter()
+            .zip(lengths(&s, again.nominal_positions()).iter())
+        {
+            assert!((a - b).abs() < 1e-9, "lengths {a} and {b}");
+        }
+        let centroid: f64 = again.nominal_positions().iter().step_by(3).sum();
+        assert!(centroid.abs() < 1e-12);
+        // A mechanism: refused.
+        let (members, x) = hinge();
+        let e = nominal_equilibrium(3, members, &x).unwrap_err();
+        assert_eq!(e.argument, "rest_lengths");
+        assert!(e.problem.contains("stable=false"), "{e}");
+        let e = nominal_equilibrium(12, s.members().to_vec(), &guess[..30]).unwrap_err();
+        assert_eq!(e.argument, "initial_guess");
+    }
+
+    #[test]
+    fn reading_a_nominal_verifies_it_without_solving() {
+        let s = six_bar();
+        let read = |members: Vec<Member>, x: &[f64]| Structure::with_nominal(12, members, x);
+        let exact = read(s.members().to_vec(), s.nominal_positions()).expect("the preset");
+        assert_eq!(exact.nominal_positions(), s.nominal_positions());
+        // Tampered: one coordinate moved by 1e-6 (then re-centred), accepted as data by
+        // `Structure::new`, refused as a nominal equilibrium.
+        let mut tampered = s.nominal_positions().to_vec();
+        tampered[4] += 1e-6;
+        crate::geometry::center(&mut tampered);
+        assert!(Structure::new(12, s.members().to_vec(), &tampered).is_ok());
+        let e = read(s.members().to_vec(), &tampered).unwrap_err();
+        assert_eq!(e.argument, "nominal_positions");
+        assert!(e.problem.contains("net node force"), "{e}");
+        // The stiffness changed: the stored shape is no longer in balance.
+        let mut stiffer = s.members().to_vec();
+        stiffer[0].stiffness *= 1.01;
+        assert!(read(stiffer, s.nominal_positions()).is_err());
+        // Off centre.
+        let shifted: Vec<f64> = s.nominal_positions().iter().map(|v| v + 1e-6).collect();
+        let e = read(s.members().to_vec(), &shifted).unwrap_err();
+        assert!(e.problem.contains("not centred"), "{e}");
+        // In balance but unstable.
+        let (members, x) = hinge();
+        assert!(Structure::new(3, members.clone(), &x).is_ok());
+        let e = Structure::with_nominal(3, members, &x).unwrap_err();
+        assert!(e.problem.contains("stable=false"), "{e}");
     }
 }

@@ -173,7 +173,7 @@ pub fn inverse_kinematics(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::structure::six_bar;
+    use crate::presets::six_bar;
 
     fn selector(s: &Structure, nodes: &[usize]) -> Vec<f64> {
         let mut c = vec![0.0; nodes.len() * 3 * s.dof()];

@@ -12,6 +12,7 @@ pub(crate) mod hull;
 pub mod kinematics;
 pub mod linsolve;
 pub mod morph;
+pub mod presets;
 pub mod sensitivity;
 pub mod structure;
 
@@ -19,4 +20,5 @@ pub mod structure;
 mod python;
 
 pub use error::{InputError, Result};
-pub use structure::{prism, six_bar, Member, MemberKind, Structure};
+pub use presets::{prism, six_bar};
+pub use structure::{Member, MemberKind, Structure};

@@ -317,7 +317,7 @@ impl SparseTangent {
 mod tests {
     use super::*;
     use crate::equilibrium::gauge_pins;
-    use crate::structure::{prism, six_bar};
+    use crate::presets::{prism, six_bar};
 
     #[test]
     fn the_dense_path_refuses_huge_structures() {

@@ -109,7 +109,7 @@ pub fn equilibrium_jacobian(
 mod tests {
     use super::*;
     use crate::equilibrium::{solve, SolverSettings};
-    use crate::structure::six_bar;
+    use crate::presets::six_bar;
 
     #[test]
     fn only_equilibria_pass_the_check() {

@@ -1,7 +1,10 @@
-//! The immutable tensegrity model: nodes, members and the nominal equilibrium.
+//! The immutable tensegrity model: nodes, members and nominal positions, validated data
+//! only. Solving the nominal equilibrium is `equilibrium::nominal_equilibrium`'s job, and
+//! verifying stored positions `Structure::with_nominal`'s (in `equilibrium`): this module
+//! calls no solver, so reading the model never solves.
 
-use crate::equilibrium::{solve, Frame, SolverSettings, Workspace};
 use crate::error::{check_finite, check_len, InputError, Result};
+use sha2::{Digest, Sha256};
 use std::collections::HashSet;
 
 /// Whether a member pushes (rod) or pulls (cable) at the nominal state.
@@ -45,7 +48,13 @@ impl Member {
     }
 }
 
-/// A validated tensegrity and its nominal equilibrium (centroid at the origin).
+/// Nominal positions of the same structure agree within this in every coordinate (length
+/// units): far above the last-bit differences of solves on other CPUs, far below any
+/// change of shape that matters (the dataset files' rule since schema version 1).
+pub const SAME_NOMINAL_TOLERANCE: f64 = 1e-9;
+
+/// A validated tensegrity and its nominal positions (by construction through
+/// `nominal_equilibrium` or `with_nominal`: the centred nominal equilibrium).
 #[derive(Clone, Debug)]
 pub struct Structure {
     num_nodes: usize,
@@ -54,8 +63,22 @@ pub struct Structure {
 }
 
 impl Structure {
-    /// Validates the model and solves its nominal equilibrium from `initial_guess` (3n values).
-    pub fn new(num_nodes: usize, members: Vec<Member>, initial_guess: &[f64]) -> Result<Self> {
+    /// Validates the model and takes `nominal_positions` (3n values) as given: checked for
+    /// shape, finiteness and no zero-length member, not for equilibrium. Build a model
+    /// through `equilibrium::nominal_equilibrium` (solves from a guess) or
+    /// `Structure::with_nominal` (verifies stored positions) unless the positions are known
+    /// to be the centred nominal equilibrium.
+    pub fn new(num_nodes: usize, members: Vec<Member>, nominal_positions: &[f64]) -> Result<Self> {
+        Self::checked(num_nodes, members, nominal_positions, "nominal_positions")
+    }
+
+    /// [`Structure::new`] with the positions' argument named for the caller's message.
+    pub(crate) fn checked(
+        num_nodes: usize,
+        members: Vec<Member>,
+        positions: &[f64],
+        positions_argument: &str,
+    ) -> Result<Self> {
         if num_nodes < 2 {
             return Err(InputError::new("num_nodes", "needs at least 2 nodes"));
         }
@@ -107,50 +130,18 @@ impl Structure {
             members,
             nominal_positions: Vec::new(),
         };
-        structure.check_positions("initial_guess", initial_guess)?;
-        let rest = structure.rest_lengths();
-        let settings = SolverSettings {
-            frame: Frame::Solver,
-            max_iter: 500,
-            ..SolverSettings::default()
-        };
-        let mut workspace = Workspace::new(&structure);
-        let mut positions = initial_guess.to_vec();
-        let report = solve(&structure, &rest, &mut positions, &settings, &mut workspace);
-        if !(report.converged && report.stable) {
+        let dof = structure.dof();
+        if positions.len() != dof {
             return Err(InputError::new(
-                "rest_lengths",
+                positions_argument,
                 format!(
-                    "the nominal rest lengths have no stable equilibrium near the initial guess \
-                     (converged={}, stable={}, residual={:.3e} after {} iterations)",
-                    report.converged, report.stable, report.residual, report.iterations
+                    "has {} values, expected {dof} ({num_nodes} nodes x 3)",
+                    positions.len()
                 ),
             ));
         }
-        crate::geometry::center(&mut positions);
-        structure.nominal_positions = positions;
-        Ok(structure)
-    }
-
-    /// Like [`Structure::new`], with the nominal equilibrium given (for example read back
-    /// from a dataset file) and kept bit for bit: the solve from it must converge to a
-    /// stable equilibrium within 1e-9 of it in every coordinate.
-    pub fn with_nominal(num_nodes: usize, members: Vec<Member>, nominal: &[f64]) -> Result<Self> {
-        let mut structure = Self::new(num_nodes, members, nominal)?;
-        let moved = structure
-            .nominal_positions
-            .iter()
-            .zip(nominal)
-            .fold(0.0_f64, |m, (a, b)| m.max((a - b).abs()));
-        if moved > 1e-9 {
-            return Err(InputError::new(
-                "nominal_positions",
-                format!(
-                    "are not the centred nominal equilibrium (the solve moves them by {moved:.3e})"
-                ),
-            ));
-        }
-        structure.nominal_positions = nominal.to_vec();
+        structure.check_positions(positions_argument, positions)?;
+        structure.nominal_positions = positions.to_vec();
         Ok(structure)
     }
 
@@ -207,6 +198,64 @@ impl Structure {
         Ok(out)
     }
 
+    /// The first part in which `other` is not the same structure (`"num_nodes"`,
+    /// `"members"`, `"is_rod"`, `"stiffness"`, `"rest_lengths"`, `"actuated"` or
+    /// `"nominal_positions"`), or `None` when it is.
+    ///
+    /// Same structure means the same model data exactly (what the user chose: topology,
+    /// kinds, stiffness, rest lengths, actuated set; `-0.0 == 0.0`) and nominal positions
+    /// within [`SAME_NOMINAL_TOLERANCE`] in every coordinate: the nominal equilibrium is
+    /// computed, and solves on other CPUs or builds may differ in the last bits.
+    pub fn difference(&self, other: &Structure) -> Option<&'static str> {
+        let (ours, theirs) = (&self.members, &other.members);
+        let same = |f: &dyn Fn(&Member, &Member) -> bool| {
+            ours.len() == theirs.len() && ours.iter().zip(theirs).all(|(a, b)| f(a, b))
+        };
+        if self.num_nodes != other.num_nodes {
+            Some("num_nodes")
+        } else if !same(&|a, b| a.nodes == b.nodes) {
+            Some("members")
+        } else if !same(&|a, b| a.kind == b.kind) {
+            Some("is_rod")
+        } else if !same(&|a, b| a.stiffness == b.stiffness) {
+            Some("stiffness")
+        } else if !same(&|a, b| a.rest_length == b.rest_length) {
+            Some("rest_lengths")
+        } else if !same(&|a, b| a.actuated == b.actuated) {
+            Some("actuated")
+        } else if self
+            .nominal_positions
+            .iter()
+            .zip(&other.nominal_positions)
+            .any(|(a, b)| (a - b).abs() > SAME_NOMINAL_TOLERANCE)
+        {
+            Some("nominal_positions")
+        } else {
+            None
+        }
+    }
+
+    /// `sha256:<64 hex>` over the canonical bytes of the exact model data (node count,
+    /// then per member: node pair, rod flag, stiffness, rest length, actuated flag; all
+    /// little-endian, `-0.0` written as `0.0`). Structures that are the same (see
+    /// [`Structure::difference`]) share it; nominal positions are left out because they
+    /// compare within a tolerance, which no hash can respect.
+    pub fn digest(&self) -> String {
+        let mut h = Sha256::new();
+        h.update((self.num_nodes as u64).to_le_bytes());
+        h.update((self.members.len() as u64).to_le_bytes());
+        for m in &self.members {
+            h.update((m.nodes[0] as u64).to_le_bytes());
+            h.update((m.nodes[1] as u64).to_le_bytes());
+            h.update([u8::from(m.kind == MemberKind::Rod), u8::from(m.actuated)]);
+            // Adding 0.0 turns -0.0 into 0.0, which `difference` calls equal.
+            h.update((m.stiffness + 0.0).to_le_bytes());
+            h.update((m.rest_length + 0.0).to_le_bytes());
+        }
+        let hex: String = h.finalize().iter().map(|b| format!("{b:02x}")).collect();
+        format!("sha256:{hex}")
+    }
+
     /// Rejects a rest-length vector of the wrong length, with non-finite or negative entries.
     pub fn check_rest_lengths(&self, argument: &str, rest: &[f64]) -> Result<()> {
         let m = self.members.len();
@@ -249,149 +298,89 @@ impl Structure {
     }
 }
 
-/// Cables of the six-bar robot, in the order of published datasets.
-pub const SIX_BAR_CABLES: [[usize; 2]; 24] = [
-    [0, 4],
-    [0, 5],
-    [0, 8],
-    [0, 10],
-    [1, 6],
-    [1, 7],
-    [1, 8],
-    [1, 10],
-    [2, 4],
-    [2, 5],
-    [2, 9],
-    [2, 11],
-    [3, 6],
-    [3, 7],
-    [3, 9],
-    [3, 11],
-    [4, 8],
-    [4, 9],
-    [5, 10],
-    [5, 11],
-    [6, 8],
-    [6, 9],
-    [7, 10],
-    [7, 11],
-];
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::presets::{prism, six_bar};
 
-/// Rods of the six-bar robot.
-pub const SIX_BAR_RODS: [[usize; 2]; 6] = [[0, 1], [2, 3], [4, 5], [6, 7], [8, 9], [10, 11]];
-
-/// The six-bar (icosahedral) robot of ARCHITECTURE.md: 24 actuated cables then 6 rods.
-pub fn six_bar() -> Structure {
-    let member = |nodes: [usize; 2], kind| Member {
-        nodes,
-        kind,
-        stiffness: if kind == MemberKind::Rod {
-            1000.0
-        } else {
-            100.0
-        },
-        rest_length: if kind == MemberKind::Rod { 0.5 } else { 0.25 },
-        actuated: kind == MemberKind::Cable,
-    };
-    let members = SIX_BAR_CABLES
-        .iter()
-        .map(|&c| member(c, MemberKind::Cable))
-        .chain(SIX_BAR_RODS.iter().map(|&r| member(r, MemberKind::Rod)))
-        .collect();
-    // Three orthogonal rectangles, scaled by 0.5.
-    let guess: [[f64; 3]; 12] = [
-        [-0.5, 0.0, -1.0],
-        [-0.5, 0.0, 1.0],
-        [0.5, 0.0, -1.0],
-        [0.5, 0.0, 1.0],
-        [0.0, -1.0, -0.5],
-        [0.0, 1.0, -0.5],
-        [0.0, -1.0, 0.5],
-        [0.0, 1.0, 0.5],
-        [-1.0, -0.5, 0.0],
-        [1.0, -0.5, 0.0],
-        [-1.0, 0.5, 0.0],
-        [1.0, 0.5, 0.0],
-    ];
-    let guess: Vec<f64> = guess.iter().flatten().map(|v| 0.5 * v).collect();
-    Structure::new(12, members, &guess).expect("the six-bar preset is a valid stable structure")
-}
-
-/// The most struts [`prism`] builds. The prism's softest deformation (the rings twisting
-/// against each other) stiffens like `p^-4`: from p = 511 on it is below the solver's
-/// stability threshold (1e-9 of the typical stiffness) and the nominal state no longer
-/// counts as stable.
-pub const MAX_PRISM_STRUTS: usize = 510;
-
-/// The p-strut tensegrity prism: two p-gon cable rings, p rods, p vertical cables,
-/// `3 <= p <= MAX_PRISM_STRUTS`.
-///
-/// Nodes 0..p are the bottom ring, p..2p the top ring twisted by pi/2 - pi/p, the twist
-/// at which the prism carries a self-stress. Members: p bottom ring cables, p top ring
-/// cables, p vertical cables (i, p+i) (actuated), then p rods (i, p+i+1). Rest lengths
-/// come from that self-stress (force densities q, `rho = l (1 - q / mu)`), scaled so the
-/// most strained cable stretches 5%: the initial geometry is the exact equilibrium.
-pub fn prism(p: usize) -> Result<Structure> {
-    if !(3..=MAX_PRISM_STRUTS).contains(&p) {
-        return Err(InputError::new(
-            "p",
-            format!(
-                "a prism needs 3 <= p <= {MAX_PRISM_STRUTS} struts, got {p} (from 511 on \
-                 its softest mode is too soft for the solver to call it stable)"
-            ),
-        ));
+    /// `s` with member `k`'s stiffness replaced by `f(stiffness)`.
+    fn with_stiffness(s: &Structure, k: usize, f: impl Fn(f64) -> f64) -> Structure {
+        let mut members = s.members().to_vec();
+        members[k].stiffness = f(members[k].stiffness);
+        Structure::new(s.num_nodes(), members, s.nominal_positions()).expect("valid model")
     }
-    let (cable_mu, rod_mu) = (100.0, 1000.0);
-    let pf = p as f64;
-    let tau = 2.0 * std::f64::consts::PI;
-    // Ring radius grows with p so that ring cables keep a length of 1.
-    let radius = 0.5 / (std::f64::consts::PI / pf).sin();
-    let height = 2.0;
-    let twist = std::f64::consts::FRAC_PI_2 - std::f64::consts::PI / pf;
-    let mut guess = Vec::with_capacity(6 * p);
-    for (z, offset) in [(0.0, 0.0), (height, twist)] {
-        for i in 0..p {
-            let t = tau * i as f64 / pf + offset;
-            guess.extend([radius * t.cos(), radius * t.sin(), z]);
+
+    #[test]
+    fn new_takes_the_positions_as_given() {
+        // Not an equilibrium: the six-bar's nominal shape scaled by two.
+        let s = six_bar();
+        let doubled: Vec<f64> = s.nominal_positions().iter().map(|v| 2.0 * v).collect();
+        let model = Structure::new(12, s.members().to_vec(), &doubled).expect("data only");
+        assert_eq!(model.nominal_positions(), &doubled[..]);
+        let e = Structure::new(12, s.members().to_vec(), &doubled[..33]).unwrap_err();
+        assert_eq!(e.argument, "nominal_positions");
+        let twice = [doubled.clone(), doubled].concat();
+        let e = Structure::new(12, s.members().to_vec(), &twice).unwrap_err();
+        assert!(e.problem.contains("expected 36"), "{e}");
+    }
+
+    #[test]
+    fn a_structure_is_the_same_as_its_file_round_trip() {
+        for s in [six_bar(), prism(7).expect("valid prism")] {
+            let json = crate::dataset::structure_json(&s).to_string();
+            let value = serde_json::from_str(&json).expect("valid JSON");
+            let back = crate::dataset::structure_from_json(&value).expect("reads back");
+            assert_eq!(s.difference(&back), None);
+            assert_eq!(s.digest(), back.digest());
+            assert_eq!(s.nominal_positions(), back.nominal_positions()); // bit for bit
         }
     }
-    // Force densities from node 0's balance: vertical +1, rod -1 (their z parts cancel);
-    // the ring cables balance the radial pull of the top pair.
-    let (t0, t1) = (twist, tau / pf + twist);
-    let q_ring = -(t1.cos() - t0.cos()) / (2.0 * (1.0 - (tau / pf).cos()));
-    let q_scale = 0.05 * cable_mu / q_ring.max(1.0);
-    let length = |i: usize, j: usize| -> f64 {
-        (0..3)
-            .map(|a| (guess[3 * i + a] - guess[3 * j + a]).powi(2))
-            .sum::<f64>()
-            .sqrt()
-    };
-    let mut members = Vec::with_capacity(4 * p);
-    let mut add = |i: usize, j: usize, kind: MemberKind, q: f64, actuated: bool| {
-        let stiffness = if kind == MemberKind::Rod {
-            rod_mu
-        } else {
-            cable_mu
+
+    #[test]
+    fn one_ulp_of_stiffness_is_another_structure() {
+        let s = six_bar();
+        let next = with_stiffness(&s, 3, |mu| f64::from_bits(mu.to_bits() + 1));
+        assert_eq!(s.difference(&next), Some("stiffness"));
+        assert_ne!(s.digest(), next.digest());
+        let flags: Vec<bool> = (0..30).map(|k| k < 12).collect();
+        let fewer = s.with_actuated(&flags).expect("30 flags");
+        assert_eq!(s.difference(&fewer), Some("actuated"));
+        assert_ne!(s.digest(), fewer.digest());
+        assert_eq!(
+            s.difference(&prism(3).expect("valid prism")),
+            Some("num_nodes")
+        );
+    }
+
+    #[test]
+    fn nominal_positions_compare_within_the_stated_tolerance() {
+        let s = six_bar();
+        let moved = |by: f64| {
+            let mut x = s.nominal_positions().to_vec();
+            x[7] += by;
+            Structure::new(12, s.members().to_vec(), &x).expect("valid model")
         };
-        members.push(Member {
-            nodes: [i, j],
-            kind,
-            stiffness,
-            rest_length: length(i, j) * (1.0 - q_scale * q / stiffness),
-            actuated,
-        });
-    };
-    for i in 0..p {
-        add(i, (i + 1) % p, MemberKind::Cable, q_ring, false);
+        let near = moved(0.5 * SAME_NOMINAL_TOLERANCE);
+        assert_eq!(s.difference(&near), None);
+        assert_eq!(s.digest(), near.digest());
+        assert_eq!(
+            s.difference(&moved(2.0 * SAME_NOMINAL_TOLERANCE)),
+            Some("nominal_positions")
+        );
     }
-    for i in 0..p {
-        add(p + i, p + (i + 1) % p, MemberKind::Cable, q_ring, false);
+
+    #[test]
+    fn negative_zero_rest_length_is_zero() {
+        let s = six_bar();
+        let rest_zero = |zero: f64| {
+            let mut members = s.members().to_vec();
+            members[0].rest_length = zero;
+            Structure::new(12, members, s.nominal_positions()).expect("valid model")
+        };
+        let (plus, minus) = (rest_zero(0.0), rest_zero(-0.0));
+        assert_eq!(plus.difference(&minus), None);
+        assert_eq!(plus.digest(), minus.digest());
+        let d = plus.digest();
+        assert!(d.starts_with("sha256:") && d.len() == 7 + 64, "{d}");
     }
-    for i in 0..p {
-        add(i, p + i, MemberKind::Cable, 1.0, true);
-    }
-    for i in 0..p {
-        add(i, p + (i + 1) % p, MemberKind::Rod, -1.0, false);
-    }
-    Structure::new(2 * p, members, &guess)
 }

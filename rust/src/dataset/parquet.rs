@@ -280,7 +280,7 @@ pub fn read_pool(
 mod tests {
     use super::*;
     use crate::dataset::{InverseData, OpeningsData};
-    use crate::structure::six_bar;
+    use crate::presets::six_bar;
     use serde_json::json;
 
     fn scratch(name: &str) -> std::path::PathBuf {

@@ -490,7 +490,7 @@ pub fn verify(meta: &Value, table: &Table) -> std::result::Result<(), String> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::structure::six_bar;
+    use crate::presets::six_bar;
 
     fn openings(fitted: Vec<bool>, ids: Option<Vec<bool>>) -> Vec<Column> {
         let n = fitted.len();

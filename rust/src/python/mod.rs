@@ -95,7 +95,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
         m.py().get_type::<TensegrityInputError>(),
     )?;
     m.add("MAX_THREADS", crate::batch::MAX_THREADS)?;
-    m.add("MAX_PRISM_STRUTS", crate::structure::MAX_PRISM_STRUTS)?;
+    m.add("MAX_PRISM_STRUTS", crate::presets::MAX_PRISM_STRUTS)?;
     structure::register(m)?;
     equilibrium::register(m)?;
     dataset::register(m)?;

@@ -1,6 +1,8 @@
 use super::array;
+use crate::equilibrium::nominal_equilibrium;
 use crate::error::InputError;
-use crate::structure::{self, Member, MemberKind, Structure};
+use crate::presets;
+use crate::structure::{Member, MemberKind, Structure};
 use numpy::{PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::prelude::*;
 use std::sync::Arc;
@@ -19,8 +21,72 @@ fn slice<'a, T: numpy::Element>(
         .map_err(|_| InputError::new(name, "must be a contiguous 1-D array"))
 }
 
+/// The model's arrays as Rust members: shapes checked, node indices non-negative.
+/// Returns the node count (rows of `positions`), the members and the flat positions.
+fn model_arrays(
+    members: &PyReadonlyArray2<'_, i64>,
+    is_rod: &PyReadonlyArray1<'_, bool>,
+    stiffness: &PyReadonlyArray1<'_, f64>,
+    rest_lengths: &PyReadonlyArray1<'_, f64>,
+    actuated: &PyReadonlyArray1<'_, bool>,
+    (positions_name, positions): (&str, &PyReadonlyArray2<'_, f64>),
+) -> Result<(usize, Vec<Member>, Vec<f64>), InputError> {
+    let pairs = members.as_array();
+    if pairs.ncols() != 2 {
+        return Err(InputError::new(
+            "members",
+            format!("must have shape (m, 2), got (m, {})", pairs.ncols()),
+        ));
+    }
+    let m = pairs.nrows();
+    let xyz = positions.as_array();
+    if xyz.ncols() != 3 {
+        return Err(InputError::new(
+            positions_name,
+            format!("must have shape (n, 3), got (n, {})", xyz.ncols()),
+        ));
+    }
+    let (is_rod, stiffness) = (slice("is_rod", is_rod)?, slice("stiffness", stiffness)?);
+    let (rest, actuated) = (
+        slice("rest_lengths", rest_lengths)?,
+        slice("actuated", actuated)?,
+    );
+    for (name, len) in [
+        ("is_rod", is_rod.len()),
+        ("stiffness", stiffness.len()),
+        ("rest_lengths", rest.len()),
+        ("actuated", actuated.len()),
+    ] {
+        if len != m {
+            return Err(InputError::new(
+                name,
+                format!("has {len} entries for {m} members"),
+            ));
+        }
+    }
+    let mut list = Vec::with_capacity(m);
+    for k in 0..m {
+        let (i, j) = (pairs[[k, 0]], pairs[[k, 1]]);
+        if i < 0 || j < 0 {
+            return Err(InputError::new(
+                "members",
+                format!("member {k} ({i}, {j}) has a negative node index"),
+            ));
+        }
+        list.push(Member::from_flags(
+            [i as usize, j as usize],
+            is_rod[k],
+            stiffness[k],
+            rest[k],
+            actuated[k],
+        ));
+    }
+    Ok((xyz.nrows(), list, xyz.iter().copied().collect()))
+}
+
 #[pymethods]
 impl PyStructure {
+    /// Validates the model and solves its nominal equilibrium from `initial_guess`.
     #[new]
     #[pyo3(signature = (members, is_rod, stiffness, rest_lengths, actuated, initial_guess))]
     fn new(
@@ -31,62 +97,52 @@ impl PyStructure {
         actuated: PyReadonlyArray1<'_, bool>,
         initial_guess: PyReadonlyArray2<'_, f64>,
     ) -> PyResult<Self> {
-        let pairs = members.as_array();
-        if pairs.ncols() != 2 {
-            return Err(InputError::new(
-                "members",
-                format!("must have shape (m, 2), got (m, {})", pairs.ncols()),
-            )
-            .into());
-        }
-        let m = pairs.nrows();
-        let guess = initial_guess.as_array();
-        if guess.ncols() != 3 {
-            return Err(InputError::new(
-                "initial_guess",
-                format!("must have shape (n, 3), got (n, {})", guess.ncols()),
-            )
-            .into());
-        }
-        let (is_rod, stiffness) = (slice("is_rod", &is_rod)?, slice("stiffness", &stiffness)?);
-        let (rest, actuated) = (
-            slice("rest_lengths", &rest_lengths)?,
-            slice("actuated", &actuated)?,
-        );
-        for (name, len) in [
-            ("is_rod", is_rod.len()),
-            ("stiffness", stiffness.len()),
-            ("rest_lengths", rest.len()),
-            ("actuated", actuated.len()),
-        ] {
-            if len != m {
-                return Err(
-                    InputError::new(name, format!("has {len} entries for {m} members")).into(),
-                );
-            }
-        }
-        let mut list = Vec::with_capacity(m);
-        for k in 0..m {
-            let (i, j) = (pairs[[k, 0]], pairs[[k, 1]]);
-            if i < 0 || j < 0 {
-                return Err(InputError::new(
-                    "members",
-                    format!("member {k} ({i}, {j}) has a negative node index"),
-                )
-                .into());
-            }
-            list.push(Member::from_flags(
-                [i as usize, j as usize],
-                is_rod[k],
-                stiffness[k],
-                rest[k],
-                actuated[k],
-            ));
-        }
-        let flat: Vec<f64> = guess.iter().copied().collect();
+        let (n, list, guess) = model_arrays(
+            &members,
+            &is_rod,
+            &stiffness,
+            &rest_lengths,
+            &actuated,
+            ("initial_guess", &initial_guess),
+        )?;
         Ok(Self {
-            inner: Arc::new(Structure::new(guess.nrows(), list, &flat)?),
+            inner: Arc::new(nominal_equilibrium(n, list, &guess)?),
         })
+    }
+
+    /// Validates the model and verifies (does not solve) the stored `nominal_positions`.
+    #[staticmethod]
+    #[pyo3(signature = (members, is_rod, stiffness, rest_lengths, actuated, nominal_positions))]
+    fn from_nominal(
+        members: PyReadonlyArray2<'_, i64>,
+        is_rod: PyReadonlyArray1<'_, bool>,
+        stiffness: PyReadonlyArray1<'_, f64>,
+        rest_lengths: PyReadonlyArray1<'_, f64>,
+        actuated: PyReadonlyArray1<'_, bool>,
+        nominal_positions: PyReadonlyArray2<'_, f64>,
+    ) -> PyResult<Self> {
+        let (n, list, nominal) = model_arrays(
+            &members,
+            &is_rod,
+            &stiffness,
+            &rest_lengths,
+            &actuated,
+            ("nominal_positions", &nominal_positions),
+        )?;
+        Ok(Self {
+            inner: Arc::new(Structure::with_nominal(n, list, &nominal)?),
+        })
+    }
+
+    /// The first part in which `other` is not the same structure, or None.
+    fn difference(&self, other: &PyStructure) -> Option<&'static str> {
+        self.inner.difference(&other.inner)
+    }
+
+    /// `sha256:<hex>` of the exact model data (nominal positions left out).
+    #[getter]
+    fn digest(&self) -> String {
+        self.inner.digest()
     }
 
     #[getter]
@@ -158,14 +214,14 @@ impl PyStructure {
 #[pyfunction]
 fn six_bar() -> PyStructure {
     PyStructure {
-        inner: Arc::new(structure::six_bar()),
+        inner: Arc::new(presets::six_bar()),
     }
 }
 
 #[pyfunction]
 fn prism(p: usize) -> PyResult<PyStructure> {
     Ok(PyStructure {
-        inner: Arc::new(structure::prism(p)?),
+        inner: Arc::new(presets::prism(p)?),
     })
 }
 
