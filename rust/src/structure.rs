@@ -174,7 +174,8 @@ impl Structure {
             .collect()
     }
 
-    /// The nominal equilibrium, centroid at the origin, as 3n values.
+    /// The nominal positions as 3n values (the centred nominal equilibrium, unless built
+    /// by [`Structure::new`] from positions that are not).
     pub fn nominal_positions(&self) -> &[f64] {
         &self.nominal_positions
     }
