@@ -1,9 +1,55 @@
 """Type stubs of the compiled module ``tensegrity_rs._core`` (rust/src/python/)."""
 
-from typing import Any
+from typing import Any, Literal, final
 
 import numpy as np
 from numpy.typing import NDArray
+
+__all__ = [
+    "MAX_PRISM_STRUTS",
+    "MAX_THREADS",
+    "Structure",
+    "TensegrityInputError",
+    "best_fit",
+    "certify",
+    "check_columns",
+    "check_destination",
+    "check_pool_identity",
+    "check_regular_file",
+    "create_temp",
+    "criterion_costs",
+    "dataset_schema",
+    "default_settings",
+    "energy",
+    "equilibrium_jacobian",
+    "fit_polytope",
+    "forces",
+    "generate_pool_chunk",
+    "inverse_kinematics",
+    "inverse_metadata",
+    "inverse_openings",
+    "label_openings",
+    "min_width_openings",
+    "narrowest_along",
+    "openings_metadata",
+    "openings_settings",
+    "parse_metadata",
+    "parse_width_range",
+    "pool_metadata",
+    "prism",
+    "publish",
+    "sample_authors_openings",
+    "sample_openings",
+    "seal_metadata",
+    "shard_range",
+    "six_bar",
+    "solve_equilibrium",
+    "stiffness_matrix",
+    "structure_preset",
+    "svd_openings",
+    "verify_content",
+    "widths",
+]
 
 MAX_THREADS: int
 """The most worker threads a call takes (1024)."""
@@ -13,16 +59,17 @@ MAX_PRISM_STRUTS: int
 class TensegrityInputError(ValueError):
     """Bad input: the message names the argument and what is wrong with it."""
 
+@final
 class Structure:
-    def __init__(
-        self,
+    def __new__(
+        cls,
         members: NDArray[np.int64],
         is_rod: NDArray[np.bool_],
         stiffness: NDArray[np.float64],
         rest_lengths: NDArray[np.float64],
         actuated: NDArray[np.bool_],
         initial_guess: NDArray[np.float64],
-    ) -> None: ...
+    ) -> Structure: ...
     @staticmethod
     def from_nominal(
         members: NDArray[np.int64],
@@ -71,9 +118,12 @@ def solve_equilibrium(
     tol: float,
     max_iter: int,
     threads: int | None,
-    frame: str,
+    frame: Literal["body", "solver"],
     dense_max_nodes: int,
 ) -> dict[str, Any]: ...
+def default_settings() -> dict[str, dict[str, Any]]:
+    """The Rust defaults of every settings struct, by struct and field."""
+
 def equilibrium_jacobian(
     structure: Structure,
     rest_lengths: NDArray[np.float64],
@@ -105,8 +155,10 @@ def widths(
     num_nodes: int,
     directions: NDArray[np.float64],
     threads: int | None,
+    paired: bool = False,
 ) -> NDArray[np.float64]:
-    """(B, D) widths of (B, n, 3) positions along (D, 3) directions (normalised)."""
+    """(B, D) widths of (B, n, 3) positions along (D, 3) directions (normalised);
+    ``paired``: (B,) widths of configuration b along direction b (D == B)."""
 
 def svd_openings(
     positions: NDArray[np.float64], num_nodes: int, threads: int | None
@@ -127,7 +179,7 @@ def criterion_costs(
     structure: Structure,
     pool_rest_lengths: NDArray[np.float64],
     pool_positions: NDArray[np.float64],
-    criterion: str,
+    criterion: Literal["rest_lengths", "shape"],
 ) -> NDArray[np.float64]:
     """(N,) best-fit costs ('rest_lengths' or 'shape')."""
 
@@ -137,7 +189,7 @@ def best_fit(
     pool_positions: NDArray[np.float64],
     directions: NDArray[np.float64],
     widths: NDArray[np.float64],
-    criterion: str,
+    criterion: Literal["rest_lengths", "shape"],
     usable: NDArray[np.bool_] | None,
     threads: int | None,
 ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
@@ -236,7 +288,7 @@ def label_openings(
     usable: NDArray[np.bool_],
     directions: NDArray[np.float64],
     widths: NDArray[np.float64],
-    criterion: str,
+    criterion: Literal["rest_lengths", "shape"],
     clearance: float,
     threads: int | None,
 ) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64]]: ...
@@ -249,7 +301,7 @@ def openings_metadata(
     count: int,
     seed: int,
     shard_spec: str | None,
-    criterion: str,
+    criterion: Literal["rest_lengths", "shape"],
     clearance: float,
     distribution: str,
     width_range: tuple[float, float] | None = None,

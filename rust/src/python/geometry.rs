@@ -2,6 +2,7 @@
 
 use super::equilibrium::flat;
 use super::structure::PyStructure;
+use super::convert::Wrap;
 use super::{array, interruptible, thread_count};
 use crate::batch::try_map_batch;
 use crate::error::{check_finite, check_len, InputError};
@@ -42,23 +43,34 @@ fn usable_flags(
     }
 }
 
-/// (B, D) widths of B configurations along D directions (normalised here).
+/// Widths of B configurations: along all D directions, (B, D); or, `paired`, configuration
+/// b along direction b only, (B,) (FK verification: one opening per configuration).
 #[pyfunction]
+#[pyo3(signature = (positions, num_nodes, directions, threads, paired = false))]
 fn widths<'py>(
     py: Python<'py>,
     positions: PyReadonlyArrayDyn<'_, f64>,
     num_nodes: usize,
     directions: PyReadonlyArrayDyn<'_, f64>,
     threads: Option<usize>,
+    paired: bool,
 ) -> PyResult<Bound<'py, PyAny>> {
     let x = flat("positions", &positions)?;
     let count = configurations("positions", x, num_nodes)?;
     let dirs = unit_directions("direction", flat("direction", &directions)?)?;
     let (dof, d) = (3 * num_nodes, dirs.len() / 3);
+    if paired && d != count {
+        return Err(InputError::new(
+            "direction",
+            format!("paired widths need one direction per configuration: {d} for {count}"),
+        )
+        .into());
+    }
+    let per_sample = if paired { 1 } else { d };
     let threads = thread_count(threads)?;
     let out = interruptible(
         py,
-        count.saturating_mul(d).saturating_mul(num_nodes),
+        count.saturating_mul(per_sample).saturating_mul(num_nodes),
         |cancel| {
             try_map_batch(
                 count,
@@ -66,7 +78,12 @@ fn widths<'py>(
                 cancel,
                 || (),
                 |_, b| {
-                    dirs.chunks_exact(3)
+                    let mine = if paired {
+                        &dirs[3 * b..3 * b + 3]
+                    } else {
+                        &dirs[..]
+                    };
+                    mine.chunks_exact(3)
                         .map(|a| geometry::width(&x[b * dof..(b + 1) * dof], &[a[0], a[1], a[2]]))
                         .collect::<Vec<f64>>()
                 },
@@ -74,7 +91,8 @@ fn widths<'py>(
             .unwrap_or_default() // None only when cancelled, and then this is not returned
         },
     )?;
-    array(py, out.concat(), &[count, d])
+    let shape: &[usize] = if paired { &[count] } else { &[count, d] };
+    array(py, out.concat(), shape)
 }
 
 /// Openings of B configurations: ((B, 3) directions, (B,) widths), SVD or exact.
@@ -181,9 +199,9 @@ fn criterion_costs<'py>(
     structure: &PyStructure,
     pool_rest_lengths: PyReadonlyArrayDyn<'_, f64>,
     pool_positions: PyReadonlyArrayDyn<'_, f64>,
-    criterion: &str,
+    criterion: Wrap<Criterion>,
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-    let criterion = Criterion::parse(criterion)?;
+    let criterion = criterion.0;
     let (rest, x, _) = pool(structure, &pool_rest_lengths, &pool_positions)?;
     let costs = fitting::criterion_costs(&structure.inner, rest, x, criterion);
     Ok(PyArray1::from_vec(py, costs))
@@ -203,11 +221,11 @@ fn best_fit<'py>(
     pool_positions: PyReadonlyArrayDyn<'_, f64>,
     directions: PyReadonlyArrayDyn<'_, f64>,
     widths: PyReadonlyArrayDyn<'_, f64>,
-    criterion: &str,
+    criterion: Wrap<Criterion>,
     usable: Option<PyReadonlyArray1<'_, bool>>,
     threads: Option<usize>,
 ) -> PyResult<Labels<'py>> {
-    let criterion = Criterion::parse(criterion)?;
+    let criterion = criterion.0;
     let (rest, x, count) = pool(structure, &pool_rest_lengths, &pool_positions)?;
     let h = flat("widths", &widths)?;
     let dirs = fitting::check_openings(flat("directions", &directions)?, h)?;
