@@ -44,10 +44,10 @@ pub const METADATA_KEY: &str = "tensegrity_rs";
 /// A structure preset by name: `six-bar` or `prism-P` (P >= 3).
 pub fn preset(name: &str) -> Result<Structure> {
     if name == "six-bar" {
-        return Ok(crate::structure::six_bar());
+        return Ok(crate::presets::six_bar());
     }
     match name.strip_prefix("prism-").map(str::parse::<usize>) {
-        Some(Ok(p)) => crate::structure::prism(p),
+        Some(Ok(p)) => crate::presets::prism(p),
         _ => Err(InputError::new(
             "structure",
             format!("unknown preset {name:?} (expected six-bar or prism-P, e.g. prism-3)"),

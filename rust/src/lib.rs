@@ -13,6 +13,7 @@ pub mod kinematics;
 pub mod linsolve;
 pub mod morph;
 mod names;
+pub mod presets;
 pub mod sensitivity;
 pub mod structure;
 
@@ -20,4 +21,5 @@ pub mod structure;
 mod python;
 
 pub use error::{InputError, Result};
-pub use structure::{prism, six_bar, Member, MemberKind, Structure};
+pub use presets::{prism, six_bar};
+pub use structure::{Member, MemberKind, Structure};

@@ -252,7 +252,7 @@ mod tests {
     use crate::dataset::labels::{AuthorsSettings, Distribution};
     use crate::equilibrium::SolverSettings;
     use crate::fitting::Criterion;
-    use crate::structure::six_bar;
+    use crate::presets::six_bar;
 
     fn quiet() -> impl FnMut(usize, usize) -> ControlFlow<()> {
         |_, _| ControlFlow::Continue(())

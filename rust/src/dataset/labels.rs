@@ -496,7 +496,7 @@ mod tests {
     use crate::dataset::pool::generate_pool;
     use crate::dataset::Shard;
     use crate::equilibrium::SolverSettings;
-    use crate::structure::six_bar;
+    use crate::presets::six_bar;
 
     /// A usable pool of `count` six-bar equilibria: `(structure, rest, positions, usable)`.
     fn small_pool(count: usize) -> (Structure, Vec<f64>, Vec<f64>, Vec<bool>) {
@@ -626,7 +626,7 @@ mod tests {
             "distribution"
         );
         for name in ["tight", "authors"] {
-            assert_eq!(name.parse::<Distribution>().unwrap().name(), name);
+            assert_eq!(name.parse::<Distribution>().unwrap().as_str(), name);
         }
         let tight = Distribution::Tight;
         assert_eq!(tight.settings(5, None, None), Ok(None));

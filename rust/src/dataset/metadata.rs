@@ -197,52 +197,13 @@ pub fn parse_metadata(
             meta["kind"]
         )));
     }
-    if let Some(s) = structure {
-        compare_structures(&structure_json(s), &meta["structure"]).map_err(|field| {
-            fail(format!(
-                "was made for another structure (its {field:?} differs from the given structure's)"
-            ))
-        })?;
-    } else {
-        structure_from_json(&meta["structure"]).map_err(|e| fail(e.to_string()))?;
+    let stored = structure_from_json(&meta["structure"]).map_err(|e| fail(e.to_string()))?;
+    if let Some(field) = structure.and_then(|s| s.difference(&stored)) {
+        return Err(fail(format!(
+            "was made for another structure (its {field:?} differs from the given structure's)"
+        )));
     }
     Ok(meta)
-}
-
-/// The first field where two structure JSONs differ; positions compare to 1e-9.
-fn compare_structures(ours: &Value, theirs: &Value) -> std::result::Result<(), String> {
-    for field in [
-        "num_nodes",
-        "members",
-        "is_rod",
-        "stiffness",
-        "rest_lengths",
-        "actuated",
-    ] {
-        if ours[field] != theirs[field] {
-            return Err(field.to_string());
-        }
-    }
-    let close = match (
-        ours["nominal_positions"].as_array(),
-        theirs["nominal_positions"].as_array(),
-    ) {
-        (Some(a), Some(b)) => {
-            a.len() == b.len()
-                && a.iter()
-                    .zip(b)
-                    .all(|(x, y)| match (x.as_f64(), y.as_f64()) {
-                        (Some(x), Some(y)) => (x - y).abs() <= 1e-9,
-                        _ => false,
-                    })
-        }
-        _ => false,
-    };
-    if close {
-        Ok(())
-    } else {
-        Err("nominal_positions".to_string())
-    }
 }
 
 /// Rebuilds the structure stored in metadata, its nominal positions kept bit for bit (so
@@ -303,7 +264,7 @@ mod tests {
     use crate::dataset::pool::generate_pool;
     use crate::dataset::table;
     use crate::equilibrium::SolverSettings;
-    use crate::structure::six_bar;
+    use crate::presets::six_bar;
 
     #[test]
     fn metadata_round_trips_and_mismatches_are_named() {

@@ -247,7 +247,7 @@ pub fn check_pool_arrays(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::structure::six_bar;
+    use crate::presets::six_bar;
 
     #[test]
     fn sample_streams_are_independent_of_how_the_job_is_cut() {
