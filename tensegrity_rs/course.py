@@ -385,7 +385,7 @@ def preset_course(structure: Structure, name: str = "slots") -> Course:
     Example:
         >>> import tensegrity_rs as tr
         >>> [round(o.width, 3) for o in preset_course(tr.six_bar()).openings]
-        [0.482, 0.425, 0.43, 0.453]
+        [0.432, 0.395, 0.488, 0.418]
     """
     scenes = {
         "slots": (

@@ -318,8 +318,8 @@ def best_fit(
         >>> rest = s.full_rest_lengths(np.linspace(0.22, 0.28, 5)[:, None].repeat(24, 1))
         >>> x = tr.solve_equilibrium(s, rest).positions
         >>> tr.width(x, [0, 0, 1]).round(3).tolist()
-        [0.517, 0.521, 0.524, 0.527, 0.531]
-        >>> fit = tr.best_fit(s, rest, x, [[0, 0, 1], [0, 0, 1], [0, 0, 1]], [0.6, 0.522, 0.5])
+        [0.463, 0.466, 0.47, 0.473, 0.476]
+        >>> fit = tr.best_fit(s, rest, x, [[0, 0, 1], [0, 0, 1], [0, 0, 1]], [0.6, 0.468, 0.45])
         >>> fit.index.tolist(), fit.num_unfitted
         ([2, 1, -1], 1)
     """

@@ -151,6 +151,26 @@ def test_non_convergence_is_a_flag_not_an_exception(robot, random_rest) -> None:
     assert (eq.iterations == 1).all()
 
 
+def test_large_deformation_pools_flag_only_genuine_failures(robot) -> None:
+    """A sample flagged unconverged must not converge when restarted where it stopped.
+
+    With the gauge chosen once from the nominal start, 32 of these 400 samples stalled at
+    max_iter with forces of order one on the pinned coordinates (every one converged on
+    restart): the solver, not the physics, biased pools against large deformations.
+    """
+    pool = tr.generate_pool(robot, 400, spread=0.249, seed=0, progress=False)
+    converged = pool.frame["converged"].to_numpy()
+    rest, positions = pool.rest_lengths(), pool.positions()
+    failed = np.flatnonzero(~converged)
+    if failed.size:
+        again = tr.solve_equilibrium(robot, rest[failed], positions[failed])
+        assert not again.converged.any(), f"samples {failed[again.converged]} stalled"
+    assert converged.mean() >= 0.99
+    # Converged means every node in balance, checked independently of the solver.
+    worst = max(np.abs(numpy_forces(robot, x, r)).max() for x, r in zip(positions, rest))
+    assert worst < 1e-9 * 1.01
+
+
 def test_larger_structures_solve(robot) -> None:
     s = tr.prism(40)
     rest = s.full_rest_lengths(s.rest_lengths[s.actuated_indices] * 1.01)

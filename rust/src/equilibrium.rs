@@ -2,9 +2,33 @@
 //!
 //! Damped Newton on the elastic energy. The six rigid-body motions leave the Hessian
 //! singular; a gauge pins six coordinates (all of one node, two of a second, one of a
-//! third) chosen from the starting geometry so that no rigid motion survives. At an
-//! equilibrium the pinned Hessian is positive definite exactly when the full Hessian is
-//! positive definite off the rigid-body modes, so the same factorisation tells stability.
+//! third) so that no rigid motion survives, and each Newton step moves only the free ones.
+//! At an equilibrium the pinned Hessian is positive definite exactly when the full Hessian
+//! is positive definite off the rigid-body modes, so the same factorisation tells stability.
+//!
+//! The gauge is checked against the current geometry before every step, and re-chosen
+//! from it once it holds the rigid motions less than a quarter as firmly as a fresh one
+//! (`gauge_quality`, the determinant of the rigid velocities at the pins; both O(n),
+//! against an O(n^3) or sparse factorisation). Why: internal forces are central, so the
+//! gradient is always orthogonal to the rigid motions, and the forces on the six pinned
+//! coordinates are fixed by the free ones through that 6x6 matrix: they vanish with the
+//! free ones while it is invertible. A gauge chosen once from the start loses this as the
+//! shape deforms: its pins hold the second node on a line and the third on a plane fixed in
+//! space, and once the deformed shape no longer fits them (the second node's line misses
+//! the first node by more than their new distance, say) the pinned energy has its minimum
+//! where the gauge is singular. Newton then converged on the free coordinates (forces at
+//! round-off) while the pinned ones kept forces of order one, until `max_iter`: 99 of 2000
+//! six-bar pool samples at spread 0.249, all of which converged when restarted
+//! (bench/convergence.py, docs/benchmarks.md). A fresh gauge is as well conditioned as the
+//! shape is far from collinear, so forces on the free coordinates bound those on the pinned
+//! ones. Keeping the start's gauge while it is good leaves small deformations on the
+//! Newton path they had; re-choosing at every step converges too, but took 6% more time
+//! per six-bar solve (the bench/fk.py workload). The six-bar's own nominal solve, from its
+//! rectangles, degraded its start gauge to 1% of a fresh one's firmness before converging
+//! in 35 iterations; it now takes 12, and the nominal equilibrium it returns is the same
+//! icosahedron turned by a small rigid rotation (coordinates move by up to 0.11), so
+//! body-frame positions of new pools are turned by the same rotation.
+//!
 //! When the Hessian is indefinite a Levenberg shift `lambda I` makes the step a descent
 //! direction; a backtracking line search on the energy keeps every step downhill. The
 //! shift grows tenfold while small and twofold once it damps the step, and shrinks
@@ -117,36 +141,51 @@ impl Workspace {
     }
 }
 
+fn point(x: &[f64], k: usize) -> [f64; 3] {
+    [x[3 * k], x[3 * k + 1], x[3 * k + 2]]
+}
+
+fn sub(p: [f64; 3], q: [f64; 3]) -> [f64; 3] {
+    [p[0] - q[0], p[1] - q[1], p[2] - q[2]]
+}
+
+fn cross(u: [f64; 3], v: [f64; 3]) -> [f64; 3] {
+    [
+        u[1] * v[2] - u[2] * v[1],
+        u[2] * v[0] - u[0] * v[2],
+        u[0] * v[1] - u[1] * v[0],
+    ]
+}
+
 /// Six coordinates whose pinning removes every rigid motion of the configuration `x`.
+///
+/// All of node a = 0, two coordinates of the node b farthest from it, one of the node c
+/// farthest from the line ab; each chosen to maximise [`gauge_quality`] at `x`.
 pub fn gauge_pins(x: &[f64]) -> [usize; 6] {
     let n = x.len() / 3;
-    let node = |k: usize| [x[3 * k], x[3 * k + 1], x[3 * k + 2]];
-    let sub = |p: [f64; 3], q: [f64; 3]| [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
     let norm2 = |v: [f64; 3]| v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
-    let cross = |u: [f64; 3], v: [f64; 3]| {
-        [
-            u[1] * v[2] - u[2] * v[1],
-            u[2] * v[0] - u[0] * v[2],
-            u[0] * v[1] - u[1] * v[0],
-        ]
-    };
     let argmax_abs = |v: [f64; 3]| {
         (0..3).fold(
             0,
             |best, k| if v[k].abs() > v[best].abs() { k } else { best },
         )
     };
+    // The node with the largest key (the last of equals), each key evaluated once: the
+    // solver calls this every iteration.
+    let farthest = |key: &dyn Fn([f64; 3]) -> f64| {
+        let mut best = (0, f64::NEG_INFINITY);
+        for k in 0..n {
+            let value = key(point(x, k));
+            if value.total_cmp(&best.1).is_ge() {
+                best = (k, value);
+            }
+        }
+        best.0
+    };
     let a = 0;
-    let b = (0..n)
-        .max_by(|&i, &j| norm2(sub(node(i), node(a))).total_cmp(&norm2(sub(node(j), node(a)))))
-        .unwrap_or(0);
-    let e = sub(node(b), node(a));
-    let c = (0..n)
-        .max_by(|&i, &j| {
-            norm2(cross(e, sub(node(i), node(a))))
-                .total_cmp(&norm2(cross(e, sub(node(j), node(a)))))
-        })
-        .unwrap_or(0);
+    let b = farthest(&|p| norm2(sub(p, point(x, a))));
+    let e = sub(point(x, b), point(x, a));
+    let c = farthest(&|p| norm2(cross(e, sub(p, point(x, a)))));
     // Node b keeps its coordinate along e's dominant axis; the other two are pinned.
     let along = argmax_abs(e);
     let [b1, b2] = match along {
@@ -155,7 +194,7 @@ pub fn gauge_pins(x: &[f64]) -> [usize; 6] {
         _ => [0, 1],
     };
     // Rotation about e moves c along e x (c - a): pin that coordinate.
-    let cz = argmax_abs(cross(e, sub(node(c), node(a))));
+    let cz = argmax_abs(cross(e, sub(point(x, c), point(x, a))));
     [
         3 * a,
         3 * a + 1,
@@ -164,6 +203,37 @@ pub fn gauge_pins(x: &[f64]) -> [usize; 6] {
         3 * b + b2,
         3 * c + cz,
     ]
+}
+
+/// How firmly the pins (as [`gauge_pins`] lays them out) hold the rigid motions of `x`:
+/// `|det|` of the 6x6 matrix of rigid velocities at the pinned coordinates, zero when a
+/// rigid motion leaves every pin in place.
+///
+/// Node a's pins take the translations; what remains is the 3x3 map from a rotation `w`
+/// about a to the pinned velocity components of b and c, `w x e` off e's free axis k and
+/// `(w x d)` at c's pinned axis j (e = b - a, d = c - a), whose determinant is
+/// `e_k (e x d)_j`.
+pub fn gauge_quality(x: &[f64], pins: &[usize; 6]) -> f64 {
+    let (a, b, c) = (pins[0] / 3, pins[3] / 3, pins[5] / 3);
+    let free_axis = 3 - pins[3] % 3 - pins[4] % 3;
+    let e = sub(point(x, b), point(x, a));
+    let d = sub(point(x, c), point(x, a));
+    (e[free_axis] * cross(e, d)[pins[5] % 3]).abs()
+}
+
+/// Keeps `pins` while they hold `x` at least a quarter as firmly as a fresh choice would.
+///
+/// Internal forces are central, so the forces on the pinned coordinates follow from the
+/// free ones through the gauge; a gauge that has degraded as the shape moved lets them
+/// stay large while the free ones vanish (see the module). A quarter bounds that
+/// amplification at four times a fresh gauge's; the stalling samples fell to 0.10-0.30
+/// within four steps on their way to zero, and small deformations (spread 0.05) keep
+/// their start gauge, at no cost in iterations.
+fn refresh_gauge(x: &[f64], pins: &mut [usize; 6]) {
+    let fresh = gauge_pins(x);
+    if gauge_quality(x, pins) < 0.25 * gauge_quality(x, &fresh) {
+        *pins = fresh;
+    }
 }
 
 /// Typical diagonal entry of the Hessian: the scale for shifts and the gauge rows.
@@ -194,7 +264,7 @@ pub fn solve(
     if settings.cancel.is_cancelled() {
         return cancelled(0, f64::NAN, f64::NAN);
     }
-    let pins = gauge_pins(x);
+    let mut pins = gauge_pins(x);
     let scale = stiffness_scale(structure);
     let min_shift = 1e-10 * scale;
     let mut shift = 0.0;
@@ -216,6 +286,7 @@ pub fn solve(
         }
         iterations += 1;
         // Newton step on the pinned system, shifted until positive definite.
+        refresh_gauge(x, &mut pins);
         loop {
             if ws.tangent.factor(structure, x, rest, &pins, shift, scale) {
                 break;
@@ -271,6 +342,7 @@ pub fn solve(
     if status == Status::MaxIterations && residual <= settings.tol {
         status = Status::Converged;
     }
+    refresh_gauge(x, &mut pins);
     let stable = residual.is_finite()
         && ws
             .tangent
@@ -430,6 +502,139 @@ mod tests {
         assert!(reports
             .iter()
             .all(|r| r.status == Status::Cancelled && !r.converged && r.iterations == 0));
+    }
+
+    /// Cable rest lengths of six-bar pool samples (spread 0.24, seed 0) that stalled with
+    /// the gauge chosen once at the start: free forces at 1e-13, forces of 1.4, 2.0 and 2.6
+    /// on the pinned coordinates after 100 iterations, the start's gauge singular there.
+    #[rustfmt::skip]
+    const START_GAUGE_STALLS: [[f64; 24]; 3] = [
+        [
+            0.3928032718014181, 0.23483750654530178, 0.3667067868693716, 0.21060948331451332,
+            0.08318184910207366, 0.4158705706972333, 0.4435108795236518, 0.018117378848436172,
+            0.2389491599215285, 0.3097885965346811, 0.4534666508041524, 0.09875398756026799,
+            0.24730378353306962, 0.16315909573026702, 0.38716238603806097, 0.44700873448402045,
+            0.05342018865086287, 0.318906787031186, 0.08758153127932708, 0.434521800875438,
+            0.41905871118477045, 0.12542569020609964, 0.05045330240898813, 0.2822189620955987,
+        ],
+        [
+            0.4742186405784973, 0.46313627586733197, 0.3285239822244531, 0.1119586836216587,
+            0.3781234772286033, 0.4581416734051439, 0.21496598788425442, 0.32124811514532725,
+            0.4692139565847368, 0.36727076394504227, 0.22652916148497101, 0.3477756207945193,
+            0.3730160135928975, 0.1235583390498774, 0.33464642831111463, 0.4350603412359717,
+            0.0989230326344048, 0.07374868032919116, 0.3033389283317991, 0.3465285849575489,
+            0.1333876359575708, 0.0648918024142337, 0.041330199760590186, 0.3990304110453462,
+        ],
+        [
+            0.3524948064487479, 0.02981465162612565, 0.1934750218134907, 0.30897184441293285,
+            0.444808699952144, 0.4129017071750537, 0.019399211649670012, 0.058813725067467265,
+            0.45603634547042776, 0.22368655046474356, 0.135126088159293, 0.43802204771078357,
+            0.19139099003912008, 0.17750643170554703, 0.18624049450441243, 0.03765613964727363,
+            0.4107080538767198, 0.2653521378419171, 0.05686317508264968, 0.042772853711853964,
+            0.23916624507762094, 0.11673555156809984, 0.19576599206116838, 0.4536563457600927,
+        ],
+    ];
+
+    #[test]
+    fn large_deformations_do_not_stall_on_the_gauge() {
+        let s = six_bar();
+        for (k, cables) in START_GAUGE_STALLS.iter().enumerate() {
+            let mut rest = s.rest_lengths();
+            rest[..24].copy_from_slice(cables);
+            let [(xd, rd), (xs, rs)] = dense_and_sparse(&s, &rest);
+            for (path, report, x) in [("dense", rd, &xd), ("sparse", rs, &xs)] {
+                assert!(report.converged && report.stable, "{k} {path}: {report:?}");
+                // Every node, pinned or not, is in balance.
+                let mut g = vec![0.0; s.dof()];
+                energy_gradient(&s, x, &rest, &mut g);
+                assert!(
+                    max_node_force(&g) <= 1e-9,
+                    "{k} {path}: {}",
+                    max_node_force(&g)
+                );
+            }
+            let gap = xd
+                .iter()
+                .zip(&xs)
+                .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+            assert!(gap < 1e-9, "{k}: dense and sparse differ by {gap}");
+        }
+    }
+
+    /// The 6x6 matrix of rigid velocities (3 translations, 3 rotations) at the pins.
+    fn rigid_velocities_at(x: &[f64], pins: &[usize; 6]) -> nalgebra::Matrix6<f64> {
+        nalgebra::Matrix6::from_fn(|row, mode| {
+            let (node, axis) = (pins[row] / 3, pins[row] % 3);
+            if mode < 3 {
+                return f64::from(u8::from(axis == mode));
+            }
+            // (w x r)[axis] for the unit rotation w about axis `mode - 3`.
+            let r = [x[3 * node], x[3 * node + 1], x[3 * node + 2]];
+            let w = mode - 3;
+            let (p, q) = ((w + 1) % 3, (w + 2) % 3);
+            if axis == p {
+                -r[q]
+            } else if axis == q {
+                r[p]
+            } else {
+                0.0
+            }
+        })
+    }
+
+    /// Random shapes a unit across, from round (flatness 1) to flat (0.1).
+    fn random_shapes(count: usize) -> Vec<(f64, Vec<f64>)> {
+        let mut state = 0x9e37_79b9_7f4a_7c15_u64;
+        let mut uniform = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        (0..count)
+            .map(|trial| {
+                let flatness = [1.0, 0.3, 0.1][trial % 3];
+                let x = (0..12 * 3)
+                    .map(|k| uniform() * if k % 3 == 2 { flatness } else { 1.0 })
+                    .collect();
+                (flatness, x)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_gauge_of_a_shape_is_well_conditioned_on_it() {
+        // The pins chosen from a shape pin down every rigid motion of it, with room to spare.
+        for (trial, (flatness, x)) in random_shapes(200).iter().enumerate() {
+            let pins = gauge_pins(x);
+            let smallest = rigid_velocities_at(x, &pins).singular_values().min();
+            assert!(smallest > 0.02 * flatness, "trial {trial}: {smallest}");
+        }
+    }
+
+    #[test]
+    fn gauge_quality_is_the_determinant_of_the_rigid_velocities_at_the_pins() {
+        let shapes = random_shapes(60);
+        for (trial, pair) in shapes.windows(2).enumerate() {
+            let (x, other) = (&pair[0].1, &pair[1].1);
+            // Pins of this shape and of another one, which may hold this one poorly.
+            for pins in [gauge_pins(x), gauge_pins(other)] {
+                let det = rigid_velocities_at(x, &pins).determinant().abs();
+                let quality = gauge_quality(x, &pins);
+                assert!(
+                    (quality - det).abs() <= 1e-12,
+                    "trial {trial}: {quality} vs {det}"
+                );
+            }
+        }
+        // A rotation about the line ab leaves c's pin in place once c lies on that line.
+        let mut x = shapes[0].1.clone();
+        let pins = gauge_pins(&x);
+        let (a, b, c) = (pins[0] / 3, pins[3] / 3, pins[5] / 3);
+        for k in 0..3 {
+            x[3 * c + k] = 0.5 * (x[3 * a + k] + x[3 * b + k]);
+        }
+        assert!(gauge_quality(&x, &pins) < 1e-15);
     }
 
     /// Solves with the dense and the sparse path from the same start.
