@@ -88,6 +88,12 @@ def certify(
     bounds: tuple[float, float],
     threads: int | None,
 ) -> dict[str, Any]: ...
+def replay_path(
+    structure: Structure,
+    path: NDArray[np.float64],
+    direction: NDArray[np.float64],
+    bounds: tuple[float, float],
+) -> dict[str, Any]: ...
 def widths(
     positions: NDArray[np.float64],
     num_nodes: int,

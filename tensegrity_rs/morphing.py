@@ -1,4 +1,12 @@
-"""Certified morphing: configurations verified to fit an opening, or a clear "cannot fit"."""
+"""Certified morphing: configurations verified to fit an opening, or a clear "cannot fit".
+
+A certificate is a rest-length path from the nominal shape, ``path`` (K, m) of full
+rest-length vectors starting at the nominal ones: step 0 is solved from the nominal
+positions, step k warm-started from step k-1's equilibrium, as a controller replays it
+quasi-statically. Every step converged, is stable, has every cable taut (length at least
+rest length) and every rest length within the actuator range; the last step fits the
+opening. :func:`replay_path` re-checks a certificate from the path alone.
+"""
 
 from __future__ import annotations
 
@@ -18,16 +26,24 @@ from tensegrity_rs.structure import Structure
 if TYPE_CHECKING:
     from tensegrity_rs.datasets import Pool
 
+DEFAULT_BOUNDS = (1e-3, np.inf)
+"""Actuator range of every actuated rest length when ``bounds`` is None: positive, unbounded."""
+
 Proposer = Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray[np.float64]]
 """Maps openings, directions (K, 3) and widths (K,), to full rest lengths (K, m)."""
 
 
 @dataclass(frozen=True)
 class MorphResult:
-    """Per opening: the verified configuration, or the narrowest stable one when unfit.
+    """Per opening: the verified configuration, or the narrowest valid one when unfit.
 
-    ``source`` says where it came from: ``proposal`` (fitted as proposed), ``repaired``,
-    ``fallback``, ``fallback_repaired`` or ``cannot_fit``. ``clearance`` is ``h - width``.
+    ``source`` says where it came from: ``proposal`` (fitted as proposed), ``repaired``
+    (including a proposal moved into the actuator range), ``fallback``,
+    ``fallback_repaired`` or ``cannot_fit``. ``clearance`` is ``h - width``. ``path[i]``
+    is opening i's certificate, (K_i, m) full rest lengths from nominal whose last row is
+    ``rest_lengths[i]``; :func:`replay_path` reproduces ``positions[i]`` from it.
+    ``stable`` says that every step of the path is valid (converged, stable, cables taut,
+    within the bounds).
     """
 
     rest_lengths: NDArray[np.float64]
@@ -38,6 +54,7 @@ class MorphResult:
     stable: NDArray[np.bool_]
     source: NDArray[np.str_]
     iterations: NDArray[np.int64]
+    path: tuple[NDArray[np.float64], ...]
 
 
 def certify(
@@ -54,13 +71,15 @@ def certify(
 ) -> MorphResult:
     """Verifies or repairs proposed full rest lengths (K, m) for openings (a, h).
 
-    Each proposal is solved from the nominal shape and checked (converged, stable, width
-    along ``a`` at most ``h``). A failed check is repaired: Levenberg-Marquardt on the
-    actuated rest lengths with implicit-function sensitivities, each step solved
-    warm-started (quasi-static), aiming at ``(1 - margin) h``. Then the same from
-    ``fallbacks`` (e.g. the nearest fitting pool configuration). ``bounds`` limits every
-    actuated rest length (actuator range; default: positive, unbounded). Runs in Rust on
-    ``threads`` std threads.
+    Each proposal is moved into the actuator range (actuated rest lengths clamped into
+    ``bounds``, passive ones at the structure's), solved from the nominal shape and checked
+    (converged, stable, cables taut, width along ``a`` at most ``h``). A failed check is
+    repaired: Levenberg-Marquardt on the actuated rest lengths with implicit-function
+    sensitivities, each accepted step the next step of the path (solved warm-started,
+    quasi-static), aiming at ``(1 - margin) h``. Then the same from ``fallbacks`` (e.g. the
+    nearest fitting pool configuration). Every returned path is replayed from the nominal
+    shape before it is returned. ``bounds`` is the range of every actuated rest length
+    (default :data:`DEFAULT_BOUNDS`). Runs in Rust on ``threads`` std threads.
 
     Example:
         >>> import tensegrity_rs as tr
@@ -70,6 +89,8 @@ def certify(
         >>> out = certify(s, s.rest_lengths[None], a[None], [h])
         >>> bool(out.fitted[0]), str(out.source[0]), bool(out.clearance[0] >= 0)
         (True, 'repaired', True)
+        >>> bool(replay_path(s, out.path[0], a, h).fits)
+        True
     """
     m = structure.num_members
     rest = np.atleast_2d(floats(proposals, "proposals"))
@@ -83,13 +104,79 @@ def certify(
     back = None
     if fallbacks is not None:
         back = np.atleast_2d(floats(fallbacks, "fallbacks"))
-    low, high = bounds if bounds is not None else (1e-3, np.inf)
     out = _core.certify(
         structure._core, rest, back, a, h, float(margin),
-        integer(max_iter, "max_iter", 0, ITER_MAX), (float(low), float(high)), _threads(threads),
+        integer(max_iter, "max_iter", 0, ITER_MAX), _bounds(bounds), _threads(threads),
     )  # fmt: skip
-    source = np.array(out.pop("source"))
-    return MorphResult(clearance=h - out["width"], source=source, **out)
+    source, path = np.array(out.pop("source")), tuple(out.pop("path"))
+    return MorphResult(clearance=h - out["width"], source=source, path=path, **out)
+
+
+def _bounds(bounds: tuple[float, float] | None) -> tuple[float, float]:
+    low, high = DEFAULT_BOUNDS if bounds is None else bounds
+    return float(low), float(high)
+
+
+@dataclass(frozen=True)
+class PathReplay:
+    """A rest-length path replayed from the nominal shape, per step (K steps).
+
+    ``positions`` (K, n, 3) body-frame equilibria, ``width`` (K,) along the direction, and
+    per step ``converged``, ``stable``, ``taut`` (every cable at least its rest length) and
+    ``actuatable`` (actuated rest lengths within the bounds, passive ones unchanged).
+    ``gap`` is the opening's width h. ``valid``: every step passes all four; ``fits``:
+    valid and the last width at most ``gap``.
+    """
+
+    positions: NDArray[np.float64]
+    width: NDArray[np.float64]
+    converged: NDArray[np.bool_]
+    stable: NDArray[np.bool_]
+    taut: NDArray[np.bool_]
+    actuatable: NDArray[np.bool_]
+    gap: float
+
+    @property
+    def valid(self) -> bool:
+        return bool((self.converged & self.stable & self.taut & self.actuatable).all())
+
+    @property
+    def fits(self) -> bool:
+        return self.valid and bool(self.width[-1] <= self.gap)
+
+
+def replay_path(
+    structure: Structure,
+    path: ArrayLike,
+    direction: ArrayLike,
+    width: float,
+    *,
+    bounds: tuple[float, float] | None = None,
+) -> PathReplay:
+    """Re-checks a certificate: replays ``path`` (K, m) for the opening (``direction``, ``width``).
+
+    Step 0 is solved from the nominal positions, step k warm-started from step k-1's
+    equilibrium; each step is checked as :func:`certify` checks it, with the same
+    ``bounds`` (default :data:`DEFAULT_BOUNDS`). Independent of how the path was found.
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> s = tr.six_bar()
+        >>> path = [s.rest_lengths, s.full_rest_lengths(np.full(24, 0.24))]
+        >>> r = replay_path(s, path, [0.0, 0.0, 1.0], 0.5, bounds=(0.2, 0.3))
+        >>> r.positions.shape, bool(r.valid), bool(r.fits)
+        ((2, 12, 3), True, True)
+    """
+    m = structure.num_members
+    steps = np.atleast_2d(floats(path, "path"))
+    if steps.ndim != 2 or steps.shape[1] != m:
+        raise _core.TensegrityInputError(f"path: must have shape (K, {m}), got {steps.shape}")
+    h = float(width)
+    if not (np.isfinite(h) and h > 0):
+        raise _core.TensegrityInputError(f"width: must be finite and > 0, got {width}")
+    direction = floats(direction, "direction").reshape(-1)
+    out = _core.replay_path(structure._core, steps, direction, _bounds(bounds))
+    return PathReplay(gap=h, **out)
 
 
 def pool_proposer(

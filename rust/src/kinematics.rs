@@ -1,13 +1,14 @@
 //! Inverse kinematics (paper eq. 4-6): actuated rest lengths `u = B rho` (the others held,
 //! `N rho` constant) whose stable equilibrium brings the output `y = C r` to a target.
 //!
-//! Levenberg-Marquardt on `|target - C r(u)|^2` with the implicit-function Jacobian of
-//! `sensitivity`. Each trial is solved warm-started from the last accepted equilibrium, so
-//! the robot stays on one equilibrium branch; a trial that is unstable, unconverged or no
-//! better raises the damping. An unreachable target ends at the closest stable result.
+//! Levenberg-Marquardt (`lm`) on `|target - C r(u)|^2` with the implicit-function Jacobian
+//! of `sensitivity`. Each trial is solved warm-started from the last accepted equilibrium,
+//! so the robot stays on one equilibrium branch; a trial that is unstable, unconverged or
+//! no better raises the damping. An unreachable target ends at the closest stable result.
 
 use crate::equilibrium::{solve, SolverSettings, Workspace};
 use crate::error::{check_finite, InputError, Result};
+use crate::lm::{minimise, LmProblem};
 use crate::sensitivity::equilibrium_jacobian;
 use crate::structure::Structure;
 use nalgebra::{DMatrix, DVector};
@@ -94,6 +95,76 @@ pub fn check_ik_input(
     Ok(())
 }
 
+/// An accepted IK iterate.
+struct IkState {
+    rest: Vec<f64>,
+    x: Vec<f64>,
+    output: Vec<f64>,
+    residual: f64,
+}
+
+/// `|target - C r(u)|` over the actuated rest lengths.
+struct IkProblem<'a> {
+    structure: &'a Structure,
+    target: &'a [f64],
+    output_matrix: &'a [f64],
+    actuated: Vec<usize>,
+    settings: &'a IkSettings,
+    ws: &'a mut Workspace,
+}
+
+impl LmProblem for IkProblem<'_> {
+    type State = IkState;
+
+    fn rest<'s>(&self, state: &'s IkState) -> &'s [f64] {
+        &state.rest
+    }
+
+    fn cost(&self, state: &IkState) -> f64 {
+        state.residual
+    }
+
+    fn done(&self, state: &IkState) -> bool {
+        state.residual <= self.settings.tol
+    }
+
+    fn linearise(&mut self, state: &IkState) -> Option<(DMatrix<f64>, DVector<f64>)> {
+        let (s, dof) = (self.structure, self.structure.dof());
+        let jac = equilibrium_jacobian(s, &state.rest, &state.x, &self.actuated, self.ws)?;
+        // J = C * d r / d u  (p x k)
+        let p = self.target.len();
+        let j = DMatrix::from_fn(p, self.actuated.len(), |row, col| {
+            let c = &self.output_matrix[row * dof..(row + 1) * dof];
+            c.iter()
+                .zip(&jac[col * dof..(col + 1) * dof])
+                .map(|(a, b)| a * b)
+                .sum::<f64>()
+        });
+        let error =
+            DVector::from_iterator(p, self.target.iter().zip(&state.output).map(|(t, y)| t - y));
+        Some((j, error))
+    }
+
+    fn trial(&mut self, from: &IkState, rest: Vec<f64>) -> Option<IkState> {
+        let mut x = from.x.clone();
+        let r = solve(
+            self.structure,
+            &rest,
+            &mut x,
+            &self.settings.solver,
+            self.ws,
+        );
+        let output = apply(self.output_matrix, &x);
+        let residual = distance(self.target, &output);
+        (r.converged && r.stable).then_some(IkState {
+            rest,
+            x,
+            output,
+            residual,
+        })
+    }
+}
+
 /// Inverse kinematics from `initial_rest` (validated with `check_ik_input`).
 pub fn inverse_kinematics(
     structure: &Structure,
@@ -103,69 +174,37 @@ pub fn inverse_kinematics(
     settings: &IkSettings,
     ws: &mut Workspace,
 ) -> IkResult {
-    let actuated = structure.actuated_indices();
-    let k = actuated.len();
-    let dof = structure.dof();
-    let mut rest = initial_rest.to_vec();
+    let rest = initial_rest.to_vec();
     let mut x = structure.nominal_positions().to_vec();
     let report = solve(structure, &rest, &mut x, &settings.solver, ws);
     let stable = report.converged && report.stable;
-    let mut output = apply(output_matrix, &x);
-    let mut residual = distance(target, &output);
-    let mut damping: f64 = 1e-3;
-    let mut iterations = 0;
-    while stable && residual > settings.tol && iterations < settings.max_iter {
-        iterations += 1;
-        let Some(jac) = equilibrium_jacobian(structure, &rest, &x, &actuated, ws) else {
-            break;
-        };
-        // J = C * d r / d u  (p x k)
-        let p = target.len();
-        let j = DMatrix::from_fn(p, k, |row, col| {
-            let c = &output_matrix[row * dof..(row + 1) * dof];
-            c.iter()
-                .zip(&jac[col * dof..(col + 1) * dof])
-                .map(|(a, b)| a * b)
-                .sum::<f64>()
-        });
-        let error = DVector::from_iterator(p, target.iter().zip(&output).map(|(t, y)| t - y));
-        let jtj = j.transpose() * &j;
-        let jte = j.transpose() * error;
-        let scale = jtj.diagonal().max().max(f64::MIN_POSITIVE);
-        let mut accepted = false;
-        while damping < 1e12 {
-            let system = &jtj + DMatrix::identity(k, k) * (damping * scale);
-            let Some(step) = system.cholesky().map(|c| c.solve(&jte)) else {
-                damping *= 10.0;
-                continue;
-            };
-            let mut trial_rest = rest.clone();
-            for (s, &m) in step.iter().zip(&actuated) {
-                trial_rest[m] = (rest[m] + s).max(settings.min_rest_length);
-            }
-            let mut trial_x = x.clone();
-            let r = solve(structure, &trial_rest, &mut trial_x, &settings.solver, ws);
-            let trial_output = apply(output_matrix, &trial_x);
-            let trial_residual = distance(target, &trial_output);
-            if r.converged && r.stable && trial_residual < residual {
-                (rest, x, output, residual) = (trial_rest, trial_x, trial_output, trial_residual);
-                damping = (damping / 3.0).max(1e-9);
-                accepted = true;
-                break;
-            }
-            damping *= 10.0;
-        }
-        if !accepted {
-            break;
-        }
-    }
-    IkResult {
-        rest_lengths: rest,
-        positions: x,
+    let output = apply(output_matrix, &x);
+    let start = IkState {
+        residual: distance(target, &output),
+        rest,
+        x,
         output,
-        residual,
-        iterations,
-        converged: residual <= settings.tol,
+    };
+    let mut problem = IkProblem {
+        structure,
+        target,
+        output_matrix,
+        actuated: structure.actuated_indices(),
+        settings,
+        ws,
+    };
+    // An unstable start has no sensitivities to follow: it is returned as it is.
+    let max_iter = if stable { settings.max_iter } else { 0 };
+    let bounds = (settings.min_rest_length, f64::INFINITY);
+    let run = minimise(structure, &mut problem, start, bounds, max_iter, |_| {});
+    let end = run.state;
+    IkResult {
+        converged: end.residual <= settings.tol,
+        rest_lengths: end.rest,
+        positions: end.x,
+        output: end.output,
+        residual: end.residual,
+        iterations: run.iterations,
         stable,
     }
 }

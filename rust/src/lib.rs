@@ -11,9 +11,11 @@ pub mod geometry;
 pub(crate) mod hull;
 pub mod kinematics;
 pub mod linsolve;
+pub mod lm;
 pub mod morph;
 pub mod sensitivity;
 pub mod structure;
+pub mod validity;
 
 #[cfg(feature = "python")]
 mod python;

@@ -1,19 +1,28 @@
 //! Certified morphing: a configuration verified to fit an opening, or a clear "cannot fit".
 //!
-//! A proposal (e.g. the network's rest lengths) is solved from the nominal configuration
-//! and checked: converged, stable, width along `a` at most `h`. When the check fails the
-//! actuated rest lengths are repaired by Levenberg-Marquardt on the slab violations: with
-//! `s_k = a . r_k` and the slab centre `c` free, every node outside `[c - h'/2, c + h'/2]`
+//! A certificate is a rest-length *path from nominal*: step 0 is solved from the nominal
+//! positions, step k warm-started from step k-1's equilibrium (what a controller replays
+//! quasi-statically). It certifies that every step converged, is stable, has every cable
+//! taut and every rest length within the actuator range (`validity`), and that the last
+//! step's width along `a` is at most `h`. The path is always replayed from the nominal shape
+//! (`replay`) before it is returned, so the certificate never rests on the search's state.
+//!
+//! The search: the proposal (e.g. the network's rest lengths), projected into the actuator
+//! range, is the path `[nominal, proposal]`. When it does not fit, the actuated rest lengths
+//! are repaired by Levenberg-Marquardt (`lm`) on the slab violations: with `s_k = a . r_k`
+//! and the slab centre `c` free, every node outside `[c - h'/2, c + h'/2]`
 //! (`h' = (1 - margin) h`) contributes a residual, linearised with the implicit-function
-//! Jacobian of `sensitivity`. Each trial is solved warm-started from the last accepted
-//! equilibrium (one branch, quasi-static) and accepted only when stable and narrower. If
-//! the proposal cannot be repaired, the same is tried from a fallback (the nearest fitting
-//! pool configuration).
+//! Jacobian of `sensitivity`. Each trial is the next step of the path and is accepted only
+//! when valid and narrower. If the proposal cannot be repaired, the same is tried from a
+//! fallback (the nearest fitting pool configuration).
 
 use crate::equilibrium::{solve, SolverSettings, Workspace};
+use crate::error::{InputError, Result};
 use crate::geometry::width;
+use crate::lm::{minimise, LmProblem};
 use crate::sensitivity::equilibrium_jacobian;
 use crate::structure::Structure;
+use crate::validity::{actuatable, cables_taut, project_actuatable};
 use nalgebra::{DMatrix, DVector};
 
 #[derive(Clone, Debug)]
@@ -68,60 +77,159 @@ impl MorphSource {
 
 #[derive(Clone, Debug)]
 pub struct MorphOutcome {
+    /// The last step of `path`.
     pub rest_lengths: Vec<f64>,
-    /// Body-frame equilibrium.
+    /// Body-frame equilibrium at the end of `path`, replayed from the nominal shape.
     pub positions: Vec<f64>,
     pub width: f64,
     pub fitted: bool,
+    /// Every step of `path` is valid (see [`StepCheck`]).
     pub stable: bool,
     pub source: MorphSource,
     /// Repair iterations spent in total.
     pub iterations: usize,
+    /// The certificate: K full rest-length vectors (K * m, step-major), starting at the
+    /// nominal rest lengths; replaying it with [`replay`] gives `positions`.
+    pub path: Vec<f64>,
 }
 
+/// What one step of a replayed path satisfies.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct StepCheck {
+    pub converged: bool,
+    pub stable: bool,
+    /// Every cable at or above its rest length (see [`cables_taut`]).
+    pub taut: bool,
+    /// Actuated rest lengths within the bounds, passive ones at the structure's.
+    pub actuatable: bool,
+}
+
+impl StepCheck {
+    pub fn valid(&self) -> bool {
+        self.converged && self.stable && self.taut && self.actuatable
+    }
+}
+
+/// A rest-length path replayed from the nominal shape, step by step.
+#[derive(Clone, Debug)]
+pub struct Replay {
+    /// Body-frame equilibrium of every step (K * 3n).
+    pub positions: Vec<f64>,
+    /// Width along the direction at every step (K).
+    pub widths: Vec<f64>,
+    pub checks: Vec<StepCheck>,
+}
+
+impl Replay {
+    /// Every step is valid.
+    pub fn valid(&self) -> bool {
+        self.checks.iter().all(StepCheck::valid)
+    }
+
+    /// Valid, and the last step is at most `h` wide: what a certificate states.
+    pub fn fits(&self, h: f64) -> bool {
+        self.valid() && self.final_width() <= h
+    }
+
+    pub fn final_width(&self) -> f64 {
+        self.widths.last().copied().unwrap_or(f64::NAN)
+    }
+
+    pub fn final_positions(&self) -> &[f64] {
+        let dof = self.positions.len() / self.widths.len().max(1);
+        &self.positions[self.positions.len() - dof..]
+    }
+}
+
+/// Checks a path of full rest-length vectors (K * m, K >= 1); returns K.
+pub fn check_path(structure: &Structure, argument: &str, path: &[f64]) -> Result<usize> {
+    structure.check_rest_lengths(argument, path)?;
+    if path.is_empty() {
+        return Err(InputError::new(argument, "needs at least one step"));
+    }
+    Ok(path.len() / structure.num_members())
+}
+
+/// Solves `rest` warm-started from `x` (in place) and checks the equilibrium reached.
+fn advance(
+    structure: &Structure,
+    rest: &[f64],
+    x: &mut [f64],
+    bounds: (f64, f64),
+    solver: &SolverSettings,
+    ws: &mut Workspace,
+) -> StepCheck {
+    let report = solve(structure, rest, x, solver, ws);
+    StepCheck {
+        converged: report.converged,
+        stable: report.stable,
+        taut: report.converged && cables_taut(structure, rest, x),
+        actuatable: actuatable(structure, rest, bounds),
+    }
+}
+
+/// Replays `path` (validated with [`check_path`]) from the nominal positions: step k is
+/// solved warm-started from step k-1's equilibrium. `a` is a unit direction.
+pub fn replay(
+    structure: &Structure,
+    path: &[f64],
+    a: &[f64; 3],
+    bounds: (f64, f64),
+    solver: &SolverSettings,
+    ws: &mut Workspace,
+) -> Replay {
+    let m = structure.num_members();
+    let mut x = structure.nominal_positions().to_vec();
+    let mut out = Replay {
+        positions: Vec::with_capacity(path.len() / m * x.len()),
+        widths: Vec::new(),
+        checks: Vec::new(),
+    };
+    for rest in path.chunks_exact(m) {
+        out.checks
+            .push(advance(structure, rest, &mut x, bounds, solver, ws));
+        out.widths.push(width(&x, a));
+        out.positions.extend_from_slice(&x);
+    }
+    out
+}
+
+/// An accepted repair step: rest lengths, their equilibrium and its width.
 struct Candidate {
     rest: Vec<f64>,
     x: Vec<f64>,
     width: f64,
 }
 
-/// Solves `rest` from `start`; None unless converged and stable.
-fn equilibrium(
-    structure: &Structure,
-    rest: Vec<f64>,
-    start: &[f64],
-    a: &[f64; 3],
-    settings: &SolverSettings,
-    ws: &mut Workspace,
-) -> Option<Candidate> {
-    let mut x = start.to_vec();
-    let report = solve(structure, &rest, &mut x, settings, ws);
-    (report.converged && report.stable).then(|| Candidate {
-        width: width(&x, a),
-        rest,
-        x,
-    })
+/// Narrowing along `a` to `goal` by slab violations (see the module notes).
+struct Repair<'a> {
+    structure: &'a Structure,
+    a: &'a [f64; 3],
+    goal: f64,
+    actuated: Vec<usize>,
+    settings: &'a MorphSettings,
+    ws: &'a mut Workspace,
 }
 
-/// Narrows `c` along `a` until its width is at most `(1 - margin) h` or no step helps.
-fn repair(
-    structure: &Structure,
-    mut c: Candidate,
-    a: &[f64; 3],
-    h: f64,
-    settings: &MorphSettings,
-    ws: &mut Workspace,
-) -> (Candidate, usize) {
-    let actuated = structure.actuated_indices();
-    let (k, dof) = (actuated.len(), structure.dof());
-    let goal = (1.0 - settings.margin) * h;
-    let mut damping: f64 = 1e-4;
-    let mut iterations = 0;
-    while c.width > goal && iterations < settings.max_iter {
-        iterations += 1;
-        let Some(jac) = equilibrium_jacobian(structure, &c.rest, &c.x, &actuated, ws) else {
-            break;
-        };
+impl LmProblem for Repair<'_> {
+    type State = Candidate;
+
+    fn rest<'s>(&self, c: &'s Candidate) -> &'s [f64] {
+        &c.rest
+    }
+
+    fn cost(&self, c: &Candidate) -> f64 {
+        c.width
+    }
+
+    fn done(&self, c: &Candidate) -> bool {
+        c.width <= self.goal
+    }
+
+    fn linearise(&mut self, c: &Candidate) -> Option<(DMatrix<f64>, DVector<f64>)> {
+        let (a, goal) = (self.a, self.goal);
+        let (k, dof) = (self.actuated.len(), self.structure.dof());
+        let jac = equilibrium_jacobian(self.structure, &c.rest, &c.x, &self.actuated, self.ws)?;
         let s: Vec<f64> =
             c.x.chunks_exact(3)
                 .map(|p| a[0] * p[0] + a[1] * p[1] + a[2] * p[2])
@@ -151,35 +259,40 @@ fn repair(
                 .sum()
         });
         let residual = DVector::from_iterator(rows.len(), rows.iter().map(|r| r.1));
-        let jtj = jm.transpose() * &jm;
-        let jtr = jm.transpose() * residual;
-        let scale = jtj.diagonal().max().max(f64::MIN_POSITIVE);
-        let mut accepted = false;
-        while damping < 1e8 {
-            let system = &jtj + DMatrix::identity(k + 1, k + 1) * (damping * scale);
-            let Some(step) = system.cholesky().map(|f| f.solve(&jtr)) else {
-                damping *= 10.0;
-                continue;
-            };
-            let mut rest = c.rest.clone();
-            for (col, &m) in actuated.iter().enumerate() {
-                rest[m] = (rest[m] + step[col]).clamp(settings.bounds.0, settings.bounds.1);
-            }
-            match equilibrium(structure, rest, &c.x, a, &settings.solver, ws) {
-                Some(trial) if trial.width < c.width => {
-                    c = trial;
-                    damping = (damping / 3.0).max(1e-9);
-                    accepted = true;
-                    break;
-                }
-                _ => damping *= 10.0,
-            }
-        }
-        if !accepted {
-            break;
-        }
+        Some((jm, residual))
     }
-    (c, iterations)
+
+    fn trial(&mut self, from: &Candidate, rest: Vec<f64>) -> Option<Candidate> {
+        let mut x = from.x.clone();
+        let (bounds, solver) = (self.settings.bounds, &self.settings.solver);
+        let check = advance(self.structure, &rest, &mut x, bounds, solver, self.ws);
+        check.valid().then(|| Candidate {
+            width: width(&x, self.a),
+            rest,
+            x,
+        })
+    }
+}
+
+/// The outcome that `path` and its replay from nominal certify.
+fn outcome(
+    structure: &Structure,
+    path: Vec<f64>,
+    replayed: &Replay,
+    source: MorphSource,
+    iterations: usize,
+) -> MorphOutcome {
+    let m = structure.num_members();
+    MorphOutcome {
+        rest_lengths: path[path.len() - m..].to_vec(),
+        positions: replayed.final_positions().to_vec(),
+        width: replayed.final_width(),
+        fitted: source != MorphSource::CannotFit,
+        stable: replayed.valid(),
+        source,
+        iterations,
+        path,
+    }
 }
 
 /// Certifies one opening: proposal first, then its repair, then the fallback and its repair.
@@ -192,8 +305,9 @@ pub fn certify(
     settings: &MorphSettings,
     ws: &mut Workspace,
 ) -> MorphOutcome {
-    let nominal = structure.nominal_positions();
-    let mut best: Option<Candidate> = None;
+    let (bounds, solver) = (settings.bounds, &settings.solver);
+    let nominal = structure.rest_lengths();
+    let mut best: Option<(Vec<f64>, Replay)> = None;
     let mut iterations = 0;
     let starts = [Some(proposal), fallback];
     let sources = [
@@ -201,51 +315,79 @@ pub fn certify(
         (MorphSource::Fallback, MorphSource::FallbackRepaired),
     ];
     for (start, (as_is, repaired)) in starts.iter().zip(sources) {
-        let Some(rest) = start else { continue };
-        let Some(c) = equilibrium(structure, rest.to_vec(), nominal, a, &settings.solver, ws)
-        else {
+        let Some(start) = start else { continue };
+        let mut rest = start.to_vec();
+        project_actuatable(structure, &mut rest, bounds);
+        // Outside the actuator range the start itself is already a repair.
+        let as_is = if rest.as_slice() == *start {
+            as_is
+        } else {
+            repaired
+        };
+        let mut path = [nominal.as_slice(), &rest].concat();
+        let first = replay(structure, &path, a, bounds, solver, ws);
+        if !first.valid() {
             continue;
-        };
-        let outcome = |c: Candidate, source, iterations| MorphOutcome {
-            fitted: true,
-            stable: true,
-            width: c.width,
-            rest_lengths: c.rest,
-            positions: c.x,
-            source,
-            iterations,
-        };
-        if c.width <= h {
-            return outcome(c, as_is, iterations);
         }
-        let (c, spent) = repair(structure, c, a, h, settings, ws);
-        iterations += spent;
-        if c.width <= h {
-            return outcome(c, repaired, iterations);
+        if first.fits(h) {
+            return outcome(structure, path, &first, as_is, iterations);
         }
-        if best.as_ref().is_none_or(|b| c.width < b.width) {
-            best = Some(c);
+        let start = Candidate {
+            x: first.final_positions().to_vec(),
+            width: first.final_width(),
+            rest,
+        };
+        let mut problem = Repair {
+            structure,
+            a,
+            goal: (1.0 - settings.margin) * h,
+            actuated: structure.actuated_indices(),
+            settings,
+            ws,
+        };
+        let run = minimise(
+            structure,
+            &mut problem,
+            start,
+            bounds,
+            settings.max_iter,
+            |c| path.extend_from_slice(&c.rest),
+        );
+        iterations += run.iterations;
+        // The certificate is the path alone: replayed from nominal, not the repair's state.
+        let checked = replay(structure, &path, a, bounds, solver, ws);
+        if checked.fits(h) {
+            return outcome(structure, path, &checked, repaired, iterations);
+        }
+        let narrower = best
+            .as_ref()
+            .is_none_or(|(_, b)| checked.final_width() < b.final_width());
+        if checked.valid() && narrower {
+            best = Some((path, checked));
         }
     }
     match best {
-        Some(c) => MorphOutcome {
-            fitted: false,
-            stable: true,
-            width: c.width,
-            rest_lengths: c.rest,
-            positions: c.x,
-            source: MorphSource::CannotFit,
+        Some((path, checked)) => outcome(
+            structure,
+            path,
+            &checked,
+            MorphSource::CannotFit,
             iterations,
-        },
-        None => MorphOutcome {
-            fitted: false,
-            stable: false,
-            width: f64::NAN,
-            rest_lengths: proposal.to_vec(),
-            positions: nominal.to_vec(),
-            source: MorphSource::CannotFit,
-            iterations,
-        },
+        ),
+        None => {
+            let mut rest = proposal.to_vec();
+            project_actuatable(structure, &mut rest, bounds);
+            MorphOutcome {
+                path: [nominal.as_slice(), &rest].concat(),
+                rest_lengths: rest,
+                positions: structure.nominal_positions().to_vec(),
+                width: f64::NAN,
+                fitted: false,
+                stable: false,
+                source: MorphSource::CannotFit,
+                iterations,
+            }
+        }
     }
 }
 
@@ -289,10 +431,36 @@ pub fn certify_batch(
 mod tests {
     use super::*;
     use crate::structure::six_bar;
+    use crate::validity::slack_cables;
 
     fn unit(v: [f64; 3]) -> [f64; 3] {
         let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
         [v[0] / n, v[1] / n, v[2] / n]
+    }
+
+    /// Replays the certificate with a fresh workspace: it must reproduce the outcome.
+    fn assert_replays(s: &Structure, out: &MorphOutcome, a: &[f64; 3], bounds: (f64, f64)) {
+        let m = s.num_members();
+        assert_eq!(
+            &out.path[..m],
+            s.rest_lengths().as_slice(),
+            "starts at nominal"
+        );
+        assert_eq!(&out.path[out.path.len() - m..], out.rest_lengths.as_slice());
+        let mut ws = Workspace::new(s);
+        let again = replay(s, &out.path, a, bounds, &SolverSettings::default(), &mut ws);
+        assert!(again.valid(), "every step valid: {:?}", again.checks);
+        for rest in out.path.chunks_exact(m) {
+            assert!(actuatable(s, rest, bounds));
+        }
+        let gap = again
+            .final_positions()
+            .iter()
+            .zip(&out.positions)
+            .map(|(p, q)| (p - q).abs())
+            .fold(0.0, f64::max);
+        assert!(gap <= 1e-9, "replay moved {gap}");
+        assert_eq!(again.final_width(), out.width);
     }
 
     #[test]
@@ -310,14 +478,116 @@ mod tests {
             let out = certify(&s, &s.rest_lengths(), None, &a, h, &settings, &mut ws);
             assert!(out.fitted && out.stable, "direction {k}: {out:?}");
             assert_eq!(out.source, MorphSource::Repaired);
-            // The certificate is real: solving its rest lengths again gives the same fit.
-            let mut x = s.nominal_positions().to_vec();
-            let r = solve(&s, &out.rest_lengths, &mut x, &settings.solver, &mut ws);
-            assert!(r.converged && r.stable);
-            assert!(width(&out.positions, &a) <= h && width(&x, &a) <= h * (1.0 + 1e-9));
+            assert!(out.width <= h && out.path.len() > 2 * s.num_members());
+            assert_replays(&s, &out, &a, settings.bounds);
             // The passive rods keep their rest length.
             assert!(out.rest_lengths[24..].iter().all(|&r| r == 0.5));
         }
+    }
+
+    #[test]
+    fn certificates_replay_from_nominal_with_bounds_on_every_step() {
+        let s = six_bar();
+        let mut ws = Workspace::new(&s);
+        let settings = MorphSettings {
+            bounds: (0.15, 0.35),
+            ..MorphSettings::default()
+        };
+        let mut repaired = 0;
+        for k in 0..24 {
+            let t = k as f64;
+            let a = unit([(1.3 * t).sin(), (0.7 * t).cos(), 0.4 + (2.1 * t).sin()]);
+            let h = (0.78 + 0.01 * (k % 8) as f64) * width(s.nominal_positions(), &a);
+            let out = certify(&s, &s.rest_lengths(), None, &a, h, &settings, &mut ws);
+            if out.fitted {
+                assert_replays(&s, &out, &a, settings.bounds);
+                repaired += usize::from(out.source == MorphSource::Repaired);
+            }
+        }
+        assert!(repaired >= 20, "{repaired} of 24 repaired");
+    }
+
+    #[test]
+    fn a_proposal_outside_the_bounds_is_projected_before_it_is_checked() {
+        let s = six_bar();
+        let mut ws = Workspace::new(&s);
+        let settings = MorphSettings {
+            bounds: (0.2, 0.25),
+            ..MorphSettings::default()
+        };
+        let mut proposal = s.rest_lengths();
+        proposal[..24].fill(0.26);
+        proposal[24] = 0.55; // a rod: passive, no actuator can change it
+        let a = unit([0.0, 0.0, 1.0]);
+        // Any configuration fits a gap of 1: only the bounds are in question.
+        let out = certify(&s, &proposal, None, &a, 1.0, &settings, &mut ws);
+        assert!(out.fitted);
+        assert_eq!(
+            out.source,
+            MorphSource::Repaired,
+            "not the proposal as proposed"
+        );
+        assert!(out.rest_lengths[..24].iter().all(|&r| r == 0.25));
+        assert_eq!(out.rest_lengths[24], 0.5);
+        assert_eq!(
+            out.path.len(),
+            2 * s.num_members(),
+            "no repair iteration needed"
+        );
+        assert_replays(&s, &out, &a, settings.bounds);
+    }
+
+    #[test]
+    fn a_fitting_proposal_is_one_step_from_nominal() {
+        let s = six_bar();
+        let mut ws = Workspace::new(&s);
+        let settings = MorphSettings::default();
+        let a = unit([0.0, 1.0, 0.0]);
+        let mut proposal = s.rest_lengths();
+        proposal[..24].fill(0.26);
+        let out = certify(&s, &proposal, None, &a, 1.0, &settings, &mut ws);
+        assert_eq!((out.source, out.iterations), (MorphSource::Proposal, 0));
+        assert_eq!(out.path, [s.rest_lengths(), proposal].concat());
+        assert_replays(&s, &out, &a, settings.bounds);
+    }
+
+    #[test]
+    fn a_vanishing_gap_certifies_no_pushing_cable() {
+        let s = six_bar();
+        let mut ws = Workspace::new(&s);
+        let settings = MorphSettings::default();
+        for dir in [[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.3, -0.2, 0.9]] {
+            let a = unit(dir);
+            let out = certify(&s, &s.rest_lengths(), None, &a, 1e-6, &settings, &mut ws);
+            // Either no certificate, or one whose cables all pull (a flat net in tension
+            // is a stable equilibrium of the linear law).
+            assert!(out.stable && (out.width <= 1e-6) == out.fitted, "{out:?}");
+            let slack = slack_cables(&s, &out.rest_lengths, &out.positions);
+            assert!(slack.is_empty(), "slack cables {slack:?}");
+            assert_replays(&s, &out, &a, settings.bounds);
+        }
+    }
+
+    #[test]
+    fn replay_flags_the_step_that_breaks_a_rule() {
+        let s = six_bar();
+        let mut ws = Workspace::new(&s);
+        let (bounds, solver) = ((0.2, 0.3), SolverSettings::default());
+        let a = unit([0.0, 0.0, 1.0]);
+        let nominal = s.rest_lengths();
+        let mut out_of_range = nominal.clone();
+        out_of_range[5] = 0.31;
+        // Cable 3 far longer than its span: the equilibrium has it pushing.
+        let mut slack = nominal.clone();
+        slack[3] = 0.6;
+        let path = [nominal.clone(), out_of_range, slack, nominal].concat();
+        let r = replay(&s, &path, &a, bounds, &solver, &mut ws);
+        let flags: Vec<(bool, bool)> = r.checks.iter().map(|c| (c.taut, c.actuatable)).collect();
+        assert_eq!(flags[..3], [(true, true), (true, false), (false, false)]);
+        assert!(r.checks.iter().all(|c| c.converged && c.stable));
+        assert!(!r.valid() && !r.fits(10.0));
+        assert!(check_path(&s, "path", &[]).is_err());
+        assert!(check_path(&s, "path", &[0.25; 29]).is_err());
     }
 
     #[test]
@@ -336,5 +606,6 @@ mod tests {
         assert!(out.rest_lengths[..24]
             .iter()
             .all(|&r| (0.2..=0.3).contains(&r)));
+        assert_replays(&s, &out, &a, settings.bounds);
     }
 }

@@ -1,9 +1,11 @@
 use super::equilibrium::flat;
 use super::structure::PyStructure;
 use super::{array, interruptible, thread_count};
-use crate::equilibrium::SolverSettings;
+use crate::equilibrium::{SolverSettings, Workspace};
 use crate::error::{check_finite, InputError};
-use crate::morph::{certify_batch, MorphSettings};
+use crate::geometry::unit_direction;
+use crate::morph::{certify_batch, check_path, replay, MorphSettings, StepCheck};
+use crate::validity::check_bounds;
 use numpy::{PyArray1, PyReadonlyArrayDyn};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -59,13 +61,7 @@ fn certify<'py>(
     if !(0.0..1.0).contains(&margin) {
         return Err(InputError::new("margin", "must be in [0, 1)").into());
     }
-    if !(bounds.0 >= 0.0 && bounds.0 < bounds.1) {
-        return Err(InputError::new(
-            "bounds",
-            format!("must satisfy 0 <= low < high, got {bounds:?}"),
-        )
-        .into());
-    }
+    check_bounds("bounds", bounds)?;
     let threads = thread_count(threads)?;
     let settings = MorphSettings {
         margin,
@@ -116,12 +112,55 @@ fn certify<'py>(
         "iterations",
         PyArray1::from_iter(py, out.iter().map(|o| o.iterations as i64)),
     )?;
+    let paths = out
+        .iter()
+        .map(|o| array(py, o.path.clone(), &[o.path.len() / m, m]))
+        .collect::<PyResult<Vec<_>>>()?;
+    dict.set_item("path", paths)?;
     let sources: Vec<&str> = out.iter().map(|o| o.source.as_str()).collect();
     dict.set_item("source", sources)?;
     Ok(dict)
 }
 
+/// Replays a rest-length path (K, m) from the nominal shape and checks every step.
+#[pyfunction]
+#[pyo3(signature = (structure, path, direction, bounds))]
+fn replay_path<'py>(
+    py: Python<'py>,
+    structure: &PyStructure,
+    path: PyReadonlyArrayDyn<'_, f64>,
+    direction: PyReadonlyArrayDyn<'_, f64>,
+    bounds: (f64, f64),
+) -> PyResult<Bound<'py, PyDict>> {
+    let s = &structure.inner;
+    let path = flat("path", &path)?;
+    let steps = check_path(s, "path", path)?;
+    let a = unit_direction("direction", flat("direction", &direction)?)?;
+    check_bounds("bounds", bounds)?;
+    let effort = steps.saturating_mul(100).saturating_mul(s.dof());
+    let out = interruptible(py, effort, |cancel| {
+        let solver = SolverSettings {
+            cancel: cancel.clone(),
+            ..SolverSettings::default()
+        };
+        replay(s, path, &a, bounds, &solver, &mut Workspace::new(s))
+    })?;
+    let dict = PyDict::new(py);
+    dict.set_item(
+        "positions",
+        array(py, out.positions, &[steps, s.num_nodes(), 3])?,
+    )?;
+    dict.set_item("width", PyArray1::from_vec(py, out.widths))?;
+    let flags = |f: fn(&StepCheck) -> bool| PyArray1::from_iter(py, out.checks.iter().map(f));
+    dict.set_item("converged", flags(|c| c.converged))?;
+    dict.set_item("stable", flags(|c| c.stable))?;
+    dict.set_item("taut", flags(|c| c.taut))?;
+    dict.set_item("actuatable", flags(|c| c.actuatable))?;
+    Ok(dict)
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(certify, m)?)?;
+    m.add_function(wrap_pyfunction!(replay_path, m)?)?;
     Ok(())
 }
