@@ -6,7 +6,8 @@ certified configuration for every opening, and between openings morphs quasi-sta
 the actuated rest lengths are interpolated in small steps, each solved warm-started from the
 last, checked stable and continuous (a step that moves the nodes far more than its neighbours,
 or a path that ends away from the certified shape, is a jump to another equilibrium branch;
-then the route through the nominal rest lengths is tried, and a failure is reported).
+then the route through the nominal rest lengths is tried, which from nominal replays the
+certificate's own path, and a failure is reported).
 """
 
 from __future__ import annotations
@@ -192,13 +193,17 @@ def morph_path(
     steps: int = 20,
     *,
     jump_ratio: float = 8.0,
+    path: ArrayLike | None = None,
 ) -> Transition:
     """Interpolates rest lengths in ``steps`` steps, solving each warm-started from the last.
 
-    The path is continuous when every step converged and is stable, no step moved the nodes
-    more than ``jump_ratio`` times the median step, and the path ends on the certified shape
-    ``x_to``. Otherwise the route through the nominal rest lengths is tried; the result says
-    which route was taken and whether it is continuous.
+    The path is continuous when every step converged and is stable, no interpolated step
+    moved the nodes more than ``jump_ratio`` times the median one, and the path ends on the
+    certified shape ``x_to``. Otherwise the route through the nominal rest lengths is tried:
+    interpolated to nominal, then, when ``path`` (the certificate of ``rest_to``, (K, m) from
+    nominal, see :class:`~tensegrity_rs.morphing.MorphResult`) is given, its steps replayed
+    as certified (not interpolated, so not jump-checked); without it, interpolated on to
+    ``rest_to``. The result says which route was taken and whether it is continuous.
 
     Example:
         >>> import tensegrity_rs as tr
@@ -212,22 +217,38 @@ def morph_path(
     steps = integer(steps, "steps", 1)
     a, b = floats(rest_from, "rest_from"), floats(rest_to, "rest_to")
     x0, x1 = floats(x_from, "x_from"), floats(x_to, "x_to")
-    routes = {"direct": [a, b], "via_nominal": [a, structure.rest_lengths, b]}
+    nominal = structure.rest_lengths
+    none = np.empty((0, len(b)))
+    via_nominal = ([a, nominal, b], none)
+    if path is not None:
+        certified = np.atleast_2d(floats(path, "path"))
+        if certified.shape[1:] != b.shape or not (
+            np.array_equal(certified[0], nominal) and np.array_equal(certified[-1], b)
+        ):
+            raise _core.TensegrityInputError(
+                "path: must be (K, m) rest lengths from the nominal ones to rest_to"
+            )
+        via_nominal = ([a, nominal], certified[1:])
+    routes = {"direct": ([a, b], none), "via_nominal": via_nominal}
     first = None
-    for route, waypoints in routes.items():
-        t = _interpolate(structure, waypoints, x0, steps, route, x1, jump_ratio)
+    for route, (waypoints, replayed) in routes.items():
+        t = _interpolate(structure, waypoints, replayed, x0, steps, route, x1, jump_ratio)
         if t.continuous:
             return t
         first = first or t
     return first
 
 
-def _interpolate(structure, waypoints, x_from, steps, route, x_to, jump_ratio) -> Transition:
+def _interpolate(
+    structure, waypoints, replayed, x_from, steps, route, x_to, jump_ratio
+) -> Transition:
+    """Interpolates between ``waypoints``, then appends the ``replayed`` steps as they are."""
     rests = [waypoints[0]]
     for p, q in zip(waypoints[:-1], waypoints[1:]):
         t = np.linspace(0, 1, steps + 1)[1:, None]
         rests.extend((1 - t) * p + t * q)
-    rests = np.array(rests)
+    interpolated = len(rests) - 1
+    rests = np.array([*rests, *replayed])
     positions, stable = [np.asarray(x_from)], [True]
     for rest in rests[1:]:
         eq = solve_equilibrium(structure, rest, positions[-1])
@@ -235,9 +256,10 @@ def _interpolate(structure, waypoints, x_from, steps, route, x_to, jump_ratio) -
         stable.append(bool(eq.converged and eq.stable))
     positions, stable = np.array(positions), np.array(stable)
     moves = np.abs(np.diff(positions, axis=0)).max(axis=(1, 2))
-    typical = max(float(np.median(moves)), 1e-12)
+    checked = moves[:interpolated]
+    typical = max(float(np.median(checked)), 1e-12)
     ends_right = np.abs(positions[-1] - x_to).max() < 1e-6
-    continuous = bool(stable.all() and moves.max() <= jump_ratio * typical and ends_right)
+    continuous = bool(stable.all() and checked.max() <= jump_ratio * typical and ends_right)
     return Transition(rests, positions, stable, route, continuous, float(moves.max()))
 
 
@@ -339,7 +361,9 @@ def run_course(
             **{f: getattr(morphs, f)[k : k + 1] for f in MorphResult.__dataclass_fields__}
         )
         x_to = one.positions[0]
-        transition = morph_path(structure, rest, x, one.rest_lengths[0], x_to, steps)
+        transition = morph_path(
+            structure, rest, x, one.rest_lengths[0], x_to, steps, path=one.path[0]
+        )
         s = x_to @ o.normal
         place = o.position - o.normal * (s.max() + s.min()) / 2
         segment = _travel(course, place_prev, place, transition.positions, frames_per_segment)

@@ -76,6 +76,25 @@ def test_a_jump_to_another_shape_is_not_continuous(robot) -> None:
     assert not wrong.continuous
 
 
+def test_the_route_through_nominal_replays_the_certificate(robot) -> None:
+    from tensegrity_rs.morphing import certify
+
+    a = np.array([[0.3, -0.2, 0.9]])
+    h = [0.8 * numpy_width(robot.nominal_positions, a[0])]
+    out = certify(robot, robot.rest_lengths[None], a, h)
+    path, rest, x = out.path[0], out.rest_lengths[0], out.positions[0]
+    assert out.fitted[0] and len(path) > 2
+    # jump_ratio 1 fails any interpolation with uneven steps: the direct route is refused.
+    args = (robot, robot.rest_lengths, robot.nominal_positions, rest, x)
+    t = morph_path(*args, steps=4, jump_ratio=1.0, path=path)
+    assert t.route == "via_nominal" and t.continuous and t.stable.all()
+    np.testing.assert_array_equal(t.rest_lengths[-(len(path) - 1) :], path[1:])
+    np.testing.assert_allclose(t.positions[-1], x, atol=1e-9)
+    assert not morph_path(*args, steps=4, jump_ratio=1.0).continuous
+    with pytest.raises(tr.TensegrityInputError, match="path"):
+        morph_path(*args, path=path[:-1])  # does not end at rest_to
+
+
 def test_box_overlap_is_exact_for_rotated_boxes() -> None:
     c = np.cos(np.pi / 4)
     rot = np.array([[c, c, 0], [-c, c, 0], [0, 0, 1.0]])
