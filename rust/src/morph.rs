@@ -31,7 +31,7 @@ pub struct MorphSettings {
     pub margin: f64,
     /// Repair iterations per start.
     pub max_iter: usize,
-    /// Bounds of every actuated rest length (actuator range).
+    /// Bounds of every actuated rest length (actuator range), checked on every path step.
     pub bounds: (f64, f64),
     pub solver: SolverSettings,
 }
@@ -52,13 +52,13 @@ impl Default for MorphSettings {
 pub enum MorphSource {
     /// The proposal fitted as it was.
     Proposal,
-    /// The proposal, repaired.
+    /// The proposal, repaired (moving it into the actuator range counts as a repair).
     Repaired,
     /// The fallback fitted as it was.
     Fallback,
     /// The fallback, repaired.
     FallbackRepaired,
-    /// Nothing fitted; the result is the narrowest stable configuration reached.
+    /// Nothing fitted; the result is the narrowest valid configuration reached.
     CannotFit,
 }
 
