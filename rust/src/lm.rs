@@ -95,3 +95,81 @@ pub fn minimise<P: LmProblem>(
     }
     LmRun { state, iterations }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::structure::six_bar;
+
+    /// Least squares `|u - target|` over the actuated rest lengths, with trials above
+    /// `forbidden` refused: a problem whose answer is known without any solver.
+    struct Nearest {
+        target: Vec<f64>,
+        actuated: Vec<usize>,
+        forbidden: f64,
+    }
+
+    fn misfit(p: &Nearest, rest: &[f64]) -> f64 {
+        p.actuated
+            .iter()
+            .zip(&p.target)
+            .map(|(&m, t)| (rest[m] - t).powi(2))
+            .sum::<f64>()
+            .sqrt()
+    }
+
+    impl LmProblem for Nearest {
+        type State = Vec<f64>;
+        fn rest<'s>(&self, state: &'s Vec<f64>) -> &'s [f64] {
+            state
+        }
+        fn cost(&self, state: &Vec<f64>) -> f64 {
+            misfit(self, state)
+        }
+        fn done(&self, state: &Vec<f64>) -> bool {
+            misfit(self, state) <= 1e-12
+        }
+        fn linearise(&mut self, state: &Vec<f64>) -> Option<(DMatrix<f64>, DVector<f64>)> {
+            let k = self.actuated.len();
+            let r = self.actuated.iter().zip(&self.target);
+            let r = DVector::from_iterator(k, r.map(|(&m, t)| t - state[m]));
+            Some((DMatrix::identity(k, k), r))
+        }
+        fn trial(&mut self, _: &Vec<f64>, rest: Vec<f64>) -> Option<Vec<f64>> {
+            let refused = self.actuated.iter().any(|&m| rest[m] > self.forbidden);
+            (!refused).then_some(rest)
+        }
+    }
+
+    #[test]
+    fn reaches_the_clamped_answer_and_never_accepts_a_refused_trial() {
+        let s = six_bar();
+        let actuated = s.actuated_indices();
+        let target: Vec<f64> = (0..actuated.len()).map(|k| 0.1 + 0.01 * k as f64).collect();
+        let mut problem = Nearest {
+            target,
+            actuated,
+            forbidden: f64::INFINITY,
+        };
+        let mut accepted = Vec::new();
+        let run = minimise(&s, &mut problem, s.rest_lengths(), (0.15, 0.3), 50, |r| {
+            accepted.push(r.clone())
+        });
+        // The answer is the target clamped into the bounds; rods (passive) untouched.
+        for (k, &m) in problem.actuated.iter().enumerate() {
+            let want = problem.target[k].clamp(0.15, 0.3);
+            assert!((run.state[m] - want).abs() < 1e-6, "member {m}");
+        }
+        assert!(run.state[24..].iter().all(|&r| r == 0.5));
+        assert!(!accepted.is_empty() && accepted.len() <= run.iterations);
+        let costs: Vec<f64> = accepted.iter().map(|r| misfit(&problem, r)).collect();
+        assert!(costs.windows(2).all(|w| w[1] < w[0]), "cost falls");
+        // Trials beyond 0.3 are refused: damping shortens the steps until they stay below.
+        problem.forbidden = 0.3;
+        problem.target.fill(0.5);
+        let start = misfit(&problem, &s.rest_lengths());
+        let run = minimise(&s, &mut problem, s.rest_lengths(), (0.0, 1.0), 50, |_| {});
+        assert!(problem.actuated.iter().all(|&m| run.state[m] <= 0.3));
+        assert!(misfit(&problem, &run.state) < start);
+    }
+}
