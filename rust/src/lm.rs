@@ -14,7 +14,7 @@ use crate::structure::Structure;
 use nalgebra::{DMatrix, DVector};
 
 /// Damping of the first iteration, relative to the largest diagonal entry of `J^T J`.
-const INITIAL_DAMPING: f64 = 1e-3;
+const INITIAL_DAMPING: f64 = 1e-4;
 /// Floor after accepted steps: near the solution the step is plain Gauss-Newton.
 const MIN_DAMPING: f64 = 1e-9;
 /// Above this the step is shorter than round-off can tell: no step helps.
