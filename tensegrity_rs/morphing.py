@@ -163,7 +163,7 @@ def replay_path(
         >>> import tensegrity_rs as tr
         >>> s = tr.six_bar()
         >>> path = [s.rest_lengths, s.full_rest_lengths(np.full(24, 0.24))]
-        >>> r = replay_path(s, path, [0.0, 0.0, 1.0], 0.5, bounds=(0.2, 0.3))
+        >>> r = replay_path(s, path, [0.0, 0.0, 1.0], 0.6, bounds=(0.2, 0.3))
         >>> r.positions.shape, bool(r.valid), bool(r.fits)
         ((2, 12, 3), True, True)
     """
