@@ -46,7 +46,7 @@ def measure(structure: tr.Structure, spread: float) -> dict[str, float]:
     restarted = 0
     if failed.size:
         again = tr.solve_equilibrium(
-            structure, pool.rest_lengths()[failed], pool.positions()[failed]
+            structure, pool.rest_lengths[failed], pool.positions[failed]
         )
         restarted = int(again.converged.sum())
     return {

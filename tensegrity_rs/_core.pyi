@@ -35,6 +35,7 @@ __all__ = [
     "pool_job",
     "prism",
     "publish",
+    "replay_path",
     "seal_metadata",
     "six_bar",
     "solve_equilibrium",
@@ -143,6 +144,12 @@ def certify(
     max_iter: int,
     bounds: tuple[float, float],
     threads: int | None,
+) -> dict[str, Any]: ...
+def replay_path(
+    structure: Structure,
+    path: NDArray[np.float64],
+    direction: NDArray[np.float64],
+    bounds: tuple[float, float],
 ) -> dict[str, Any]: ...
 def widths(
     positions: NDArray[np.float64],

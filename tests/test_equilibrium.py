@@ -160,7 +160,7 @@ def test_large_deformation_pools_flag_only_genuine_failures(robot) -> None:
     """
     pool = tr.generate_pool(robot, 400, spread=0.249, seed=0, progress=False)
     converged = pool.frame["converged"].to_numpy()
-    rest, positions = pool.rest_lengths(), pool.positions()
+    rest, positions = pool.rest_lengths, pool.positions
     failed = np.flatnonzero(~converged)
     if failed.size:
         again = tr.solve_equilibrium(robot, rest[failed], positions[failed])

@@ -11,11 +11,13 @@ pub mod geometry;
 pub(crate) mod hull;
 pub mod kinematics;
 pub mod linsolve;
+pub mod lm;
 pub mod morph;
 mod names;
 pub mod presets;
 pub mod sensitivity;
 pub mod structure;
+pub mod validity;
 
 #[cfg(feature = "python")]
 mod python;

@@ -1,6 +1,6 @@
+use super::convert::Wrap;
 use super::equilibrium::flat;
 use super::structure::PyStructure;
-use super::convert::Wrap;
 use super::{array, interruptible, thread_count};
 use crate::batch::Cancel;
 use crate::dataset::table::{self, Column, ColumnType, Kind, Table, Values};

@@ -1,5 +1,5 @@
-use super::structure::PyStructure;
 use super::convert::Wrap;
+use super::structure::PyStructure;
 use super::{array, interruptible, thread_count};
 use crate::energy as model;
 use crate::equilibrium::{solve_batch, Frame, SolverSettings, Start};

@@ -1,8 +1,8 @@
 //! Bindings for opening geometry and fitting: conversion and errors only.
 
+use super::convert::Wrap;
 use super::equilibrium::flat;
 use super::structure::PyStructure;
-use super::convert::Wrap;
 use super::{array, interruptible, thread_count};
 use crate::batch::try_map_batch;
 use crate::error::{check_finite, check_len, InputError};
