@@ -32,8 +32,9 @@ SIZE_MAX = 2**63 - 1
 """Largest count or size (fits both Rust's usize and numpy's int64)."""
 SEED_MAX = 2**64 - 1
 """Largest seed (a Rust u64)."""
-ITER_MAX = 2**32 - 1
-"""Largest iteration limit (iteration counts are stored as uint32)."""
+DEFAULTS: dict[str, dict[str, Any]] = _core.default_settings()
+"""The Rust defaults of the solver, IK and morph settings (``DEFAULTS["solver"]["tol"]``):
+public signatures take their defaults from here, so each is written once, in Rust."""
 
 
 def integer(value: Any, name: str, low: int = 0, high: int = SIZE_MAX) -> int:

@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from tensegrity_rs import _core
+from tensegrity_rs._checks import DEFAULTS
 from tensegrity_rs.cli_train import add_subcommands as add_train_commands
 
 if TYPE_CHECKING:
@@ -158,14 +159,14 @@ def add_generate(subparsers: argparse._SubParsersAction) -> None:
     pool.add_argument(
         "--tol",
         type=float,
-        default=1e-9,
-        help="solver tolerance on the largest net node force (default: 1e-9)",
+        default=DEFAULTS["solver"]["tol"],
+        help="solver tolerance on the largest net node force (default: %(default)s)",
     )
     pool.add_argument(
         "--max-iter",
         type=int,
-        default=100,
-        help="Newton iterations before a sample counts as not converged (default: 100)",
+        default=DEFAULTS["solver"]["max_iter"],
+        help="Newton iterations before a sample counts as not converged (default: %(default)s)",
     )
     _job_options(pool, "samples")
     _output_options(pool)

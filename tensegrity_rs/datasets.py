@@ -31,7 +31,7 @@ from numpy.typing import ArrayLike, NDArray
 from tqdm.auto import tqdm
 
 from tensegrity_rs import _core
-from tensegrity_rs._checks import ITER_MAX, SEED_MAX, floats, integer
+from tensegrity_rs._checks import DEFAULTS, SEED_MAX, floats, integer
 from tensegrity_rs._checks import threads as _threads
 from tensegrity_rs.structure import Structure
 
@@ -399,8 +399,8 @@ def generate_pool(
     seed: int = 0,
     shard: str | None = None,
     threads: int | None = None,
-    tol: float = 1e-9,
-    max_iter: int = 100,
+    tol: float = DEFAULTS["solver"]["tol"],
+    max_iter: int = DEFAULTS["solver"]["max_iter"],
     progress: bool = True,
 ) -> Pool:
     """A pool of ``count`` equilibria from random actuated rest lengths.
@@ -421,7 +421,7 @@ def generate_pool(
         (10, 3)
     """
     count, seed = integer(count, "count", 1), integer(seed, "seed", 0, SEED_MAX)
-    max_iter, threads = integer(max_iter, "max_iter", 1, ITER_MAX), _threads(threads)
+    max_iter, threads = integer(max_iter, "max_iter"), _threads(threads)
     with _progress("pool", progress) as report:
         made = _core.pool_job(
             structure._core,

@@ -9,11 +9,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from tensegrity_rs import _core
-from tensegrity_rs._checks import floats, integer
+from tensegrity_rs._checks import DEFAULTS, floats, integer
 from tensegrity_rs._checks import threads as _threads
 from tensegrity_rs.structure import Structure
 
-SOLVER_DEFAULTS: dict[str, Any] = _core.default_settings()["solver"]
+SOLVER_DEFAULTS: dict[str, Any] = DEFAULTS["solver"]
 """The solver's defaults, as the Rust core defines them (``tol``, ``max_iter``, ...)."""
 
 Frame = Literal["body", "solver"]

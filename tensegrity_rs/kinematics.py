@@ -9,7 +9,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from tensegrity_rs import _core
-from tensegrity_rs._checks import ITER_MAX, floats, indices, integer
+from tensegrity_rs._checks import DEFAULTS, floats, indices, integer
 from tensegrity_rs.structure import Structure
 
 
@@ -65,9 +65,9 @@ def inverse_kinematics(
     output_matrix: ArrayLike,
     initial_rest_lengths: ArrayLike | None = None,
     *,
-    tol: float = 1e-8,
-    max_iter: int = 50,
-    min_rest_length: float = 1e-3,
+    tol: float = DEFAULTS["ik"]["tol"],
+    max_iter: int = DEFAULTS["ik"]["max_iter"],
+    min_rest_length: float = DEFAULTS["ik"]["min_rest_length"],
 ) -> IKResult:
     """Actuated rest lengths whose stable equilibrium brings ``y = C r`` to ``target``.
 
@@ -100,7 +100,7 @@ def inverse_kinematics(
         c,
         floats(rest, "initial_rest_lengths"),
         float(tol),
-        integer(max_iter, "max_iter", 0, ITER_MAX),
+        integer(max_iter, "max_iter"),
         float(min_rest_length),
     )
     return IKResult(**out)

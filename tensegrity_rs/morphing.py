@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from tensegrity_rs import _core
-from tensegrity_rs._checks import ITER_MAX, floats, integer
+from tensegrity_rs._checks import DEFAULTS, floats, integer
 from tensegrity_rs._checks import threads as _threads
 from tensegrity_rs.openings import check_openings
 from tensegrity_rs.structure import Structure
@@ -26,7 +26,7 @@ from tensegrity_rs.structure import Structure
 if TYPE_CHECKING:
     from tensegrity_rs.datasets import Pool
 
-DEFAULT_BOUNDS = (1e-3, np.inf)
+DEFAULT_BOUNDS: tuple[float, float] = DEFAULTS["morph"]["bounds"]
 """Actuator range of every actuated rest length when ``bounds`` is None: positive, unbounded."""
 
 Proposer = Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray[np.float64]]
@@ -64,9 +64,9 @@ def certify(
     widths: ArrayLike,
     *,
     fallbacks: ArrayLike | None = None,
-    margin: float = 0.01,
+    margin: float = DEFAULTS["morph"]["margin"],
     bounds: tuple[float, float] | None = None,
-    max_iter: int = 40,
+    max_iter: int = DEFAULTS["morph"]["max_iter"],
     threads: int | None = None,
 ) -> MorphResult:
     """Verifies or repairs proposed full rest lengths (K, m) for openings (a, h).
@@ -106,7 +106,7 @@ def certify(
         back = np.atleast_2d(floats(fallbacks, "fallbacks"))
     out = _core.certify(
         structure._core, rest, back, a, h, float(margin),
-        integer(max_iter, "max_iter", 0, ITER_MAX), _bounds(bounds), _threads(threads),
+        integer(max_iter, "max_iter"), _bounds(bounds), _threads(threads),
     )  # fmt: skip
     source, path = np.array(out.pop("source")), tuple(out.pop("path"))
     return MorphResult(clearance=h - out["width"], source=source, path=path, **out)

@@ -21,6 +21,7 @@ from numpy.typing import ArrayLike, NDArray
 from torch import nn
 
 from tensegrity_rs import _core
+from tensegrity_rs._checks import DEFAULTS
 from tensegrity_rs.openings import check_openings
 from tensegrity_rs.structure import Structure
 
@@ -342,7 +343,7 @@ class Predictor:
         widths: ArrayLike,
         *,
         pool: Pool | None = None,
-        margin: float = 0.01,
+        margin: float = DEFAULTS["morph"]["margin"],
         bounds: tuple[float, float] | None = None,
         threads: int | None = None,
     ) -> MorphResult:

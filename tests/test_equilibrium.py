@@ -270,3 +270,24 @@ def test_single_sample_functions_validate(robot, fn) -> None:
         fn(robot, robot.nominal_positions, robot.rest_lengths[:5])
     with pytest.raises(tr.TensegrityInputError, match="positions.*zero length"):
         fn(robot, np.zeros((12, 3)), robot.rest_lengths)
+
+
+def test_public_defaults_are_the_rust_defaults() -> None:
+    """Each default is written once, in Rust: the Python signatures read it."""
+    import inspect
+
+    from tensegrity_rs.morphing import DEFAULT_BOUNDS, certify
+
+    rust = tr._core.default_settings()
+    checks = [
+        (tr.solve_equilibrium, "solver", ["tol", "max_iter", "frame", "dense_max_nodes"]),
+        (tr.generate_pool, "solver", ["tol", "max_iter"]),
+        (tr.inverse_kinematics, "ik", ["tol", "max_iter", "min_rest_length"]),
+        (certify, "morph", ["margin", "max_iter"]),
+    ]
+    for function, group, names in checks:
+        params = inspect.signature(function).parameters
+        for name in names:
+            assert params[name].default == rust[group][name], (function.__name__, name)
+    assert DEFAULT_BOUNDS == rust["morph"]["bounds"]
+    assert rust["solver"]["tol"] == 1e-9 and rust["morph"]["bounds"][0] == 1e-3

@@ -8,7 +8,7 @@
 
 use crate::equilibrium::{solve, SolverSettings, Workspace};
 use crate::error::{check_finite, InputError, Result};
-use crate::lm::{minimise, LmProblem};
+use crate::lm::{check_iterations, minimise, LmProblem};
 use crate::sensitivity::equilibrium_jacobian;
 use crate::structure::Structure;
 use nalgebra::{DMatrix, DVector};
@@ -31,6 +31,26 @@ impl Default for IkSettings {
             min_rest_length: 1e-3,
             solver: SolverSettings::default(),
         }
+    }
+}
+
+impl IkSettings {
+    /// The one check of IK settings, called by every entry point before any solve.
+    pub fn validate(&self, structure: &Structure) -> Result<()> {
+        if !(self.tol.is_finite() && self.tol > 0.0) {
+            return Err(InputError::new(
+                "tol",
+                format!("must be finite and > 0, got {}", self.tol),
+            ));
+        }
+        if !(self.min_rest_length.is_finite() && self.min_rest_length >= 0.0) {
+            return Err(InputError::new(
+                "min_rest_length",
+                format!("must be finite and >= 0, got {}", self.min_rest_length),
+            ));
+        }
+        check_iterations(self.max_iter)?;
+        self.solver.validate(structure)
     }
 }
 
@@ -213,6 +233,35 @@ pub fn inverse_kinematics(
 mod tests {
     use super::*;
     use crate::presets::six_bar;
+
+    #[test]
+    fn settings_validate_names_the_bad_field() {
+        let s = six_bar();
+        assert!(IkSettings::default().validate(&s).is_ok());
+        let bad = |settings: IkSettings| settings.validate(&s).unwrap_err().argument;
+        let d = IkSettings::default;
+        assert_eq!(bad(IkSettings { tol: 0.0, ..d() }), "tol");
+        assert_eq!(
+            bad(IkSettings {
+                tol: f64::NAN,
+                ..d()
+            }),
+            "tol"
+        );
+        let negative = IkSettings {
+            min_rest_length: -1e-3,
+            ..d()
+        };
+        assert_eq!(bad(negative), "min_rest_length");
+        let many = IkSettings {
+            max_iter: u32::MAX as usize + 1,
+            ..d()
+        };
+        assert_eq!(bad(many), "max_iter");
+        let mut solver = IkSettings::default();
+        solver.solver.max_iter = 0;
+        assert_eq!(bad(solver), "max_iter");
+    }
 
     fn selector(s: &Structure, nodes: &[usize]) -> Vec<f64> {
         let mut c = vec![0.0; nodes.len() * 3 * s.dof()];

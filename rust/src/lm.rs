@@ -96,6 +96,17 @@ pub fn minimise<P: LmProblem>(
     LmRun { state, iterations }
 }
 
+/// Iteration limits of the loop (morph repair, IK): `[0, u32::MAX]` (0: check only, no repair).
+pub(crate) fn check_iterations(max_iter: usize) -> crate::Result<()> {
+    if max_iter > u32::MAX as usize {
+        return Err(crate::InputError::new(
+            "max_iter",
+            format!("must be between 0 and {}, got {max_iter}", u32::MAX),
+        ));
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

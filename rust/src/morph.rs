@@ -19,10 +19,10 @@
 use crate::equilibrium::{solve, SolverSettings, Workspace};
 use crate::error::{InputError, Result};
 use crate::geometry::width;
-use crate::lm::{minimise, LmProblem};
+use crate::lm::{check_iterations, minimise, LmProblem};
 use crate::sensitivity::equilibrium_jacobian;
 use crate::structure::Structure;
-use crate::validity::{actuatable, cables_taut, project_actuatable};
+use crate::validity::{actuatable, cables_taut, check_bounds, project_actuatable};
 use nalgebra::{DMatrix, DVector};
 
 #[derive(Clone, Debug)]
@@ -44,6 +44,21 @@ impl Default for MorphSettings {
             bounds: (1e-3, f64::INFINITY),
             solver: SolverSettings::default(),
         }
+    }
+}
+
+impl MorphSettings {
+    /// The one check of morph settings, called by every entry point before any solve.
+    pub fn validate(&self, structure: &Structure) -> Result<()> {
+        if !(0.0..1.0).contains(&self.margin) {
+            return Err(InputError::new(
+                "margin",
+                format!("must be in [0, 1), got {}", self.margin),
+            ));
+        }
+        check_iterations(self.max_iter)?;
+        check_bounds("bounds", self.bounds)?;
+        self.solver.validate(structure)
     }
 }
 
@@ -426,6 +441,28 @@ pub fn certify_batch(
 mod tests {
     use super::*;
     use crate::presets::six_bar;
+
+    #[test]
+    fn settings_validate_names_the_bad_field() {
+        let s = six_bar();
+        assert!(MorphSettings::default().validate(&s).is_ok());
+        let bad = |settings: MorphSettings| settings.validate(&s).unwrap_err().argument;
+        let d = MorphSettings::default;
+        for margin in [-0.1, 1.0, f64::NAN] {
+            assert_eq!(bad(MorphSettings { margin, ..d() }), "margin");
+        }
+        for bounds in [(0.3, 0.2), (-1.0, 1.0), (f64::NAN, 1.0), (0.1, 0.1)] {
+            assert_eq!(bad(MorphSettings { bounds, ..d() }), "bounds");
+        }
+        let many = MorphSettings {
+            max_iter: u32::MAX as usize + 1,
+            ..d()
+        };
+        assert_eq!(bad(many), "max_iter");
+        let mut solver = d();
+        solver.solver.tol = -1.0;
+        assert_eq!(bad(solver), "tol");
+    }
     use crate::validity::slack_cables;
 
     fn unit(v: [f64; 3]) -> [f64; 3] {

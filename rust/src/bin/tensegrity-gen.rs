@@ -78,10 +78,10 @@ struct PoolArgs {
     #[arg(long, default_value_t = 0.05)]
     spread: f64,
     /// Solver tolerance on the largest net node force.
-    #[arg(long, default_value_t = 1e-9)]
+    #[arg(long, default_value_t = SolverSettings::default().tol)]
     tol: f64,
     /// Newton iterations before a sample counts as not converged.
-    #[arg(long, default_value_t = 100)]
+    #[arg(long, default_value_t = SolverSettings::default().max_iter)]
     max_iter: usize,
     #[command(flatten)]
     job: Job,

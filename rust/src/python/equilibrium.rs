@@ -177,23 +177,7 @@ fn solve_equilibrium<'py>(
     Ok(out)
 }
 
-/// The Rust defaults of every settings struct, by struct and field: Python signatures
-/// take their defaults from here, so each default is written once.
-#[pyfunction]
-fn default_settings(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
-    let solver = SolverSettings::default();
-    let solver_dict = PyDict::new(py);
-    solver_dict.set_item("tol", solver.tol)?;
-    solver_dict.set_item("max_iter", solver.max_iter)?;
-    solver_dict.set_item("frame", solver.frame.as_str())?;
-    solver_dict.set_item("dense_max_nodes", solver.dense_max_nodes)?;
-    let out = PyDict::new(py);
-    out.set_item("solver", solver_dict)?;
-    Ok(out)
-}
-
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
-    m.add_function(wrap_pyfunction!(default_settings, m)?)?;
     m.add_function(wrap_pyfunction!(energy, m)?)?;
     m.add_function(wrap_pyfunction!(forces, m)?)?;
     m.add_function(wrap_pyfunction!(stiffness_matrix, m)?)?;

@@ -75,18 +75,13 @@ fn inverse_kinematics<'py>(
     let c = flat("output_matrix", &output_matrix)?;
     let rest = flat("initial_rest_lengths", &initial_rest_lengths)?;
     check_ik_input(s, target, c, rest)?;
-    if !(tol.is_finite() && tol > 0.0) {
-        return Err(InputError::new("tol", "must be finite and > 0").into());
-    }
-    if !(min_rest_length.is_finite() && min_rest_length >= 0.0) {
-        return Err(InputError::new("min_rest_length", "must be finite and >= 0").into());
-    }
     let settings = IkSettings {
         tol,
         max_iter,
         min_rest_length,
         solver: SolverSettings::default(),
     };
+    settings.validate(s)?;
     // Every IK iteration runs a few solves of up to 100 Newton iterations.
     let effort = max_iter.saturating_mul(1000).saturating_mul(s.dof());
     let result = interruptible(py, effort, |cancel| {

@@ -6,6 +6,7 @@ mod equilibrium;
 mod geometry;
 mod kinematics;
 mod morph;
+mod settings;
 mod structure;
 
 use crate::error::InputError;
@@ -103,5 +104,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     kinematics::register(m)?;
     morph::register(m)?;
     geometry::register(m)?;
+    settings::register(m)?;
     Ok(())
 }

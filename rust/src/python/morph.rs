@@ -58,10 +58,6 @@ fn certify<'py>(
         )
         .into());
     }
-    if !(0.0..1.0).contains(&margin) {
-        return Err(InputError::new("margin", "must be in [0, 1)").into());
-    }
-    check_bounds("bounds", bounds)?;
     let threads = thread_count(threads)?;
     let settings = MorphSettings {
         margin,
@@ -69,6 +65,7 @@ fn certify<'py>(
         bounds,
         solver: SolverSettings::default(),
     };
+    settings.validate(s)?;
     // Every repair iteration runs a few solves of up to 100 Newton iterations.
     let effort = count.saturating_mul(max_iter.saturating_add(1).saturating_mul(1000));
     let out = interruptible(py, effort.saturating_mul(s.dof()), |cancel| {
