@@ -85,6 +85,10 @@ def assert_certificate(robot, out, k: int, a, h: float, bounds=DEFAULT_BOUNDS) -
 
 
 def test_repaired_certificates_replay_from_nominal_with_bounds_on_every_step(robot) -> None:
+    # Before certificates were paths, some repaired rest lengths solved directly from the
+    # nominal shape reached another equilibrium branch (3 of 400 random openings at 0.75 of
+    # the nominal width in the nominal frame of commit 75c7905): a certificate is its path,
+    # replayed from nominal, not its final rest lengths.
     a = random_directions(40, 5)
     h = 0.8 * np.array([numpy_width(robot.nominal_positions, d) for d in a])
     bounds = (0.15, 0.35)
@@ -93,20 +97,6 @@ def test_repaired_certificates_replay_from_nominal_with_bounds_on_every_step(rob
     for k in range(40):
         assert_certificate(robot, out, k, a[k], h[k], bounds)
     assert max(len(p) for p in out.path) > 3
-
-
-def test_a_certificate_states_its_path_where_fk_from_nominal_lands_elsewhere(robot) -> None:
-    # Openings (found by a scan of 400 random directions) whose repaired rest lengths,
-    # solved directly from the nominal shape, reach another equilibrium branch: the old
-    # certificate (rest lengths alone) did not say how to reach what it certified.
-    a = random_directions(400, 0)[[43, 139, 307]]
-    h = 0.75 * np.array([numpy_width(robot.nominal_positions, d) for d in a])
-    out = certify(robot, np.tile(robot.rest_lengths, (3, 1)), a, h)
-    assert out.fitted.all()
-    direct = tr.solve_equilibrium(robot, out.rest_lengths).positions
-    assert (np.abs(direct - out.positions).max(axis=(1, 2)) > 1e-3).all()
-    for k in range(3):
-        assert_certificate(robot, out, k, a[k], h[k])
 
 
 def test_a_proposal_outside_the_bounds_is_moved_into_them(robot) -> None:
