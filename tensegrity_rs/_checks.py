@@ -52,8 +52,9 @@ def integer(value: Any, name: str, low: int = 0, high: int = SIZE_MAX) -> int:
 
 
 def threads(value: Any) -> int | None:
-    """A thread count: None (all cores) or an integer in ``[1, MAX_THREADS]``."""
-    return None if value is None else integer(value, "threads", 1, _core.MAX_THREADS)
+    """A thread count: None (all cores) or an integer; its range, ``[1, MAX_THREADS]``, is
+    checked once, by the core (``batch::thread_count``)."""
+    return None if value is None else integer(value, "threads")
 
 
 def floats(values: ArrayLike, name: str) -> NDArray[np.float64]:

@@ -429,7 +429,7 @@ def test_bad_generation_input_is_named(structure):
         (dict(count=8.0), "count"),
         (dict(max_iter=-1), r"max_iter: must be"),
         (dict(max_iter=2**32), r"max_iter: must be"),
-        (dict(threads=10**6), r"threads: must be an integer in \[1, 1024\]"),
+        (dict(threads=10**6), r"threads: must be between 1 and 1024, got 1000000"),
         (dict(threads=-1), "threads"),
         (dict(threads=1.5), "threads"),
     ],

@@ -197,8 +197,8 @@ def test_larger_structures_solve(robot) -> None:
         (dict(max_iter=0), "max_iter"),
         (dict(frame="world"), "frame"),
         # The integer rule (tensegrity_rs/_checks.py): ints and numpy ints in range only.
-        (dict(threads=10**6), r"threads: must be an integer in \[1, 1024\]"),
-        (dict(threads=-1), r"threads: .*\[1, 1024\], got -1"),
+        (dict(threads=10**6), r"threads: must be between 1 and 1024, got 1000000"),
+        (dict(threads=-1), r"threads: must be an integer .* got -1"),
         (dict(threads=1.5), "threads: .* got 1.5"),
         (dict(threads=2.0), "threads: .* got 2.0"),
         (dict(threads=True), "threads: .* got True"),

@@ -176,7 +176,7 @@ def test_replay_bad_input(robot, kwargs, message) -> None:
         (dict(margin=1.5), "margin"),
         (dict(bounds=(0.3, 0.2)), "bounds"),
         (dict(threads=0), "threads"),
-        (dict(threads=10**6), r"threads: must be an integer in \[1, 1024\]"),
+        (dict(threads=10**6), r"threads: must be between 1 and 1024, got 1000000"),
         (dict(threads=1.5), "threads"),
         (dict(max_iter=-1), "max_iter"),
         (dict(max_iter=True), "max_iter"),
