@@ -412,7 +412,8 @@ def generate_pool(
     shards together equal the unsharded pool. Solving runs in chunks with a progress bar.
     Integers are ints or numpy integers (docs/design.md): ``count >= 1``, ``seed`` in
     ``[0, 2**64 - 1]``, ``max_iter`` in ``[1, 2**32 - 1]``, ``threads`` None or in
-    ``[1, 1024]`` (the core checks the ranges); anything else raises :class:`TensegrityInputError` naming it.
+    ``[1, 1024]`` (the core checks the ranges); anything else raises
+    :class:`TensegrityInputError` naming it.
 
     Example:
         >>> import tensegrity_rs as tr
