@@ -15,6 +15,7 @@ __all__ = [
     "certify",
     "check_columns",
     "check_destination",
+    "check_openings",
     "check_pool_identity",
     "check_regular_file",
     "create_temp",
@@ -42,6 +43,7 @@ __all__ = [
     "stiffness_matrix",
     "structure_preset",
     "svd_openings",
+    "unit_directions",
     "verify_content",
     "widths",
 ]
@@ -160,6 +162,14 @@ def widths(
 ) -> NDArray[np.float64]:
     """(B, D) widths of (B, n, 3) positions along (D, 3) directions (normalised);
     ``paired``: (B,) widths of configuration b along direction b (D == B)."""
+
+def unit_directions(directions: NDArray[np.float64], argument: str) -> NDArray[np.float64]:
+    """(K, 3) unit directions; a zero or non-finite one is an error naming ``argument``."""
+
+def check_openings(
+    directions: NDArray[np.float64], widths: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """(K, 3) unit normals of openings ((K, 3) directions, (K,) finite positive widths)."""
 
 def svd_openings(
     positions: NDArray[np.float64], num_nodes: int, threads: int | None

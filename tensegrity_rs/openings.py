@@ -44,22 +44,13 @@ def _directions(direction: ArrayLike, name: str = "direction") -> NDArray[np.flo
 
 def unit_directions(directions: ArrayLike, name: str = "directions") -> NDArray[np.float64]:
     """Normalised (K, 3) directions; a zero or non-finite direction is an error naming
-    the argument ``name``.
+    the argument ``name`` (the rule is the core's, ``geometry::unit_directions``).
 
     Example:
         >>> unit_directions([[0, 0, 2.0]]).tolist()
         [[0.0, 0.0, 1.0]]
     """
-    a = np.atleast_2d(floats(directions, name))
-    if a.ndim != 2 or a.shape[1] != 3:
-        raise _core.TensegrityInputError(f"{name}: must have shape (K, 3), got {a.shape}")
-    norm = np.linalg.norm(a, axis=1)
-    bad = ~np.isfinite(norm) | (norm == 0)
-    if bad.any():
-        raise _core.TensegrityInputError(
-            f"{name}: entry {int(np.flatnonzero(bad)[0])} is zero or not finite"
-        )
-    return np.ascontiguousarray(a / norm[:, None])
+    return _core.unit_directions(_rows(directions, name), name)
 
 
 def check_openings(
@@ -67,23 +58,28 @@ def check_openings(
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Validated openings: unit normals (K, 3) and widths (K,) from (K, 3)|(3,) and (K,)|().
 
-    A zero or non-finite normal or a non-finite or non-positive width raises
-    :class:`TensegrityInputError`.
+    A zero or non-finite normal, a count mismatch, or a non-finite or non-positive width
+    raises :class:`TensegrityInputError` (the rule is the core's,
+    ``fitting::check_openings``).
 
     Example:
         >>> a, h = check_openings([[0.0, 0.0, 2.0]], [0.4])
         >>> a.tolist(), h.tolist()
         ([[0.0, 0.0, 1.0]], [0.4])
     """
-    a = unit_directions(directions)
+    a = _rows(directions, "directions")
     h = np.atleast_1d(floats(widths, "widths"))
-    if h.shape != (a.shape[0],):
-        raise _error(f"widths: must have shape ({a.shape[0]},) to match directions, got {h.shape}")
-    bad = ~np.isfinite(h) | (h <= 0)
-    if bad.any():
-        k = int(np.flatnonzero(bad)[0])
-        raise _error(f"widths: entry {k} is {h[k]} (must be finite and > 0)")
-    return a, h
+    if h.ndim != 1:
+        raise _error(f"widths: must have shape ({a.shape[0]},), got {h.shape}")
+    return _core.check_openings(a, h), h
+
+
+def _rows(directions: ArrayLike, name: str) -> NDArray[np.float64]:
+    """(K, 3) float rows from (K, 3) or (3,)."""
+    a = np.atleast_2d(floats(directions, name))
+    if a.ndim != 2 or a.shape[1] != 3:
+        raise _error(f"{name}: must have shape (K, 3), got {a.shape}")
+    return a
 
 
 def width(

@@ -270,7 +270,33 @@ fn narrowest_along<'py>(
     Ok(PyArray1::from_vec(py, out))
 }
 
+/// Unit directions (K, 3) of nonzero finite directions (K, 3): the one rule, named `argument`.
+#[pyfunction(name = "unit_directions")]
+fn py_unit_directions<'py>(
+    py: Python<'py>,
+    directions: PyReadonlyArrayDyn<'_, f64>,
+    argument: &str,
+) -> PyResult<Bound<'py, PyAny>> {
+    let unit = unit_directions(argument, flat(argument, &directions)?)?;
+    let count = unit.len() / 3;
+    array(py, unit, &[count, 3])
+}
+
+/// Openings checked by the one rule (`fitting::check_openings`): their unit normals (K, 3).
+#[pyfunction]
+fn check_openings<'py>(
+    py: Python<'py>,
+    directions: PyReadonlyArrayDyn<'_, f64>,
+    widths: PyReadonlyArrayDyn<'_, f64>,
+) -> PyResult<Bound<'py, PyAny>> {
+    let h = flat("widths", &widths)?;
+    let unit = fitting::check_openings(flat("directions", &directions)?, h)?;
+    array(py, unit, &[h.len(), 3])
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(py_unit_directions, m)?)?;
+    m.add_function(wrap_pyfunction!(check_openings, m)?)?;
     m.add_function(wrap_pyfunction!(widths, m)?)?;
     m.add_function(wrap_pyfunction!(svd_openings, m)?)?;
     m.add_function(wrap_pyfunction!(min_width_openings, m)?)?;
