@@ -58,11 +58,18 @@ def _output_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("out", type=Path, metavar="OUT.parquet", help="output Parquet file")
 
 
-def _check_out(args: argparse.Namespace) -> None:
-    """Fails fast, before any work, on a destination that cannot be written."""
+def _check_out(args: argparse.Namespace, folder: bool = False) -> None:
+    """Fails fast, before any work, on a destination that cannot be written: its directory
+    must exist and, unless ``--force``, nothing may be in its place. With ``folder`` (an
+    output folder such as ``course --out``) an existing directory is fine: it is written
+    into; otherwise the folder is made in an existing directory."""
     from tensegrity_rs.datasets import _check_destination
 
-    _check_destination(args.out, args.force)
+    if folder and args.out.is_dir():
+        return
+    if folder and args.out.exists():  # the file check would offer --force: no folder has it
+        raise _core.TensegrityInputError(f"path: {args.out} exists and is not a directory")
+    _check_destination(args.out, getattr(args, "force", False))
 
 
 def _done(args: argparse.Namespace, counts: dict) -> int:
@@ -251,6 +258,7 @@ def _run_course(args: argparse.Namespace) -> int:
     from tensegrity_rs.morphing import pool_proposer
     from tensegrity_rs.plotting import animate_course, plot_course, plot_opening
 
+    _check_out(args, folder=True)
     structure = _structure("six-bar")
     course = (
         random_course(structure, args.count, args.seed)
@@ -268,7 +276,7 @@ def _run_course(args: argparse.Namespace) -> int:
         fallbacks = pool_proposer(Pool.read(args.pool, structure))
     bounds = (0.25 - args.spread, 0.25 + args.spread)
     result = run_course(structure, course, proposer, fallbacks=fallbacks, bounds=bounds)
-    args.out.mkdir(parents=True, exist_ok=True)
+    args.out.mkdir(exist_ok=True)
     print(result.table())
     figures = [plot_course(result, args.out / f"{course.name}.png")]
     figures += [plot_opening(result, k, args.out / f"{course.name}-opening-{k}.png")

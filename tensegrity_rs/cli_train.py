@@ -157,14 +157,42 @@ def _overrides(pairs: list[str]) -> dict[str, Any]:
             )
         kind = str(types[key])
         if kind == "bool":
-            out[key] = value.lower() in ("1", "true", "yes")
-        elif kind == "int":
-            out[key] = int(value)
-        elif kind == "float":
-            out[key] = float(value)
+            if value.lower() not in _BOOLS:
+                raise _core.TensegrityInputError(
+                    f"--set: {key}: must be one of {', '.join(_BOOLS)}, got {value!r}"
+                )
+            out[key] = _BOOLS[value.lower()]
+        elif kind in ("int", "float"):
+            out[key] = _number(value, int if kind == "int" else float, f"--set: {key}")
         else:
             out[key] = value
     return out
+
+
+_BOOLS = {"1": True, "true": True, "yes": True, "0": False, "false": False, "no": False}
+
+
+def _number(text: str, kind: type, name: str) -> Any:
+    """``text`` parsed as ``kind`` (int or float); else a TensegrityInputError naming ``name``."""
+    try:
+        return kind(text)
+    except ValueError:
+        what = "an integer" if kind is int else "a real number"
+        raise _core.TensegrityInputError(f"{name}: must be {what}, got {text!r}") from None
+
+
+def _fractions(text: str) -> list[float]:
+    """The ``--train-fractions`` list: comma-separated shares in (0, 1].
+
+    Example:
+        >>> _fractions("0.5,1")
+        [0.5, 1.0]
+    """
+    fractions = [_number(f, float, "--train-fractions") for f in text.split(",")]
+    for f in fractions:
+        if not 0 < f <= 1:  # NaN fails too
+            raise _core.TensegrityInputError(f"--train-fractions: must be in (0, 1], got {f:g}")
+    return fractions
 
 
 def train_command(args: argparse.Namespace) -> int:
@@ -199,7 +227,7 @@ def train_command(args: argparse.Namespace) -> int:
     profile = get_profile(args.profile, **_overrides(args.set))
     layouts = list(LAYOUTS) if args.layouts == "all" else args.layouts.split(",")
     layouts = [get_layout(name)[0] for name in layouts]
-    fractions = [float(f) for f in args.train_fractions.split(",")]
+    fractions = _fractions(args.train_fractions)
     device = resolve_device(args.device)
     arrays, provenance = load_arrays(args, structure)
     out = Path(args.out)

@@ -31,7 +31,7 @@ from numpy.typing import ArrayLike, NDArray
 from tqdm.auto import tqdm
 
 from tensegrity_rs import _core
-from tensegrity_rs._checks import DEFAULTS, SEED_MAX, floats, integer
+from tensegrity_rs._checks import DEFAULTS, SEED_MAX, floats, integer, pair, real, structure_arg
 from tensegrity_rs._checks import threads as _threads
 from tensegrity_rs.structure import Structure
 
@@ -425,12 +425,12 @@ def generate_pool(
     max_iter, threads = integer(max_iter, "max_iter"), _threads(threads)
     with _progress("pool", progress) as report:
         made = _core.pool_job(
-            structure._core,
+            structure_arg(structure)._core,
             count,
-            float(spread),
+            real(spread, "spread"),
             seed,
             shard,
-            float(tol),
+            real(tol, "tol"),
             max_iter,
             threads,
             report,
@@ -485,7 +485,7 @@ def label_openings(
         (16, [0.05, 1.05])
     """
     if width_range is not None:
-        width_range = _pair(width_range, "width_range")
+        width_range = pair(width_range, "width_range")
     if max_draws is not None:
         max_draws = integer(max_draws, "max_draws", 1, SEED_MAX)
     seed, threads = integer(seed, "seed", 0, SEED_MAX), _threads(threads)
@@ -512,7 +512,7 @@ def label_openings(
             width_range,
             max_draws,
             str(criterion),
-            float(clearance),
+            real(clearance, "clearance"),
             shard,
             dirs,
             h,
@@ -586,9 +586,3 @@ def training_arrays(openings: Openings, pool: Pool) -> dict[str, NDArray]:
     }
 
 
-def _pair(value: tuple[float, float], name: str) -> tuple[float, float]:
-    try:
-        lo, hi = (float(v) for v in value)
-    except (TypeError, ValueError):
-        raise _Error(f"{name}: must be two numbers (lo, hi), got {value!r}") from None
-    return lo, hi

@@ -9,7 +9,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from tensegrity_rs import _core
-from tensegrity_rs._checks import DEFAULTS, floats, integer
+from tensegrity_rs._checks import DEFAULTS, floats, integer, real, structure_arg
 from tensegrity_rs._checks import threads as _threads
 from tensegrity_rs.structure import Structure
 
@@ -73,6 +73,7 @@ def solve_equilibrium(
         >>> bool(eq.converged), bool(eq.stable), eq.positions.shape
         (True, True, (12, 3))
     """
+    structure = structure_arg(structure)
     rest = floats(rest_lengths, "rest_lengths")
     batched = rest.ndim == 2
     if rest.ndim not in (1, 2) or rest.shape[-1] != structure.num_members:
@@ -92,7 +93,7 @@ def solve_equilibrium(
         structure._core,
         rest.reshape(-1, structure.num_members),
         start,
-        float(tol),
+        real(tol, "tol"),
         integer(max_iter, "max_iter"),
         _threads(threads),
         frame,
@@ -113,7 +114,7 @@ def energy(structure: Structure, positions: ArrayLike, rest_lengths: ArrayLike) 
         >>> round(tr.energy(s, s.nominal_positions, s.rest_lengths), 4)
         3.2941
     """
-    return _core.energy(structure._core, *_single(positions, rest_lengths))
+    return _core.energy(structure_arg(structure)._core, *_single(positions, rest_lengths))
 
 
 def forces(
@@ -127,7 +128,7 @@ def forces(
         >>> bool(abs(tr.forces(s, s.nominal_positions, s.rest_lengths)).max() < 1e-9)
         True
     """
-    return _core.forces(structure._core, *_single(positions, rest_lengths))
+    return _core.forces(structure_arg(structure)._core, *_single(positions, rest_lengths))
 
 
 def stiffness_matrix(
@@ -141,7 +142,7 @@ def stiffness_matrix(
         >>> tr.stiffness_matrix(s, s.nominal_positions, s.rest_lengths).shape
         (36, 36)
     """
-    return _core.stiffness_matrix(structure._core, *_single(positions, rest_lengths))
+    return _core.stiffness_matrix(structure_arg(structure)._core, *_single(positions, rest_lengths))
 
 
 def _single(positions: ArrayLike, rest_lengths: ArrayLike) -> tuple[NDArray, NDArray]:

@@ -9,7 +9,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from tensegrity_rs import _core
-from tensegrity_rs._checks import DEFAULTS, floats, indices, integer
+from tensegrity_rs._checks import DEFAULTS, floats, indices, integer, real, structure_arg
 from tensegrity_rs.structure import Structure
 
 
@@ -34,6 +34,7 @@ def equilibrium_jacobian(
         >>> tr.equilibrium_jacobian(s, s.rest_lengths, s.nominal_positions).shape
         (12, 3, 24)
     """
+    structure = structure_arg(structure)
     chosen = structure.actuated_indices if members is None else indices(members, "members")
     if chosen.ndim != 1 or (chosen < 0).any():
         raise _core.TensegrityInputError("members: must be a 1-D sequence of indices >= 0")
@@ -87,6 +88,7 @@ def inverse_kinematics(
         >>> bool(result.converged), bool(result.stable)
         (True, True)
     """
+    structure = structure_arg(structure)
     rest = structure.rest_lengths if initial_rest_lengths is None else initial_rest_lengths
     c = floats(output_matrix, "output_matrix")
     y = floats(target, "target").reshape(-1)
@@ -99,8 +101,8 @@ def inverse_kinematics(
         y,
         c,
         floats(rest, "initial_rest_lengths"),
-        float(tol),
+        real(tol, "tol"),
         integer(max_iter, "max_iter"),
-        float(min_rest_length),
+        real(min_rest_length, "min_rest_length"),
     )
     return IKResult(**out)

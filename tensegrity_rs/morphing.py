@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from tensegrity_rs import _core
-from tensegrity_rs._checks import DEFAULTS, floats, integer
+from tensegrity_rs._checks import DEFAULTS, floats, integer, pair, real
 from tensegrity_rs._checks import threads as _threads
 from tensegrity_rs.openings import check_openings
 from tensegrity_rs.structure import Structure
@@ -105,7 +105,7 @@ def certify(
     if fallbacks is not None:
         back = np.atleast_2d(floats(fallbacks, "fallbacks"))
     out = _core.certify(
-        structure._core, rest, back, a, h, float(margin),
+        structure._core, rest, back, a, h, real(margin, "margin"),
         integer(max_iter, "max_iter"), _bounds(bounds), _threads(threads),
     )  # fmt: skip
     source, path = np.array(out.pop("source")), tuple(out.pop("path"))
@@ -113,8 +113,7 @@ def certify(
 
 
 def _bounds(bounds: tuple[float, float] | None) -> tuple[float, float]:
-    low, high = DEFAULT_BOUNDS if bounds is None else bounds
-    return float(low), float(high)
+    return DEFAULT_BOUNDS if bounds is None else pair(bounds, "bounds")
 
 
 @dataclass(frozen=True)
@@ -171,7 +170,7 @@ def replay_path(
     steps = np.atleast_2d(floats(path, "path"))
     if steps.ndim != 2 or steps.shape[1] != m:
         raise _core.TensegrityInputError(f"path: must have shape (K, {m}), got {steps.shape}")
-    h = float(width)
+    h = real(width, "width")
     if not (np.isfinite(h) and h > 0):
         raise _core.TensegrityInputError(f"width: must be finite and > 0, got {width}")
     direction = floats(direction, "direction").reshape(-1)

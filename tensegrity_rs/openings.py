@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from tensegrity_rs import _core
-from tensegrity_rs._checks import floats
+from tensegrity_rs._checks import flags, floats, real, structure_arg
 from tensegrity_rs._checks import threads as _threads
 from tensegrity_rs.structure import Structure
 
@@ -128,7 +128,13 @@ def fits(
     gap = floats(h, "h")
     if not np.all(np.isfinite(gap) & (gap > 0)):
         raise _error(f"h: every gap must be finite and > 0, got {gap}")
-    result = np.asarray(width(positions, direction, threads=threads)) <= gap
+    w = np.asarray(width(positions, direction, threads=threads))
+    try:
+        result = w <= gap
+    except ValueError:  # shapes that do not broadcast
+        raise _error(
+            f"h: shape {gap.shape} does not broadcast against the widths' shape {w.shape}"
+        ) from None
     return bool(result) if result.ndim == 0 else result
 
 
@@ -248,7 +254,7 @@ class BestFit:
 def _pool(
     structure: Structure, pool_rest_lengths: ArrayLike, pool_positions: ArrayLike
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    n, m = structure.num_nodes, structure.num_members
+    n, m = structure_arg(structure).num_nodes, structure.num_members
     x = floats(pool_positions, "pool_positions")
     if x.ndim != 3 or x.shape[1:] != (n, 3):
         raise _error(f"pool_positions: must have shape (N, {n}, 3), got {x.shape}")
@@ -266,9 +272,9 @@ def _pool(
 def _usable(usable: ArrayLike | None, count: int) -> NDArray[np.bool_] | None:
     if usable is None:
         return None
-    u = np.ascontiguousarray(usable)
-    if u.dtype != np.bool_ or u.shape != (count,):
-        raise _error(f"usable: must be a bool array of shape ({count},), got {u.dtype} {u.shape}")
+    u = flags(usable, "usable")
+    if u.shape != (count,):
+        raise _error(f"usable: must be a bool array of shape ({count},), got {u.shape}")
     return u
 
 
@@ -335,7 +341,7 @@ def best_fit(
     h = floats(widths, "widths")
     if h.shape != (d.shape[0],):
         raise _error(f"widths: must have shape ({d.shape[0]},) to match directions, got {h.shape}")
-    c = float(clearance)
+    c = real(clearance, "clearance")
     if not 0.0 <= c < 1.0:
         raise _error(f"clearance: must be in [0, 1), got {clearance}")
     if not np.all(np.isfinite(h) & (h > 0)):
@@ -452,7 +458,8 @@ def fit_with_rotation(
     """
     x = _configurations(positions)
     a = _axis(direction, "direction")
-    if not (np.isfinite(h) and h > 0):
+    gap = real(h, "h")
+    if not (np.isfinite(gap) and gap > 0):
         raise _error(f"h: must be finite and > 0, got {h}")
     narrow, w = min_width_opening(x, threads=threads)
     narrow, w = np.atleast_2d(narrow), np.atleast_1d(w)
@@ -462,7 +469,7 @@ def fit_with_rotation(
     rotated = np.einsum("bij,bnj->bni", rotations, centred).reshape(x.shape)
     shape = x.shape[:-2]
     return RotationFit(
-        fits=(w <= h).reshape(shape),
+        fits=(w <= gap).reshape(shape),
         min_width=w.reshape(shape),
         rotation=rotations.reshape(shape + (3, 3)),
         rotated=rotated,

@@ -21,7 +21,7 @@ from numpy.typing import ArrayLike, NDArray
 from torch import nn
 
 from tensegrity_rs import _core
-from tensegrity_rs._checks import DEFAULTS
+from tensegrity_rs._checks import DEFAULTS, structure_arg
 from tensegrity_rs.openings import check_openings
 from tensegrity_rs.structure import Structure
 
@@ -327,7 +327,7 @@ class Predictor:
             ...     print(str(e)[:52])
             structure: not the structure this predictor was trai
         """
-        field = self.structure.difference(structure)
+        field = self.structure.difference(structure_arg(structure, what))
         if field is not None:
             mine = self._structure_desc
             raise _core.TensegrityInputError(

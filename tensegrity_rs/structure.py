@@ -8,7 +8,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from tensegrity_rs import _core
-from tensegrity_rs._checks import floats, indices, integer
+from tensegrity_rs._checks import flags, floats, indices, integer, structure_arg
 
 
 class Structure:
@@ -86,7 +86,7 @@ class Structure:
             >>> six_bar().difference(six_bar().with_actuated(np.arange(30) < 12))
             'actuated'
         """
-        return self._core.difference(other._core)
+        return self._core.difference(structure_arg(other, "other")._core)
 
     @property
     def digest(self) -> str:
@@ -153,7 +153,7 @@ class Structure:
         return self._core.nominal_positions
 
     def with_actuated(self, actuated: ArrayLike) -> Structure:
-        """The same structure with another actuated set.
+        """The same structure with another actuated set: an (m,) bool mask.
 
         Example:
             >>> s = six_bar().with_actuated(np.arange(30) < 12)
@@ -269,14 +269,12 @@ class Structure:
             >>> c.shape, int(c[1, 5])
             ((2, 36), 1)
         """
-        rows = []
-        for node in nodes:
-            node = integer(node, "nodes", 0, self.num_nodes - 1)
-            for axis in axes:
-                row = np.zeros(3 * self.num_nodes)
-                row[3 * node + integer(axis, "axes", 0, 2)] = 1.0
-                rows.append(row)
-        return np.array(rows).reshape(len(rows), 3 * self.num_nodes)
+        node_list = _index_list(nodes, "nodes", self.num_nodes - 1)
+        axis_list = _index_list(axes, "axes", 2)
+        out = np.zeros((len(node_list) * len(axis_list), 3 * self.num_nodes))
+        cols = (3 * node_list[:, None] + axis_list[None, :]).reshape(-1)
+        out[np.arange(len(cols)), cols] = 1.0
+        return out
 
     def __repr__(self) -> str:
         rods = int(self.is_rod.sum())
@@ -325,20 +323,36 @@ def _model_arrays(
         raise _core.TensegrityInputError(
             f"members: must have shape (m, 2), got {members_arr.shape}"
         )
-    flags = np.zeros(members_arr.shape[0], bool) if actuated is None else actuated
+    mask = np.zeros(members_arr.shape[0], bool) if actuated is None else actuated
     return (
         members_arr,
         _vector(is_rod, bool, "is_rod"),
         _vector(stiffness, np.float64, "stiffness"),
         _vector(rest_lengths, np.float64, "rest_lengths"),
-        _vector(flags, bool, "actuated"),
+        _vector(mask, bool, "actuated"),
     )
 
 
 def _vector(values: ArrayLike, dtype: type, name: str) -> NDArray:
-    arr = floats(values, name) if dtype is np.float64 else np.ascontiguousarray(values, dtype)
+    """A 1-D float64 array (``dtype`` float64) or bool array (``dtype`` bool: bool input only)."""
+    arr = floats(values, name) if dtype is np.float64 else flags(values, name)
     if arr.ndim != 1:
         raise _core.TensegrityInputError(f"{name}: must be 1-D, got shape {arr.shape}")
+    return arr
+
+
+def _index_list(values: ArrayLike, name: str, high: int) -> NDArray[np.int64]:
+    """A 1-D int64 array of indices in ``[0, high]`` (integer input only)."""
+    arr = indices(values, name)
+    if arr.ndim != 1:
+        raise _core.TensegrityInputError(
+            f"{name}: must be a 1-D sequence of integers, got shape {arr.shape}"
+        )
+    bad = arr[(arr < 0) | (arr > high)]
+    if bad.size:
+        raise _core.TensegrityInputError(
+            f"{name}: must be an integer in [0, {high}], got {int(bad[0])}"
+        )
     return arr
 
 

@@ -41,12 +41,21 @@ def test_generate_refuses_unusable_paths(places, capsys) -> None:
     one_line_error(capsys, ["generate", "inverse", "--pool", str(folder), "x.parquet"], "folder")
 
 
-def test_course_refuses_unusable_paths(places, capsys) -> None:
+def test_course_refuses_unusable_paths(places, capsys, tmp_path) -> None:
     file = places["file"]
-    # A raw NotADirectoryError from mkdir before: OSError is handled in cli.main.
+    # A raw NotADirectoryError from mkdir before, after the whole course had run; now the
+    # output check of generate, before any work.
     one_line_error(
-        capsys, ["course", "--no-animation", "--out", str(file / "course")], "Not a directory"
+        capsys, ["course", "--no-animation", "--out", str(file / "course")], "does not exist"
     )
+    # Was a raw [Errno 17] after the run.
+    one_line_error(
+        capsys, ["course", "--no-animation", "--out", str(file)], "exists and is not a directory"
+    )
+    # Used to make every missing folder, from / on.
+    missing = tmp_path / "missing" / "course"
+    one_line_error(capsys, ["course", "--no-animation", "--out", str(missing)], "does not exist")
+    assert not (tmp_path / "missing").exists()
     one_line_error(capsys, ["course", "--predictor", str(places["folder"])], "does not exist")
 
 
@@ -58,3 +67,25 @@ def test_train_and_evaluate_refuse_unusable_files(places, capsys) -> None:
     one_line_error(capsys, [*train, "--arrays", str(places["folder"])], "does not exist")
     missing = str(places["folder"] / "missing-model")
     one_line_error(capsys, ["evaluate", missing, "--no-progress"], "does not exist")
+
+
+@pytest.mark.parametrize(
+    "option, match",
+    [
+        (["--set", "epochs=abc"], "--set: epochs: must be an integer, got 'abc'"),
+        (["--set", "learning_rate=fast"], "--set: learning_rate: must be a real number"),
+        (["--set", "refine=maybe"], "--set: refine: must be one of"),
+        (["--train-fractions", "abc"], "--train-fractions: must be a real number, got 'abc'"),
+        (["--train-fractions", "2"], "--train-fractions: must be in (0, 1], got 2"),
+        (["--train-fractions", "0.5,0"], "--train-fractions: must be in (0, 1], got 0"),
+        (["--train-fractions", "nan"], "--train-fractions: must be in (0, 1], got nan"),
+    ],
+)
+def test_train_refuses_bad_settings_up_front(tmp_path, capsys, option, match) -> None:
+    pytest.importorskip("torch")
+    # Were ValueError tracebacks (exit 1); a bad share failed only after the data were made.
+    # The huge pool would take minutes to generate: the check must come first.
+    out = tmp_path / "runs"
+    train = ["train", "--profile", "quick", "--no-progress", "--pool-size", "10000000"]
+    one_line_error(capsys, [*train, "--out", str(out), *option], match)
+    assert not out.exists()

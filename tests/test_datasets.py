@@ -944,3 +944,22 @@ def test_readers_open_only_regular_files(gen, tmp_path):
                 timeout=60,  # a FIFO used to block here for ever
             )
             assert r.returncode == 2 and "is not a regular file" in r.stderr, r.stderr
+
+
+def test_frames_with_values_no_dataset_holds_are_refused(pool, labels):
+    """Values the dtypes cannot rule out: repeated ids, shapes that are not equilibria,
+    openings that are not openings (labels join on ids, training trusts the rest)."""
+    edited = tr.Pool(pool.frame, pool._text, pool.structure)
+    with raises(r"^frame: row 1: sample_id 5 repeats an earlier row"):
+        edited.frame = edited.frame.with_columns(sample_id=pl.lit(5, pl.UInt64))
+    with raises(r"^frame: row 0: is usable but not an equilibrium"):
+        edited.frame = edited.frame.with_columns(positions=pl.col("positions") * 1.1)
+    with raises(r"^frame: row 0: rest_lengths must be finite and >= 0"):
+        edited.frame = edited.frame.with_columns(rest_lengths=pl.col("rest_lengths") * -1)
+    head = tr.Openings(labels.frame.head(7), labels._text, labels.structure)
+    with raises(r"^frame: row \d+: label_width must be"):
+        head.frame = head.frame.with_columns(width=pl.col("width") * 0.1)
+    with raises(r"^frame: row 0: width must be finite and > 0"):
+        head.frame = head.frame.with_columns(width=pl.col("width") * -1)
+    with raises(r"^frame: row 0: direction is not a unit vector"):
+        head.frame = head.frame.with_columns(direction=pl.col("direction") * 0)

@@ -209,6 +209,14 @@ def test_larger_structures_solve(robot) -> None:
         (dict(rest_lengths=np.tile(np.full(30, 0.25 + 1e-3j), (2, 1))), "rest_lengths.*complex"),
         (dict(initial=np.zeros((12, 3), complex)), "initial.*complex"),
         (dict(rest_lengths=[[0.25] * 30, [0.25] * 29]), "rest_lengths"),
+        # The real rule (_checks.real): used to be raw float() errors, or True taken as 1.0.
+        (dict(tol="x"), "tol: must be a real number, got 'x'"),
+        (dict(tol=None), "tol: must be a real number, got None"),
+        (dict(tol=True), "tol: must be a real number, got True"),
+        (dict(tol=np.bool_(True)), "tol: must be a real number"),
+        (dict(tol=1e-9 + 0j), "tol: must be a real number"),
+        (dict(tol=[1e-9]), "tol: must be a real number"),
+        (dict(tol=10**400), "tol: must be a real number"),
     ],
 )
 def test_bad_input_raises_clear_errors(robot, kwargs, message) -> None:
@@ -291,3 +299,21 @@ def test_public_defaults_are_the_rust_defaults() -> None:
             assert params[name].default == rust[group][name], (function.__name__, name)
     assert DEFAULT_BOUNDS == rust["morph"]["bounds"]
     assert rust["solver"]["tol"] == 1e-9 and rust["morph"]["bounds"][0] == 1e-3
+
+
+def test_real_and_structure_arguments(robot, random_rest) -> None:
+    rest = random_rest[:2]
+    want = tr.solve_equilibrium(robot, rest, tol=1e-10)
+    for tol in (np.float32(1e-10), np.float64(1e-10), np.array(1e-10)):
+        got = tr.solve_equilibrium(robot, rest, tol=tol)
+        np.testing.assert_array_equal(got.positions, want.positions)
+    tr.solve_equilibrium(robot, rest, tol=1)  # a Python int is a real number
+    # Used to be AttributeError: 'NoneType' object has no attribute 'num_members'.
+    for call in (
+        lambda: tr.solve_equilibrium(None, rest),
+        lambda: tr.energy(5, robot.nominal_positions, robot.rest_lengths),
+        lambda: tr.forces("six-bar", robot.nominal_positions, robot.rest_lengths),
+        lambda: tr.stiffness_matrix(5, robot.nominal_positions, robot.rest_lengths),
+    ):
+        with pytest.raises(tr.TensegrityInputError, match="structure: must be a tensegrity_rs"):
+            call()

@@ -72,6 +72,16 @@ def test_ik_bad_input(robot) -> None:
         tr.inverse_kinematics(robot, [0.1], c, max_iter=-1)
     with pytest.raises(tr.TensegrityInputError, match="target.*complex"):
         tr.inverse_kinematics(robot, [0.1 + 1j], c)
+    # The real rule: used to be raw float() errors (or True taken as 1.0).
+    for kwargs in (dict(tol="x"), dict(tol=True), dict(min_rest_length=None),
+                   dict(min_rest_length=[0.01]), dict(min_rest_length=0.01j)):  # fmt: skip
+        (name,) = kwargs
+        with pytest.raises(tr.TensegrityInputError, match=f"{name}: must be a real number"):
+            tr.inverse_kinematics(robot, [0.1], c, **kwargs)
+    with pytest.raises(tr.TensegrityInputError, match="structure: must be a tensegrity_rs"):
+        tr.inverse_kinematics(None, [0.1], c)
+    with pytest.raises(tr.TensegrityInputError, match="structure: must be a tensegrity_rs"):
+        tr.equilibrium_jacobian(5, robot.rest_lengths, robot.nominal_positions)
 
 
 def test_jacobian_refuses_positions_that_are_not_an_equilibrium(robot, random_rest) -> None:

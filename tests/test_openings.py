@@ -87,6 +87,15 @@ def test_fits_compares_width_with_the_gap(six_bar: tr.Structure) -> None:
     assert not tr.fits(x, [0, 1, 0], 0.999 * w)
     got = tr.fits(np.stack([x, 1.1 * x]), [0, 1, 0], 1.05 * w)
     assert got.tolist() == [True, False]
+    # One configuration, one direction, one gap: a bool (was a (1,) array).
+    assert tr.fits(x, [0, 1, 0], w) is True and tr.fits(x, [0, 1, 0], np.array(w)) is True
+    assert tr.fits(x, np.eye(3), [w, w, w]).shape == (3,)
+    # h that does not broadcast against the widths: was numpy's raw ValueError.
+    pair = np.stack([x, x])
+    with pytest.raises(TensegrityInputError, match=r"^h: shape \(3,\) .* shape \(2,\)"):
+        tr.fits(pair, [0, 1, 0], [0.5, 0.5, 0.5])
+    with pytest.raises(TensegrityInputError, match=r"^h: shape \(4,\) .* shape \(2, 3\)"):
+        tr.fits(pair, np.eye(3), np.full(4, 0.5))
 
 
 # SVD and exact openings --------------------------------------------------------------------
@@ -312,6 +321,14 @@ def test_bad_fitting_input_names_the_argument(six_bar: tr.Structure, pool: tuple
         (lambda: tr.best_fit(six_bar, rest, x, d, h, threads=np.float32(2)), "threads"),
         (lambda: tr.best_fit(six_bar, rest + 0j, x, d, h), "pool_rest_lengths"),
         (lambda: tr.best_fit(six_bar, rest, x, d, h + 0j), "widths"),
+        # The real rule, and structures only: were raw float() errors and AttributeErrors.
+        (lambda: tr.best_fit(six_bar, rest, x, d, h, clearance="0.1"), "clearance"),
+        (lambda: tr.best_fit(six_bar, rest, x, d, h, clearance=True), "clearance"),
+        (lambda: tr.best_fit(six_bar, rest, x, d, h, clearance=None), "clearance"),
+        (lambda: tr.best_fit(six_bar, rest, x, d, h, clearance=[0.1]), "clearance"),
+        (lambda: tr.best_fit(None, rest, x, d, h), "structure"),
+        (lambda: tr.criterion_costs(5, rest, x), "structure"),
+        (lambda: tr.best_fit(six_bar, rest, x, d, h, usable=["yes"] * len(x)), "usable"),
     ]
     for call, argument in cases:
         with pytest.raises(TensegrityInputError, match=f"^{argument}:"):
@@ -340,6 +357,10 @@ def test_rotation_fit_turns_the_narrowest_direction_onto_the_normal(robot) -> No
     np.testing.assert_array_equal(fit.fits, fit.min_width <= 0.42)
     with pytest.raises(tr.TensegrityInputError, match="h"):
         tr.fit_with_rotation(x, a, 0.0)
+    for bad in ("0.5", None, True, [0.5], 0.5j):  # was a raw TypeError, or True taken as 1
+        with pytest.raises(tr.TensegrityInputError, match="^h: must be a real number"):
+            tr.fit_with_rotation(x, a, bad)
+    np.testing.assert_array_equal(tr.fit_with_rotation(x, a, np.float32(0.42)).fits, fit.fits)
 
 
 @pytest.mark.parametrize("bad", [[0.0, 0.0, 0.0], [np.nan, 0.0, 1.0], [1.0, 0.0]])

@@ -150,6 +150,11 @@ def test_bad_checkpoints_and_other_structures_raise(structure, arrays, tmp_path)
         pred.check_structure(tr.prism(3))
     with pytest.raises(tr.TensegrityInputError, match="its actuated differs"):
         pred.check_structure(structure.with_actuated(np.arange(30) < 12))
+    # Not a structure at all: was an AttributeError.
+    with pytest.raises(
+        tr.TensegrityInputError, match="structure: must be a tensegrity_rs.Structure"
+    ):
+        pred.check_structure(5)
     # A tampered nominal or model in the metadata is refused, naming the file.
     for part, edit in (("nominal_positions", 0.01), ("stiffness", 1e-9)):
         path = pred.save(tmp_path / f"tampered-{part}")

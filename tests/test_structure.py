@@ -176,7 +176,9 @@ def test_index_arguments_follow_the_integer_rule(robot: tr.Structure) -> None:
     assert robot.output_matrix([np.int64(0)], axes=[np.uint8(2)])[0, 2] == 1.0
     for nodes, axes, message in [([1.7], [0], "nodes"), ([12], [0], "nodes"), ([0], [3], "axes"),
                                  ([0], [True], "axes"), ([-1], [0], "nodes")]:  # fmt: skip
-        with pytest.raises(tr.TensegrityInputError, match=f"{message}: must be an integer in"):
+        with pytest.raises(
+            tr.TensegrityInputError, match=f"{message}: must be (an integer in|integers,)"
+        ):
             robot.output_matrix(nodes, axes)
     with pytest.raises(tr.TensegrityInputError, match="actuated_rest_lengths.*complex"):
         robot.full_rest_lengths(np.full(24, 0.25 + 0j))
@@ -248,3 +250,39 @@ def test_a_pool_file_reads_back_the_same_structure(tmp_path) -> None:
         stiffer = s.stiffness.copy()
         stiffer[0] *= 1 + 1e-15
         tr.Pool.read(path, tr.Structure(**{**custom_args(s), "stiffness": stiffer}))
+
+
+def test_flag_arrays_must_be_bool(robot: tr.Structure) -> None:
+    # Used to convert anything to bool: "no" and 0.1 were True, arange(30) 29 actuated.
+    strings = np.where(robot.is_rod, "yes", "no")
+    with pytest.raises(tr.TensegrityInputError, match="is_rod: must be a bool array, got dtype"):
+        tr.Structure.from_nominal(**{**stored_arrays(robot), "is_rod": strings})
+    with pytest.raises(tr.TensegrityInputError, match="is_rod: must be a bool array"):
+        tr.Structure(**{**custom_args(robot), "is_rod": robot.is_rod.astype(float)})
+    for bad in (np.arange(30), np.full(30, 0.1), np.full(30, np.nan), ["yes"] * 30):
+        with pytest.raises(tr.TensegrityInputError, match="actuated: must be a bool array"):
+            robot.with_actuated(bad)
+    assert int(robot.with_actuated([True] * 3 + [False] * 27).actuated.sum()) == 3
+
+
+def test_structure_arguments_must_be_structures(robot: tr.Structure) -> None:
+    # Used to be AttributeError: 'int' object has no attribute '_core'.
+    with pytest.raises(
+        tr.TensegrityInputError, match="other: must be a tensegrity_rs.Structure, got int"
+    ):
+        robot.difference(5)
+    assert robot != 5 and not (robot == None)  # noqa: E711 (== still says NotImplemented)
+
+
+def test_output_matrix_needs_a_sequence_of_indices(robot: tr.Structure) -> None:
+    # Used to be TypeError: 'int' object is not iterable.
+    with pytest.raises(tr.TensegrityInputError, match=r"nodes: must be a 1-D sequence.*shape \(\)"):
+        robot.output_matrix(5)
+    with pytest.raises(tr.TensegrityInputError, match="axes: must be a 1-D sequence"):
+        robot.output_matrix([0], axes=2)
+    with pytest.raises(tr.TensegrityInputError, match="nodes: is not an array"):
+        robot.output_matrix([[0], [1, 2]])
+    assert robot.output_matrix([]).shape == (0, 36)
+    np.testing.assert_array_equal(
+        robot.output_matrix(np.array([3, 7]), axes=(0, 2)).nonzero()[1], [9, 11, 21, 23]
+    )

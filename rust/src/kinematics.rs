@@ -194,7 +194,11 @@ pub fn inverse_kinematics(
     settings: &IkSettings,
     ws: &mut Workspace,
 ) -> IkResult {
-    let rest = initial_rest.to_vec();
+    // The start obeys the same bound as every step: actuated rest lengths >= the minimum.
+    let mut rest = initial_rest.to_vec();
+    for i in structure.actuated_indices() {
+        rest[i] = rest[i].max(settings.min_rest_length);
+    }
     let mut x = structure.nominal_positions().to_vec();
     let report = solve(structure, &rest, &mut x, &settings.solver, ws);
     let stable = report.converged && report.stable;
@@ -233,6 +237,25 @@ pub fn inverse_kinematics(
 mod tests {
     use super::*;
     use crate::presets::six_bar;
+
+    #[test]
+    fn a_start_below_the_minimum_rest_length_is_moved_up_to_it() {
+        let s = six_bar();
+        let mut ws = Workspace::new(&s);
+        let c: Vec<f64> = (0..s.dof()).map(|k| f64::from(u8::from(k == 2))).collect();
+        let target = [s.nominal_positions()[2] - 0.02];
+        let mut start = s.rest_lengths();
+        start[..24].fill(0.0);
+        let settings = IkSettings::default();
+        let out = inverse_kinematics(&s, &target, &c, &start, &settings, &mut ws);
+        for i in s.actuated_indices() {
+            assert!(
+                out.rest_lengths[i] >= settings.min_rest_length,
+                "{i}: {}",
+                out.rest_lengths[i]
+            );
+        }
+    }
 
     #[test]
     fn settings_validate_names_the_bad_field() {

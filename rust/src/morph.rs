@@ -384,19 +384,16 @@ pub fn certify(
             MorphSource::CannotFit,
             iterations,
         ),
+        // No start was valid: the nominal shape, stated as the empty path from nominal.
         None => {
-            let mut rest = proposal.to_vec();
-            project_actuatable(structure, &mut rest, bounds);
-            MorphOutcome {
-                path: [nominal.as_slice(), &rest].concat(),
-                rest_lengths: rest,
-                positions: structure.nominal_positions().to_vec(),
-                width: f64::NAN,
-                fitted: false,
-                stable: false,
-                source: MorphSource::CannotFit,
+            let stay = replay(structure, &nominal, a, bounds, solver, ws);
+            outcome(
+                structure,
+                nominal,
+                &stay,
+                MorphSource::CannotFit,
                 iterations,
-            }
+            )
         }
     }
 }
@@ -597,6 +594,46 @@ mod tests {
             let slack = slack_cables(&s, &out.rest_lengths, &out.positions);
             assert!(slack.is_empty(), "slack cables {slack:?}");
             assert_replays(&s, &out, &a, settings.bounds);
+        }
+    }
+
+    #[test]
+    fn without_a_valid_start_the_outcome_is_the_nominal_pair() {
+        // Bounds that exclude the nominal rest lengths: neither start is valid.
+        let s = six_bar();
+        let mut ws = Workspace::new(&s);
+        let settings = MorphSettings {
+            bounds: (0.2, 0.21),
+            ..MorphSettings::default()
+        };
+        let a = unit([0.0, 0.0, 1.0]);
+        let h = 0.9 * width(s.nominal_positions(), &a);
+        for proposal in [
+            s.rest_lengths(),
+            s.rest_lengths().iter().map(|r| 1e300 * r).collect(),
+        ] {
+            let out = certify(&s, &proposal, None, &a, h, &settings, &mut ws);
+            assert_eq!(out.source, MorphSource::CannotFit);
+            assert!(!out.fitted && !out.stable && out.width.is_finite());
+            assert_eq!(
+                (out.path.clone(), out.rest_lengths.clone()),
+                (s.rest_lengths(), s.rest_lengths())
+            );
+            let again = replay(
+                &s,
+                &out.path,
+                &a,
+                settings.bounds,
+                &settings.solver,
+                &mut ws,
+            );
+            let gap = again
+                .final_positions()
+                .iter()
+                .zip(&out.positions)
+                .map(|(p, q)| (p - q).abs())
+                .fold(0.0, f64::max);
+            assert!(gap <= 1e-9 && (again.final_width() - out.width).abs() <= 1e-12);
         }
     }
 

@@ -66,7 +66,23 @@ pub fn check_destination(argument: &str, path: &Path, overwrite: bool) -> Result
     if !overwrite && path.symlink_metadata().is_ok() {
         return Err(exists_error(argument, path));
     }
-    Ok(())
+    check_replaceable(argument, path)
+}
+
+/// `--force` replaces a regular file only: a FIFO, device, socket or symlink in its place
+/// is refused (renaming over `/dev/null` would replace the device).
+fn check_replaceable(argument: &str, path: &Path) -> Result<()> {
+    match path.symlink_metadata() {
+        Ok(m) if !m.file_type().is_file() => Err(InputError::new(
+            argument,
+            format!(
+                "{} exists and is not a regular file (a link, FIFO, device or socket): \
+                 it is not replaced",
+                path.display()
+            ),
+        )),
+        _ => Ok(()),
+    }
 }
 
 /// Creates a new, empty temporary file beside `path` (never an existing one): its path
@@ -94,7 +110,9 @@ pub fn create_temp(argument: &str, path: &Path) -> Result<(PathBuf, File)> {
 /// exists, or with `overwrite` a rename over it; `tmp` is removed either way.
 pub fn publish(argument: &str, tmp: &Path, path: &Path, overwrite: bool) -> Result<()> {
     let result = if overwrite {
-        std::fs::rename(tmp, path).map_err(|e| io_error(argument, path, "cannot rename", e))
+        check_replaceable(argument, path).and_then(|()| {
+            std::fs::rename(tmp, path).map_err(|e| io_error(argument, path, "cannot rename", e))
+        })
     } else {
         std::fs::hard_link(tmp, path).map_err(|e| match e.kind() {
             ErrorKind::AlreadyExists => exists_error(argument, path),
@@ -194,6 +212,32 @@ mod tests {
         assert!(e.problem.ends_with("is a directory"), "{e}");
         let e = check_destination("out", &dir.join("no").join("f"), true).unwrap_err();
         assert!(e.problem.contains("does not exist"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn force_replaces_regular_files_only() {
+        let dir = scratch("replace");
+        let target = dir.join("target");
+        std::fs::write(&target, b"kept").unwrap();
+        let link = dir.join("link");
+        std::os::unix::fs::symlink(&target, &link).unwrap();
+        // A FIFO stands for every non-regular destination (devices, sockets).
+        let fifo = dir.join("fifo");
+        let made = std::process::Command::new("mkfifo").arg(&fifo).status();
+        let mut refused = vec![link];
+        if made.is_ok_and(|s| s.success()) {
+            refused.push(fifo);
+        }
+        for path in refused {
+            let e = check_destination("out", &path, true).unwrap_err();
+            assert!(e.problem.contains("not a regular file"), "{e}");
+            let e = write(&path, b"new", true).unwrap_err();
+            assert!(e.problem.contains("not replaced"), "{e}");
+            assert!(!path.symlink_metadata().unwrap().file_type().is_file());
+        }
+        assert_eq!(std::fs::read(&target).unwrap(), b"kept");
+        assert!(leftovers(&dir).is_empty(), "{:?}", leftovers(&dir));
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

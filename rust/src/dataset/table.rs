@@ -8,6 +8,7 @@
 //! files with the same messages.
 
 use super::SCHEMA_VERSION;
+use crate::energy::{energy_gradient, max_node_force};
 use crate::structure::Structure;
 use serde_json::{json, Value};
 use sha2::{Digest, Sha256};
@@ -277,7 +278,109 @@ impl Table {
         if kind == Kind::Openings {
             table.check_labels()?;
         }
+        table.check_values(structure)?;
         Ok(table)
+    }
+
+    /// The value rules dtypes cannot state: ids unique (labels join on them); rest lengths
+    /// finite and >= 0; usable pool rows with finite positions and residual, and in
+    /// equilibrium (the net node force recomputed from the row is its residual); opening
+    /// normals unit, widths finite and positive (inverse: >= 0), labels no wider than
+    /// their opening.
+    fn check_values(&self, structure: &Structure) -> std::result::Result<(), String> {
+        let floats = |name: &str| match self.column(name).map(|c| &c.values) {
+            Some(Values::F64(v) | Values::F64List(v)) => v.as_slice(),
+            _ => &[],
+        };
+        let bad_row = |values: &[f64], per_row: usize, ok: &dyn Fn(f64) -> bool| {
+            values
+                .iter()
+                .position(|&v| !ok(v))
+                .map(|k| k / per_row.max(1))
+        };
+        let id = if self.kind == Kind::Openings {
+            "opening_id"
+        } else {
+            "sample_id"
+        };
+        if let Some(Values::U64(ids)) = self.column(id).map(|c| &c.values) {
+            let mut seen = std::collections::HashSet::with_capacity(ids.len());
+            if let Some(row) = ids.iter().position(|i| !seen.insert(*i)) {
+                return Err(format!(
+                    "row {row}: {id} {} repeats an earlier row",
+                    ids[row]
+                ));
+            }
+        }
+        let fail = |row: usize, what: &str| Err(format!("row {row}: {what}"));
+        match self.kind {
+            Kind::Pool => {
+                let rest = floats("rest_lengths");
+                let m = rest.len() / self.rows.max(1);
+                if let Some(row) = bad_row(rest, m, &|v| v.is_finite() && v >= 0.0) {
+                    return fail(row, "rest_lengths must be finite and >= 0");
+                }
+                let (converged, stable) = (self.bools("converged"), self.bools("stable"));
+                let (positions, residual) = (floats("positions"), floats("residual"));
+                let dof = positions.len() / self.rows.max(1);
+                let mut grad = vec![0.0; dof];
+                for row in 0..self.rows {
+                    let usable =
+                        converged.is_some_and(|c| c[row]) && stable.is_some_and(|s| s[row]);
+                    if !usable {
+                        continue;
+                    }
+                    let x = &positions[row * dof..(row + 1) * dof];
+                    let r = residual.get(row).copied().unwrap_or(0.0);
+                    if !(x.iter().all(|v| v.is_finite()) && r.is_finite() && r >= 0.0) {
+                        return fail(
+                            row,
+                            "is usable but its positions or residual are not finite",
+                        );
+                    }
+                    // Round-off of the recomputation is ~1e-14; the slack is far above it.
+                    energy_gradient(structure, x, &rest[row * m..(row + 1) * m], &mut grad);
+                    let force = max_node_force(&grad);
+                    if force > 1.001 * r + 1e-9 {
+                        return fail(
+                            row,
+                            &format!(
+                                "is usable but not an equilibrium of its rest lengths \
+                                 (net node force {force:.3e}, residual {r:.3e})"
+                            ),
+                        );
+                    }
+                }
+            }
+            Kind::Openings | Kind::Inverse => {
+                let unit = |d: &[f64]| {
+                    let n = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+                    (n - 1.0).abs() <= 1e-9
+                };
+                if let Some(row) = floats("direction").chunks_exact(3).position(|d| !unit(d)) {
+                    return fail(row, "direction is not a unit vector");
+                }
+                let low = if self.kind == Kind::Openings {
+                    f64::MIN_POSITIVE
+                } else {
+                    0.0
+                };
+                let widths = floats("width");
+                if let Some(row) = bad_row(widths, 1, &|w| w.is_finite() && w >= low) {
+                    return fail(row, "width must be finite and > 0 (inverse: >= 0)");
+                }
+                if let Some(fitted) = self.bools("fitted") {
+                    let label = floats("label_width");
+                    for (row, _) in fitted.iter().enumerate().filter(|(_, f)| **f) {
+                        let (l, w) = (label[row], widths[row]);
+                        if !(l.is_finite() && l >= 0.0 && l <= w * (1.0 + 1e-12)) {
+                            return fail(row, "label_width must be finite, >= 0 and <= width");
+                        }
+                    }
+                }
+            }
+        }
+        Ok(())
     }
 
     fn check_labels(&self) -> std::result::Result<(), String> {
@@ -476,7 +579,7 @@ mod tests {
         let n = fitted.len();
         vec![
             Column::new(Values::U64((0..n as u64).collect())),
-            Column::new(Values::F64List(vec![1.0; 3 * n])),
+            Column::new(Values::F64List([0.0, 0.0, 1.0].repeat(n))),
             Column::new(Values::F64(vec![0.5; n])),
             Column::new(Values::Bool(fitted.clone())),
             Column {
@@ -551,6 +654,54 @@ mod tests {
     }
 
     #[test]
+    fn values_are_checked_where_dtypes_cannot() {
+        let s = six_bar();
+        let refused = |kind, cols| Table::new(kind, &s, cols).unwrap_err();
+        let mut cols = openings(vec![true, false], Some(vec![true, false]));
+        cols[0] = Column::new(Values::U64(vec![3, 3]));
+        assert!(refused(Kind::Openings, cols).contains("row 1: opening_id 3 repeats"));
+        let mut cols = openings(vec![true], Some(vec![true]));
+        cols[1] = Column::new(Values::F64List(vec![0.0, 0.0, 2.0]));
+        assert!(refused(Kind::Openings, cols).contains("not a unit vector"));
+        for w in [0.0, -0.5, f64::NAN] {
+            let mut cols = openings(vec![true], Some(vec![true]));
+            cols[2] = Column::new(Values::F64(vec![w]));
+            assert!(refused(Kind::Openings, cols).contains("width must be finite"));
+        }
+        let mut cols = openings(vec![true], Some(vec![true]));
+        cols[5].values = Values::F64(vec![0.6]); // wider than its opening (0.5)
+        assert!(refused(Kind::Openings, cols).contains("label_width"));
+        // Pools: the nominal sample twice, then with a bad rest length, then non-finite.
+        let pool = |ids: Vec<u64>, rest0: f64, x0: f64| {
+            let n = ids.len();
+            let mut rest = s.rest_lengths().repeat(n);
+            rest[0] = rest0;
+            let mut x = s.nominal_positions().repeat(n);
+            x[0] = x0;
+            vec![
+                Column::new(Values::U64(ids)),
+                Column::new(Values::F64List(rest)),
+                Column::new(Values::F64List(x)),
+                Column::new(Values::Bool(vec![true; n])),
+                Column::new(Values::Bool(vec![true; n])),
+                Column::new(Values::U32(vec![1; n])),
+                Column::new(Values::F64(vec![0.0; n])),
+                Column::new(Values::F64(vec![1.0; n])),
+            ]
+        };
+        let x0 = s.nominal_positions()[0];
+        assert!(Table::new(Kind::Pool, &s, pool(vec![0, 1], 0.25, x0)).is_ok());
+        assert!(refused(Kind::Pool, pool(vec![4, 4], 0.25, x0)).contains("sample_id 4 repeats"));
+        assert!(refused(Kind::Pool, pool(vec![0, 1], -0.1, x0)).contains("rest_lengths"));
+        assert!(refused(Kind::Pool, pool(vec![0, 1], 0.25, f64::NAN)).contains("usable"));
+        let moved = refused(Kind::Pool, pool(vec![0, 1], 0.25, x0 + 0.1));
+        assert!(
+            moved.contains("row 0: is usable but not an equilibrium"),
+            "{moved}"
+        );
+    }
+
+    #[test]
     fn the_digest_sees_every_value_and_ignores_null_slots() {
         let s = six_bar();
         let table = |cols| Table::new(Kind::Openings, &s, cols).unwrap();
@@ -564,7 +715,7 @@ mod tests {
         for k in 0..6 {
             let mut cols = openings(vec![true, false], Some(vec![true, false]));
             match &mut cols[k].values {
-                Values::U64(v) => v[0] ^= 1,
+                Values::U64(v) => v[0] ^= 1 << 20, // stays unique
                 Values::F64(v) | Values::F64List(v) => v[0] = f64::from_bits(v[0].to_bits() ^ 1),
                 Values::Bool(_) => {
                     cols[3].values = Values::Bool(vec![true, true]);
