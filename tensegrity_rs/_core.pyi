@@ -36,6 +36,7 @@ __all__ = [
     "pool_job",
     "prism",
     "publish",
+    "read_dataset",
     "replay_path",
     "seal_metadata",
     "six_bar",
@@ -219,6 +220,14 @@ def narrowest_along(
 # rest_lengths (N, m), positions (N, 3n), converged, stable (N,) bool, iterations (N,)
 # uint32, residual, energy (N,) float64.
 def structure_preset(name: str) -> Structure: ...
+def read_dataset(
+    argument: str,
+    path: str,
+    kinds: list[Literal["pool", "openings", "inverse"]],
+    structure: Structure | None = None,
+) -> tuple[Structure, _Made]:
+    """Reads and checks a dataset file with the one Rust reader: (structure, made)."""
+
 def check_destination(argument: str, path: str, overwrite: bool) -> None: ...
 def check_regular_file(argument: str, path: str) -> None: ...
 def create_temp(argument: str, path: str) -> str: ...

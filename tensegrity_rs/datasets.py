@@ -47,8 +47,6 @@ _SCALARS = {
     "String": pl.String(),
 }
 _ARRAY = "Array[Float64, "
-_UNREADABLE = (Exception, pl.exceptions.PanicException)
-"""What polars raises on a damaged file (it panics on some damaged footers)."""
 
 
 def _schema(kind: str, structure: Structure) -> dict[str, pl.DataType]:
@@ -143,31 +141,13 @@ def _write_atomic(frame: pl.DataFrame, path: str | os.PathLike, text: str, overw
 def _read(
     path: str | os.PathLike, kinds: tuple[str, ...], structure: Structure | None
 ) -> tuple[pl.DataFrame, str, Structure]:
-    """Reads a dataset file and checks it (the checks of docs/dataset-schema.md, Reading):
-    a regular file, its metadata, its columns, and its rows against the metadata's counts
-    and content digest. Returns the frame, the metadata text and the structure."""
-    path = Path(path)
-    _core.check_regular_file("path", os.fspath(path))
-    try:
-        text = pl.read_parquet_metadata(path).get(METADATA_KEY)
-    except _UNREADABLE as e:  # polars raises several types (or panics) for unreadable files
-        raise _Error(f"path: {path}: is not a readable Parquet file ({e})") from e
-    if text is None:
-        raise _Error(f"path: {path}: has no {METADATA_KEY!r} metadata (not a tensegrity_rs file)")
-    kind = _kind(text)
-    kind = kind if kind in kinds else kinds[0]
-    core = _core.parse_metadata(
-        "path", str(path), text, kind, None if structure is None else structure._core
-    )
+    """Reads a dataset file and checks it (the checks of docs/dataset-schema.md, Reading)
+    with the one Rust reader, which turns a damaged file into an error where another
+    reader could abort the process. Returns the frame, the metadata text and the structure."""
+    given = None if structure is None else structure_arg(structure)._core
+    core, (columns, valid, text) = _core.read_dataset("path", os.fspath(path), list(kinds), given)
     structure = structure if structure is not None else Structure._wrap(core)
-    try:
-        frame = pl.read_parquet(path)
-    except _UNREADABLE as e:
-        raise _Error(f"path: {path}: is corrupted ({e})") from e
-    frame = _checked("path", str(path), kind, frame, structure)
-    columns, valid = _columns(kind, frame, structure)
-    _core.verify_content("path", str(path), text, structure._core, columns, valid)
-    return frame, text, structure
+    return _frame(_kind(text) or kinds[0], structure, columns, valid), text, structure
 
 
 def _kind(text: str) -> str | None:

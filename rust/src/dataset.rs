@@ -12,7 +12,7 @@ pub mod files;
 pub mod jobs;
 pub mod labels;
 pub mod metadata;
-#[cfg(feature = "cli")]
+#[cfg(any(feature = "cli", feature = "python"))]
 pub mod parquet;
 pub mod pool;
 pub mod rng;

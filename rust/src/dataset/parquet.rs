@@ -1,4 +1,5 @@
-//! Parquet files of the CLI (arrow writer and reader): the schema of `docs/dataset-schema.md`.
+//! Parquet files (arrow writer and reader): the schema of `docs/dataset-schema.md`. The CLI
+//! writes with it; the CLI and the Python package read with it.
 //!
 //! Writes are atomic and exclusive ([`super::files`]); reads check the file with the checks
 //! of [`super::table`], the same ones the Python package runs.
@@ -197,14 +198,44 @@ fn empty(ty: ColumnType) -> Values {
     }
 }
 
-/// Reads and checks a dataset file of `kind`: a regular file, Parquet, its metadata
-/// (schema version, kind, structure: the given one or the one stored in the file), its
-/// columns (names, dtypes, nulls) and its content against the metadata (counts, digest).
-/// `argument` names the file in errors. Returns the structure, the table and the metadata.
+/// Reads and checks a dataset file of one of `kinds` (the first when the file is of none
+/// of them, so that the error names it): a regular file, Parquet, its metadata (schema
+/// version, kind, structure: the given one or the one stored in the file), its columns
+/// (names, dtypes, nulls), its values and its content against the metadata (counts,
+/// digest). `argument` names the file in errors. Returns the structure, the table and the
+/// metadata. The one reader: both CLIs and the Python package read through it (a damaged
+/// file is an error here, never an abort in another reader).
 pub fn read_table(
     argument: &str,
     path: &Path,
-    kind: Kind,
+    kinds: &[Kind],
+    structure: Option<&Structure>,
+) -> Result<(Structure, Table, Value)> {
+    // The parquet crate asserts on some damaged footers instead of returning an error:
+    // such a file is corrupted input, so the panic becomes this error (no state is shared
+    // with the caller, so nothing is left half-updated).
+    std::panic::catch_unwind(|| read_checked(argument, path, kinds, structure)).unwrap_or_else(
+        |panic| {
+            let why = panic
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| panic.downcast_ref::<String>().cloned())
+                .unwrap_or_default();
+            Err(InputError::new(
+                argument,
+                format!(
+                    "{}: is corrupted (the Parquet reader failed: {why})",
+                    path.display()
+                ),
+            ))
+        },
+    )
+}
+
+fn read_checked(
+    argument: &str,
+    path: &Path,
+    kinds: &[Kind],
     structure: Option<&Structure>,
 ) -> Result<(Structure, Table, Value)> {
     files::check_regular_file(argument, path)?;
@@ -224,6 +255,16 @@ pub fn read_table(
                 "has no {METADATA_KEY:?} metadata (not a tensegrity_rs dataset)"
             ))
         })?;
+    let stored = serde_json::from_str::<Value>(&text).ok();
+    let stored = stored
+        .as_ref()
+        .and_then(|m| m["kind"].as_str()?.parse::<Kind>().ok());
+    let kind = match stored {
+        Some(k) if kinds.contains(&k) => k,
+        _ => *kinds
+            .first()
+            .ok_or_else(|| InputError::new(argument, "no kind to read"))?,
+    };
     let meta = parse_metadata(argument, &shown, &text, kind.as_str(), structure)?;
     let structure = match structure {
         Some(s) => s.clone(),
@@ -272,7 +313,7 @@ pub fn read_pool(
     path: &Path,
     structure: Option<&Structure>,
 ) -> Result<(Structure, PoolData, Value)> {
-    let (structure, table, meta) = read_table("pool", path, Kind::Pool, structure)?;
+    let (structure, table, meta) = read_table("pool", path, &[Kind::Pool], structure)?;
     Ok((structure, PoolData::from_table(table)?, meta))
 }
 
@@ -316,10 +357,10 @@ mod tests {
             written["counts"],
             json!({"openings": 3, "fitted": 2, "unfitted": 1})
         );
-        let (_, back, read) = read_table("labels", &path, Kind::Openings, Some(&s)).unwrap();
+        let (_, back, read) = read_table("labels", &path, &[Kind::Openings], Some(&s)).unwrap();
         assert_eq!(back, table);
         assert_eq!(read["digest"], json!(table.digest()));
-        let e = read_table("labels", &path, Kind::Pool, Some(&s)).unwrap_err();
+        let e = read_table("labels", &path, &[Kind::Pool], Some(&s)).unwrap_err();
         assert!(e.problem.contains("expected a \"pool\" file"), "{e}");
 
         let inverse = InverseData {
@@ -333,7 +374,7 @@ mod tests {
         write_table("out", &path, false, &table, meta("inverse")).unwrap();
         let e = write_table("out", &path, false, &table, meta("inverse")).unwrap_err();
         assert!(e.problem.contains("exists"), "{e}");
-        let (_, back, _) = read_table("labels", &path, Kind::Inverse, None).unwrap();
+        let (_, back, _) = read_table("labels", &path, &[Kind::Inverse], None).unwrap();
         assert_eq!(back, table);
         std::fs::remove_dir_all(&dir).unwrap();
     }

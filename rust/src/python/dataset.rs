@@ -412,6 +412,25 @@ fn inverse_job<'py>(
 }
 
 /// Checks that `path` can be written (its directory exists; unless `overwrite`, it does not).
+/// Reads and checks a dataset file of one of `kinds` with the one Rust reader
+/// (`dataset::parquet::read_table`): `(structure, (columns, valid, metadata))`.
+#[pyfunction]
+#[pyo3(signature = (argument, path, kinds, structure=None))]
+fn read_dataset<'py>(
+    py: Python<'py>,
+    argument: &str,
+    path: PathBuf,
+    kinds: Vec<Wrap<Kind>>,
+    structure: Option<&PyStructure>,
+) -> PyResult<(PyStructure, Made<'py>)> {
+    let kinds: Vec<Kind> = kinds.into_iter().map(|k| k.0).collect();
+    let given = structure.map(|s| s.inner.as_ref());
+    let (s, table, metadata) =
+        py.allow_threads(|| crate::dataset::parquet::read_table(argument, &path, &kinds, given))?;
+    let made = to_python(py, Dataset { table, metadata })?;
+    Ok((PyStructure { inner: Arc::new(s) }, made))
+}
+
 #[pyfunction]
 fn check_destination(argument: &str, path: PathBuf, overwrite: bool) -> PyResult<()> {
     Ok(files::check_destination(argument, &path, overwrite)?)
@@ -437,6 +456,7 @@ fn publish(argument: &str, tmp: PathBuf, path: PathBuf, overwrite: bool) -> PyRe
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(read_dataset, m)?)?;
     m.add_function(wrap_pyfunction!(check_destination, m)?)?;
     m.add_function(wrap_pyfunction!(check_regular_file, m)?)?;
     m.add_function(wrap_pyfunction!(create_temp, m)?)?;
