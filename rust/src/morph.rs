@@ -468,6 +468,14 @@ mod tests {
     }
 
     /// Replays the certificate with a fresh workspace: it must reproduce the outcome.
+    /// Largest coordinate difference of two configurations.
+    fn max_gap(x: &[f64], y: &[f64]) -> f64 {
+        x.iter()
+            .zip(y)
+            .map(|(p, q)| (p - q).abs())
+            .fold(0.0, f64::max)
+    }
+
     fn assert_replays(s: &Structure, out: &MorphOutcome, a: &[f64; 3], bounds: (f64, f64)) {
         let m = s.num_members();
         assert_eq!(
@@ -482,12 +490,7 @@ mod tests {
         for rest in out.path.chunks_exact(m) {
             assert!(actuatable(s, rest, bounds));
         }
-        let gap = again
-            .final_positions()
-            .iter()
-            .zip(&out.positions)
-            .map(|(p, q)| (p - q).abs())
-            .fold(0.0, f64::max);
+        let gap = max_gap(again.final_positions(), &out.positions);
         assert!(gap <= 1e-9, "replay moved {gap}");
         assert_eq!(again.final_width(), out.width);
     }
@@ -627,12 +630,7 @@ mod tests {
                 &settings.solver,
                 &mut ws,
             );
-            let gap = again
-                .final_positions()
-                .iter()
-                .zip(&out.positions)
-                .map(|(p, q)| (p - q).abs())
-                .fold(0.0, f64::max);
+            let gap = max_gap(again.final_positions(), &out.positions);
             assert!(gap <= 1e-9 && (again.final_width() - out.width).abs() <= 1e-12);
         }
     }
