@@ -1,5 +1,6 @@
 """Type stubs of the compiled module ``tensegrity_rs._core`` (rust/src/python/)."""
 
+import os
 from collections.abc import Callable
 from typing import Any, Literal, final
 
@@ -37,16 +38,18 @@ __all__ = [
     "prism",
     "publish",
     "read_dataset",
+    "read_structure_file",
     "replay_path",
     "seal_metadata",
     "six_bar",
     "solve_equilibrium",
     "stiffness_matrix",
-    "structure_preset",
+    "structure_from_spec",
     "svd_openings",
     "unit_directions",
     "verify_content",
     "widths",
+    "write_structure_file",
 ]
 
 MAX_THREADS: int
@@ -219,7 +222,13 @@ def narrowest_along(
 # Datasets (rust/src/python/dataset.rs). Pool columns: a dict with sample_id (N,) uint64,
 # rest_lengths (N, m), positions (N, 3n), converged, stable (N,) bool, iterations (N,)
 # uint32, residual, energy (N,) float64.
-def structure_preset(name: str) -> Structure: ...
+def structure_from_spec(argument: str, spec: str) -> Structure:
+    """``six-bar``, ``prism:P`` or a structure file's path; errors name ``argument``."""
+
+def read_structure_file(path: str | os.PathLike[str]) -> Structure: ...
+def write_structure_file(
+    structure: Structure, path: str | os.PathLike[str], overwrite: bool
+) -> None: ...
 def read_dataset(
     argument: str,
     path: str,

@@ -1,4 +1,5 @@
-"""The ``tensegrity`` command: ``tensegrity generate pool|openings|inverse ...``.
+"""The ``tensegrity`` command: ``tensegrity generate pool|openings|inverse ...``, ``train``,
+``evaluate``, ``course`` and ``structure``.
 
 Subcommands register themselves: each is a function ``add_NAME(subparsers)`` in
 :data:`COMMANDS` that adds its parser and sets ``run=`` to a function taking the parsed
@@ -28,10 +29,27 @@ if TYPE_CHECKING:
     from tensegrity_rs.structure import Structure
 
 
-def _structure(name: str) -> Structure:
-    from tensegrity_rs.structure import Structure
+STRUCTURE_HELP = (
+    "the robot: six-bar, prism:P (P >= 3 struts), a structure file (.json, "
+    "docs/structure-file.md) or the authors' MATLAB robot file (.mat)"
+)
 
-    return Structure._wrap(_core.structure_preset(name))
+
+def _structure(spec: str) -> Structure:
+    """The structure of ``--structure SPEC`` (see :data:`STRUCTURE_HELP`)."""
+    from tensegrity_rs.structure import load_structure
+
+    return load_structure(spec, "--structure")
+
+
+def add_structure_option(p: argparse.ArgumentParser, default: str | None = "six-bar") -> None:
+    """``--structure``; without a default it is a check: inputs must be of that structure."""
+    check = f" (default: {default})" if default else "; inputs of another structure are refused"
+    p.add_argument("--structure", default=default, metavar="SPEC", help=STRUCTURE_HELP + check)
+
+
+def _expected(args: argparse.Namespace) -> Structure | None:
+    return None if args.structure is None else _structure(args.structure)
 
 
 def _job_options(p: argparse.ArgumentParser, what: str) -> None:
@@ -102,7 +120,7 @@ def _run_openings(args: argparse.Namespace) -> int:
     _check_out(args)
     width_range = None if args.width_range is None else _core.parse_width_range(args.width_range)
     labels = label_openings(
-        Pool.read(args.pool),
+        Pool.read(args.pool, _expected(args)),
         args.count,
         seed=args.seed,
         distribution=args.distribution,
@@ -123,7 +141,10 @@ def _run_inverse(args: argparse.Namespace) -> int:
 
     _check_out(args)
     labels = inverse_openings(
-        Pool.read(args.pool), args.method, threads=args.threads, progress=not args.quiet
+        Pool.read(args.pool, _expected(args)),
+        args.method,
+        threads=args.threads,
+        progress=not args.quiet,
     )
     labels.write(args.out, overwrite=args.force)
     return _done(args, labels.counts)
@@ -146,11 +167,7 @@ def add_generate(subparsers: argparse._SubParsersAction) -> None:
         "equilibrium from the nominal configuration (body frame) and keep every sample with "
         "its converged/stable flags; unusable samples are counted and later excluded.",
     )
-    pool.add_argument(
-        "--structure",
-        default="six-bar",
-        help="structure preset: six-bar or prism-P with P >= 3 struts (default: six-bar)",
-    )
+    add_structure_option(pool)
     pool.add_argument(
         "--count",
         type=int,
@@ -189,6 +206,7 @@ def add_generate(subparsers: argparse._SubParsersAction) -> None:
         "best usable configuration that fits.",
     )
     openings.add_argument("--pool", type=Path, required=True, help="the pool file to label against")
+    add_structure_option(openings, None)
     openings.add_argument(
         "--count",
         type=int,
@@ -241,6 +259,7 @@ def add_generate(subparsers: argparse._SubParsersAction) -> None:
         "direction of least spread (svd) or the exact minimum width (exact).",
     )
     inverse.add_argument("--pool", type=Path, required=True, help="the pool file")
+    add_structure_option(inverse, None)
     inverse.add_argument(
         "--method",
         choices=["svd", "exact"],
@@ -259,7 +278,7 @@ def _run_course(args: argparse.Namespace) -> int:
     from tensegrity_rs.plotting import animate_course, plot_course, plot_opening
 
     _check_out(args, folder=True)
-    structure = _structure("six-bar")
+    structure = _structure(args.structure)
     course = (
         random_course(structure, args.count, args.seed)
         if args.scene == "random"
@@ -298,6 +317,7 @@ def add_course(subparsers: argparse._SubParsersAction) -> None:
         "frame against every plate, and write the figures. Exit code 1 when the robot does "
         "not get through.",
     )
+    add_structure_option(course)
     course.add_argument("--scene", default="slots", help="slots (preset) or random")
     course.add_argument("--count", type=int, default=6, help="openings of a random scene")
     course.add_argument("--seed", type=int, default=0, help="seed of a random scene")
@@ -314,7 +334,62 @@ def add_course(subparsers: argparse._SubParsersAction) -> None:
     course.set_defaults(run=_run_course)
 
 
-COMMANDS: list[Callable[..., None]] = [add_generate, add_train_commands, add_course]
+def _run_structure(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from tensegrity_rs.equilibrium import solve_equilibrium, stiffness_matrix
+    from tensegrity_rs.openings import min_width_opening, unit_directions, width
+
+    s = _structure(args.structure)
+    if args.write is not None:
+        _check_out(argparse.Namespace(out=args.write, force=args.force))
+    x = s.nominal_positions
+    eq = solve_equilibrium(s, s.rest_lengths, frame="solver")
+    # the smallest eigenvalue of the energy Hessian beyond the six rigid-body modes
+    margin = np.linalg.eigvalsh(stiffness_matrix(s, x, s.rest_lengths))[6]
+    lengths = np.linalg.norm(x[s.members[:, 0]] - x[s.members[:, 1]], axis=1)
+    dirs = unit_directions(np.random.default_rng(0).standard_normal((20_000, 3)))
+    widths = width(x, dirs)
+    rods = int(s.is_rod.sum())
+    print(f"{args.structure}: nodes {s.num_nodes}, rods {rods}, cables {s.num_members - rods}, "
+          f"actuated {len(s.actuated_indices)}")  # fmt: skip
+    print(f"  digest {s.digest}")
+    print(f"  nominal equilibrium: stable={bool(eq.stable)}, residual {float(eq.residual):.1e}, "
+          f"smallest non-rigid Hessian eigenvalue {margin:.3e}")  # fmt: skip
+    for kind, mask in (("rods", s.is_rod), ("cables", ~s.is_rod)):
+        if mask.any():
+            rest = s.rest_lengths[mask]
+            print(f"  {kind}: lengths {lengths[mask].min():.4f} .. {lengths[mask].max():.4f}, "
+                  f"rest lengths {rest.min():g} .. {rest.max():g}")  # fmt: skip
+    print(f"  width over directions {widths.min():.4f} .. {widths.max():.4f}; exact minimum "
+          f"{min_width_opening(x)[1]:.4f}")  # fmt: skip
+    if args.write is not None:
+        print(f"wrote {s.write(args.write, overwrite=args.force)}", file=sys.stderr)
+    return 0
+
+
+def add_structure(subparsers: argparse._SubParsersAction) -> None:
+    """``tensegrity structure SPEC [--write OUT.json]``: check a robot, convert its file."""
+    p = subparsers.add_parser(
+        "structure",
+        help="check a robot (nominal equilibrium, stability, widths); convert it to JSON",
+        description="Solve and check the nominal equilibrium of a robot and print its "
+        "summary; with --write, store it as a structure file (docs/structure-file.md), e.g. "
+        "to convert the authors' MATLAB file for tensegrity-gen.",
+    )
+    p.add_argument("structure", metavar="SPEC", help=STRUCTURE_HELP)
+    p.add_argument("--write", type=Path, default=None, metavar="OUT.json",
+                   help="write the structure file")  # fmt: skip
+    p.add_argument("--force", action="store_true", help="replace OUT.json if it exists")
+    p.set_defaults(run=_run_structure)
+
+
+COMMANDS: list[Callable[..., None]] = [
+    add_generate,
+    add_train_commands,
+    add_course,
+    add_structure,
+]
 """Subcommand registrars, in --help order."""
 
 

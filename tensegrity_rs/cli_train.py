@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from tensegrity_rs import _core
-from tensegrity_rs.structure import Structure, six_bar
+from tensegrity_rs.structure import Structure
 
 
 def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
@@ -33,7 +33,10 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
         >>> p.parse_args(["train", "--profile", "quick"]).profile
         'quick'
     """
+    from tensegrity_rs.cli import add_structure_option
+
     train = subparsers.add_parser("train", help="train Table-1 layouts and evaluate them")
+    add_structure_option(train)
     _data_arguments(train)
     train.add_argument("--profile", default="default", help="paper, default or quick")
     train.add_argument(
@@ -53,6 +56,7 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
 
     ev = subparsers.add_parser("evaluate", help="FK-verified accuracy of a saved predictor")
     ev.add_argument("model", help="checkpoint directory written by `tensegrity train`")
+    add_structure_option(ev, None)
     _data_arguments(ev)
     ev.add_argument("--no-progress", action="store_true")
     ev.set_defaults(run=evaluate_command)
@@ -108,6 +112,7 @@ def load_arrays(args: argparse.Namespace, structure: Structure) -> tuple[dict, d
         except (ValueError, EOFError, zipfile.BadZipFile, zlib.error) as e:
             # np.load reads a non-.npz file as a pickle and refuses it (ValueError)
             raise _core.TensegrityInputError(f"arrays: {path} is not a readable .npz ({e})") from e
+        _check_arrays_structure(arrays, structure)
         return arrays, {"source": str(path), "distribution": "given"}
     from tensegrity_rs import datasets
     from tensegrity_rs.openings import narrowest_along
@@ -142,6 +147,18 @@ def load_arrays(args: argparse.Namespace, structure: Structure) -> tuple[dict, d
         narrowest_along(pool.positions, arrays["directions"], pool.usable)
     )
     return arrays, provenance
+
+
+def _check_arrays_structure(arrays: dict, structure: Structure) -> None:
+    """Training arrays of another structure (other actuated count or node count) are refused."""
+    k, n = len(structure.actuated_indices), structure.num_nodes
+    shapes = {"rest_lengths": (k,), "positions": (n, 3)}
+    for key, shape in shapes.items():
+        if key in arrays and np.shape(arrays[key])[1:] != shape:
+            raise _core.TensegrityInputError(
+                f"arrays: {key} has shape {np.shape(arrays[key])}, but the structure has "
+                f"{k} actuated members and {n} nodes: the dataset is of another structure"
+            )
 
 
 def _overrides(pairs: list[str]) -> dict[str, Any]:
@@ -206,6 +223,7 @@ def train_command(args: argparse.Namespace) -> int:
     """
     import polars as pl
 
+    from tensegrity_rs.cli import _structure
     from tensegrity_rs.evaluation import (
         baseline_runs,
         evaluate,
@@ -223,7 +241,7 @@ def train_command(args: argparse.Namespace) -> int:
         train_layout,
     )
 
-    structure = six_bar()
+    structure = _structure(args.structure)
     profile = get_profile(args.profile, **_overrides(args.set))
     layouts = list(LAYOUTS) if args.layouts == "all" else args.layouts.split(",")
     layouts = [get_layout(name)[0] for name in layouts]
@@ -283,16 +301,16 @@ def evaluate_command(args: argparse.Namespace) -> int:
     """FK-verified accuracy of a saved predictor on a set of labelled openings, overall and
     on the openings that need morphing (slack h / w_nominal < 1), beside the always-nominal
     baseline (which passes exactly the openings with slack >= 1)."""
+    from tensegrity_rs.cli import _expected
     from tensegrity_rs.evaluation import difficulty, fk_verify
     from tensegrity_rs.openings import width
     from tensegrity_rs.predictor import Predictor
 
     pred = Predictor.load(args.model)
+    expected = _expected(args)
+    if expected is not None:
+        pred.check_structure(expected)
     arrays, _ = load_arrays(args, pred.structure)
-    if np.shape(arrays["rest_lengths"])[1:] != (len(pred.structure.actuated_indices),):
-        raise _core.TensegrityInputError(
-            "arrays: the dataset is not from the structure of this predictor"
-        )
     a, h = arrays["directions"], arrays["widths"]
     rest, pos = pred.predict(a, h)
     chk = fk_verify(pred.structure, rest, a, h)

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -14,9 +16,12 @@ from tensegrity_rs._checks import flags, floats, indices, integer, structure_arg
 class Structure:
     """An immutable tensegrity: members, stiffness, rest lengths, actuated set, nominal shape.
 
-    Build one from arrays, or use the presets :func:`six_bar` and :func:`prism`. The nominal
-    equilibrium is solved once, from ``initial_guess``, when the structure is made;
-    :meth:`from_nominal` rebuilds a structure from stored arrays without solving.
+    Build one from arrays, from a structure file (:meth:`from_file`, written by
+    :meth:`write`; the format is docs/structure-file.md), from the authors' MATLAB robot
+    files (:meth:`from_matlab`), or use the presets :func:`six_bar` and :func:`prism`;
+    :func:`load_structure` takes any of them by name. The nominal equilibrium is solved
+    once, from ``initial_guess``, when the structure is made; :meth:`from_nominal` rebuilds
+    a structure from stored arrays without solving.
 
     Two structures are equal (``==``, :meth:`difference`) when their model data are the
     same exactly and their nominal positions agree within 1e-9 in every coordinate; equal
@@ -67,6 +72,71 @@ class Structure:
         model = _model_arrays(members, is_rod, stiffness, rest_lengths, actuated)
         nominal = _matrix(nominal_positions, "nominal_positions")
         return cls._wrap(_core.Structure.from_nominal(*model, nominal))
+
+    @classmethod
+    def from_file(cls, path: str | os.PathLike[str]) -> Structure:
+        """A structure from a structure file (JSON; docs/structure-file.md).
+
+        A file with ``initial_guess`` is solved from it; one with ``nominal_positions`` (as
+        :meth:`write` makes) is verified and kept bit for bit. Errors name the file and the
+        field (TensegrityInputError).
+
+        Example:
+            >>> import tempfile, pathlib
+            >>> path = pathlib.Path(tempfile.mkdtemp()) / "robot.json"
+            >>> Structure.from_file(six_bar().write(path)) == six_bar()
+            True
+        """
+        return cls._wrap(_core.read_structure_file(os.fspath(path)))
+
+    def write(self, path: str | os.PathLike[str], overwrite: bool = False) -> Path:
+        """Writes this structure as a structure file (atomically; an existing file only with
+        ``overwrite``) and returns its path. Reading it back gives an equal structure with
+        the same nominal positions, bit for bit.
+
+        Example:
+            >>> import tempfile, pathlib
+            >>> path = prism(4).write(pathlib.Path(tempfile.mkdtemp()) / "prism4.json")
+            >>> path.read_text().splitlines()[1]
+            '  "format": "tensegrity_rs.structure",'
+        """
+        _core.write_structure_file(self._core, os.fspath(path), overwrite)
+        return Path(path)
+
+    @classmethod
+    def from_matlab(cls, path: str | os.PathLike[str]) -> Structure:
+        """A structure from the paper's authors' MATLAB robot file (``data_robot_*.mat``).
+
+        The file holds node-by-node matrices ``Cables`` and ``Rods`` (nonzero where a
+        member joins nodes i and j, either triangle or both), ``rest_lengths`` and
+        ``stiffness_coef`` (the member's value at (i, j) or (j, i)), and ``nodes_position``
+        (the initial guess, 3 x n or n x 3). Members come in the authors' order: cables
+        with i ascending then j > i, then rods in the same order; every cable is actuated
+        (their datasets vary all cables). Needs scipy (``pip install
+        tensegrity_rs[matlab]``).
+
+        Example:
+            >>> import tempfile, pathlib, scipy.io
+            >>> s = six_bar()
+            >>> n = s.num_nodes
+            >>> mats = {k: np.zeros((n, n)) for k in ("Cables", "Rods", "rest_lengths",
+            ...                                       "stiffness_coef")}
+            >>> for (i, j), rod, mu, rho in zip(s.members, s.is_rod, s.stiffness,
+            ...                                 s.rest_lengths):
+            ...     mats["Rods" if rod else "Cables"][i, j] = 1
+            ...     mats["stiffness_coef"][i, j], mats["rest_lengths"][i, j] = mu, rho
+            >>> path = pathlib.Path(tempfile.mkdtemp()) / "data_robot_sixbar.mat"
+            >>> scipy.io.savemat(path, dict(mats, nodes_position=s.nominal_positions.T))
+            >>> Structure.from_matlab(path) == s
+            True
+        """
+        from tensegrity_rs._matlab import robot_arrays
+
+        arrays = robot_arrays(path)
+        try:
+            return cls(**arrays)
+        except _core.TensegrityInputError as e:
+            raise _core.TensegrityInputError(f"{os.fspath(path)}: {e}") from None
 
     @classmethod
     def _wrap(cls, core: _core.Structure) -> Structure:
@@ -282,6 +352,21 @@ class Structure:
             f"Structure(nodes={self.num_nodes}, rods={rods}, cables={self.num_members - rods}, "
             f"actuated={len(self.actuated_indices)})"
         )
+
+
+def load_structure(spec: str | os.PathLike[str], argument: str = "structure") -> Structure:
+    """A structure by name: ``six-bar``, ``prism:P``, a structure file (``.json``) or the
+    authors' MATLAB robot file (``.mat``); errors name ``argument`` (the command-line
+    option ``--structure`` everywhere).
+
+    Example:
+        >>> load_structure("prism:4") == prism(4), load_structure("six-bar") == six_bar()
+        (True, True)
+    """
+    text = os.fspath(spec)
+    if text.endswith(".mat"):
+        return Structure.from_matlab(text)
+    return Structure._wrap(_core.structure_from_spec(argument, text))
 
 
 def six_bar() -> Structure:

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import subprocess
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -11,6 +14,19 @@ import tensegrity_rs as tr
 @pytest.fixture(scope="session")
 def robot() -> tr.Structure:
     return tr.six_bar()
+
+
+@pytest.fixture(scope="session")
+def gen() -> Path:
+    """The Rust CLI tensegrity-gen, built (incrementally) for this session."""
+    root = Path(__file__).resolve().parent.parent
+    subprocess.run(
+        ["cargo", "build", "--release", "--features", "cli", "--bin", "tensegrity-gen"],
+        cwd=root,
+        check=True,
+        capture_output=True,
+    )
+    return root / "target" / "release" / "tensegrity-gen"
 
 
 @pytest.fixture(scope="session")

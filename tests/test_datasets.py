@@ -40,18 +40,6 @@ def authors(pool: datasets.Pool) -> datasets.Openings:
     return tr.label_openings(pool, N_OPEN, seed=7, distribution="authors", progress=False)
 
 
-@pytest.fixture(scope="module")
-def gen() -> Path:
-    """The Rust CLI, built (incrementally) for this session."""
-    subprocess.run(
-        ["cargo", "build", "--release", "--features", "cli", "--bin", "tensegrity-gen"],
-        cwd=ROOT,
-        check=True,
-        capture_output=True,
-    )
-    return ROOT / "target" / "release" / "tensegrity-gen"
-
-
 def run_gen(gen: Path, *args: object) -> subprocess.CompletedProcess:
     return subprocess.run([str(gen), *map(str, args), "--quiet"], capture_output=True, text=True)
 
@@ -641,7 +629,7 @@ def test_cli_bad_input_exits_2_without_a_file(gen, tmp_path):
         ("inverse", "--pool", pool_file, "--method", "pca"),
         ("pool", "--count", 10, "--threads", 10**6),
         ("pool", "--count", 10, "--max-iter", 2**32),
-        ("pool", "--count", 10, "--structure", "prism-511"),
+        ("pool", "--count", 10, "--structure", "prism:511"),
         *AUTHORS_BAD_INPUT(pool_file),
     ]
     for case in cases:

@@ -249,8 +249,18 @@ def test_cli_train_and_evaluate(arrays, tmp_path, capsys):
     ]
     assert main([*args, "--device", "tpu", "--out", str(out)]) == 2
     assert "device" in capsys.readouterr().err
-    assert main(["evaluate", str(out / "models" / "quick-10"), "--arrays", str(data)]) == 0
+    model = str(out / "models" / "quick-10")
+    assert main(["evaluate", model, "--arrays", str(data), "--structure", "six-bar"]) == 0
     assert "FK-verified accuracy" in capsys.readouterr().out
+    # A predictor, a dataset and a course of different structures are not mixed.
+    for argv in (
+        ["evaluate", model, "--arrays", str(data), "--structure", "prism:4"],
+        [*args, "--structure", "prism:4", "--out", str(tmp_path / "prism")],
+        ["course", "--structure", "prism:4", "--predictor", model, "--out", str(tmp_path / "c")],
+    ):
+        assert main(argv) == 2, argv
+        assert "structure" in capsys.readouterr().err, argv
+    assert not (tmp_path / "prism").exists() and not (tmp_path / "c").exists()
     assert main([*args, "--layouts", "7-7", "--out", str(out)]) == 2
     assert "layout" in capsys.readouterr().err
 

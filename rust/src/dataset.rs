@@ -19,9 +19,6 @@ pub mod rng;
 pub mod shard;
 pub mod table;
 
-use crate::error::{InputError, Result};
-use crate::structure::Structure;
-
 pub use jobs::{inverse_job, openings_job, pool_job, Dataset};
 pub use labels::{
     AuthorsSettings, Cursor, Distribution, InverseData, InverseMethod, OpeningsData,
@@ -40,17 +37,3 @@ pub const SCHEMA_VERSION: u64 = 2;
 pub const READABLE_SCHEMA_VERSIONS: [u64; 2] = [1, 2];
 /// The Parquet key-value metadata key holding the provenance JSON.
 pub const METADATA_KEY: &str = "tensegrity_rs";
-
-/// A structure preset by name: `six-bar` or `prism-P` (P >= 3).
-pub fn preset(name: &str) -> Result<Structure> {
-    if name == "six-bar" {
-        return Ok(crate::presets::six_bar());
-    }
-    match name.strip_prefix("prism-").map(str::parse::<usize>) {
-        Some(Ok(p)) => crate::presets::prism(p),
-        _ => Err(InputError::new(
-            "structure",
-            format!("unknown preset {name:?} (expected six-bar or prism-P, e.g. prism-3)"),
-        )),
-    }
-}

@@ -17,6 +17,7 @@ mod names;
 pub mod presets;
 pub mod sensitivity;
 pub mod structure;
+pub mod structure_file;
 pub mod validity;
 
 #[cfg(feature = "python")]

@@ -13,7 +13,7 @@ use tensegrity::dataset::{
 };
 use tensegrity::equilibrium::SolverSettings;
 use tensegrity::fitting::Criterion;
-use tensegrity::{InputError, Result};
+use tensegrity::{structure_file, InputError, Result, Structure};
 
 #[derive(Parser)]
 #[command(
@@ -68,7 +68,8 @@ struct Output {
 
 #[derive(clap::Args)]
 struct PoolArgs {
-    /// Structure preset: six-bar or prism-P (P >= 3 struts).
+    /// The structure: six-bar, prism:P (P >= 3 struts) or a structure file (JSON,
+    /// docs/structure-file.md).
     #[arg(long, default_value = "six-bar")]
     structure: String,
     /// Samples in the whole job (all shards together).
@@ -94,6 +95,10 @@ struct OpeningsArgs {
     /// The pool file to label against (from `tensegrity-gen pool` or the Python API).
     #[arg(long)]
     pool: PathBuf,
+    /// The structure the pool must be of (six-bar, prism:P or a structure file): a pool
+    /// of another structure is refused.
+    #[arg(long)]
+    structure: Option<String>,
     /// Openings in the whole job (all shards together); with --distribution authors, the
     /// kept (fitted) openings.
     #[arg(long, default_value_t = 50_000)]
@@ -128,6 +133,10 @@ struct InverseArgs {
     /// The pool file.
     #[arg(long)]
     pool: PathBuf,
+    /// The structure the pool must be of (six-bar, prism:P or a structure file): a pool
+    /// of another structure is refused.
+    #[arg(long)]
+    structure: Option<String>,
     /// svd (direction of least spread) or exact (minimum width of the convex hull).
     #[arg(long, default_value = "svd")]
     method: String,
@@ -203,7 +212,7 @@ impl Job {
 }
 
 fn pool(args: &PoolArgs) -> Result<()> {
-    let structure = dataset::preset(&args.structure)?;
+    let structure = structure_file::from_spec("structure", &args.structure)?;
     let settings = PoolSettings {
         spread: args.spread,
         seed: args.job.seed,
@@ -236,8 +245,9 @@ fn openings(args: &OpeningsArgs) -> Result<()> {
     };
     let shard = args.job.shard()?;
     dataset::shard::checked_range(args.count, shard)?;
+    let expected = expected_structure(&args.structure)?;
     args.out.run("openings", |threads, progress| {
-        let (structure, pool, pool_meta) = pq::read_pool(&args.pool, None)?;
+        let (structure, pool, pool_meta) = pq::read_pool(&args.pool, expected.as_ref())?;
         jobs::openings_job(
             &structure, &pool, &pool_meta, &settings, shard, threads, progress,
         )
@@ -246,10 +256,18 @@ fn openings(args: &OpeningsArgs) -> Result<()> {
 
 fn inverse(args: &InverseArgs) -> Result<()> {
     let method = args.method.parse::<InverseMethod>()?;
+    let expected = expected_structure(&args.structure)?;
     args.out.run("inverse", |threads, progress| {
-        let (structure, pool, pool_meta) = pq::read_pool(&args.pool, None)?;
+        let (structure, pool, pool_meta) = pq::read_pool(&args.pool, expected.as_ref())?;
         jobs::inverse_job(&structure, &pool, &pool_meta, method, threads, progress)
     })
+}
+
+/// The structure of `--structure`, when given, that an input pool must be of.
+fn expected_structure(spec: &Option<String>) -> Result<Option<Structure>> {
+    spec.as_deref()
+        .map(|s| structure_file::from_spec("structure", s))
+        .transpose()
 }
 
 fn main() {

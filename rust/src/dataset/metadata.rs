@@ -5,7 +5,7 @@ use super::pool::PoolSettings;
 use super::shard::{job_range, Shard};
 use super::{METADATA_KEY, READABLE_SCHEMA_VERSIONS, SCHEMA_VERSION};
 use crate::error::{check_finite, InputError, Result};
-use crate::structure::{Member, MemberKind, Structure};
+use crate::structure::{MemberKind, Structure};
 use serde_json::{json, Value};
 use std::ops::Range;
 
@@ -207,7 +207,8 @@ pub fn parse_metadata(
 }
 
 /// Rebuilds the structure stored in metadata, its nominal positions kept bit for bit (so
-/// that widths along nominal are the same as with the structure that made the file).
+/// that widths along nominal are the same as with the structure that made the file). The
+/// member columns are those of a structure file (`structure_file::members_from_json`).
 pub fn structure_from_json(v: &Value) -> Result<Structure> {
     let bad = |what: &str| {
         InputError::new(
@@ -215,45 +216,16 @@ pub fn structure_from_json(v: &Value) -> Result<Structure> {
             format!("metadata field {what:?} is missing or malformed"),
         )
     };
-    let floats = |key: &str| -> Result<Vec<f64>> {
-        v[key]
-            .as_array()
-            .ok_or_else(|| bad(key))?
-            .iter()
-            .map(|x| x.as_f64().ok_or_else(|| bad(key)))
-            .collect()
+    let Value::Object(object) = v else {
+        return Err(bad("structure"));
     };
-    let bools = |key: &str| -> Result<Vec<bool>> {
-        v[key]
-            .as_array()
-            .ok_or_else(|| bad(key))?
-            .iter()
-            .map(|x| x.as_bool().ok_or_else(|| bad(key)))
-            .collect()
-    };
+    let located = |e: InputError| InputError::new(format!("structure.{}", e.argument), e.problem);
+    let members = crate::structure_file::members_from_json(object).map_err(located)?;
     let num_nodes = v["num_nodes"].as_u64().ok_or_else(|| bad("num_nodes"))? as usize;
-    let pairs = v["members"].as_array().ok_or_else(|| bad("members"))?;
-    let (is_rod, stiffness) = (bools("is_rod")?, floats("stiffness")?);
-    let (rest, actuated) = (floats("rest_lengths")?, bools("actuated")?);
-    let nominal = floats("nominal_positions")?;
-    let m = pairs.len();
-    if [is_rod.len(), stiffness.len(), rest.len(), actuated.len()] != [m; 4] {
-        return Err(bad("members"));
-    }
-    let mut members = Vec::with_capacity(m);
-    for (k, pair) in pairs.iter().enumerate() {
-        let node = |a: usize| pair.get(a).and_then(Value::as_u64).map(|x| x as usize);
-        let (Some(i), Some(j)) = (node(0), node(1)) else {
-            return Err(bad("members"));
-        };
-        members.push(Member::from_flags(
-            [i, j],
-            is_rod[k],
-            stiffness[k],
-            rest[k],
-            actuated[k],
-        ));
-    }
+    let nominal = v["nominal_positions"]
+        .as_array()
+        .and_then(|xs| xs.iter().map(Value::as_f64).collect::<Option<Vec<f64>>>())
+        .ok_or_else(|| bad("nominal_positions"))?;
     check_finite("structure.nominal_positions", &nominal)?;
     Structure::with_nominal(num_nodes, members, &nominal)
 }

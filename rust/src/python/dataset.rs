@@ -11,6 +11,7 @@ use crate::dataset::{
 use crate::equilibrium::SolverSettings;
 use crate::error::InputError;
 use crate::fitting::Criterion;
+use crate::structure_file;
 use numpy::{PyArray1, PyReadonlyArray1, PyReadonlyArrayDyn};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -159,12 +160,27 @@ fn verify_content(
     Ok(table::verify(&parse_json("metadata", text)?, &table).map_err(fail)?)
 }
 
-/// A structure preset by name (`six-bar`, `prism-P`).
+/// A structure by spec: `six-bar`, `prism:P` or a structure file's path; errors name
+/// `argument`.
 #[pyfunction]
-fn structure_preset(name: &str) -> PyResult<PyStructure> {
+fn structure_from_spec(argument: &str, spec: &str) -> PyResult<PyStructure> {
     Ok(PyStructure {
-        inner: Arc::new(dataset::preset(name)?),
+        inner: Arc::new(structure_file::from_spec(argument, spec)?),
     })
+}
+
+/// Reads a structure file (docs/structure-file.md).
+#[pyfunction]
+fn read_structure_file(path: PathBuf) -> PyResult<PyStructure> {
+    Ok(PyStructure {
+        inner: Arc::new(structure_file::read(&path)?),
+    })
+}
+
+/// Writes a structure file atomically; exclusive unless `overwrite`.
+#[pyfunction]
+fn write_structure_file(structure: &PyStructure, path: PathBuf, overwrite: bool) -> PyResult<()> {
+    Ok(structure_file::write(&structure.inner, &path, overwrite)?)
 }
 
 /// Checks a file's metadata text (schema version, kind, structure); returns the
@@ -461,7 +477,9 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(check_regular_file, m)?)?;
     m.add_function(wrap_pyfunction!(create_temp, m)?)?;
     m.add_function(wrap_pyfunction!(publish, m)?)?;
-    m.add_function(wrap_pyfunction!(structure_preset, m)?)?;
+    m.add_function(wrap_pyfunction!(structure_from_spec, m)?)?;
+    m.add_function(wrap_pyfunction!(read_structure_file, m)?)?;
+    m.add_function(wrap_pyfunction!(write_structure_file, m)?)?;
     m.add_function(wrap_pyfunction!(pool_job, m)?)?;
     m.add_function(wrap_pyfunction!(openings_job, m)?)?;
     m.add_function(wrap_pyfunction!(inverse_job, m)?)?;
