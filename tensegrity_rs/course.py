@@ -19,6 +19,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from tensegrity_rs import _core
 from tensegrity_rs._checks import SEED_MAX, floats, integer
+from tensegrity_rs._summary import Summary, share, span
 from tensegrity_rs.equilibrium import solve_equilibrium
 from tensegrity_rs.morphing import MorphResult, Proposer, certify
 from tensegrity_rs.openings import unit_directions, width
@@ -168,8 +169,8 @@ def points_in_box(points: NDArray[np.float64], box: tuple) -> NDArray[np.bool_]:
     return (np.abs(local) < half).all(axis=1)
 
 
-@dataclass(frozen=True)
-class Transition:
+@dataclass(frozen=True, repr=False)
+class Transition(Summary):
     """Quasi-static morph between two configurations: every step solved warm-started."""
 
     rest_lengths: NDArray[np.float64]
@@ -182,6 +183,15 @@ class Transition:
     @property
     def steps(self) -> int:
         return len(self.rest_lengths) - 1
+
+    def _summary(self) -> dict[str, object]:
+        return {
+            "route": self.route,
+            "steps": self.steps,
+            "continuous": self.continuous,
+            "stable": share(self.stable),
+            "max_step": f"{self.max_step:.3g}",
+        }
 
 
 def morph_path(
@@ -263,8 +273,8 @@ def _interpolate(
     return Transition(rests, positions, stable, route, continuous, float(moves.max()))
 
 
-@dataclass(frozen=True)
-class OpeningResult:
+@dataclass(frozen=True, repr=False)
+class OpeningResult(Summary):
     """Per opening: the configuration taken, its clearance, and the transition into it."""
 
     index: int
@@ -281,9 +291,22 @@ class OpeningResult:
     def clearance(self) -> float:
         return float(self.morph.clearance[0])
 
+    def _summary(self) -> dict[str, object]:
+        return {
+            "index": self.index,
+            "fitted": self.fitted,
+            "robot_width": f"{self.morph.width[0]:.4f}",
+            "clearance": f"{self.clearance:+.4f}",
+            "source": str(self.morph.source[0]),
+            "route": self.transition.route,
+            "steps": self.transition.steps,
+            "continuous": self.transition.continuous,
+            "collisions": self.collisions,
+        }
 
-@dataclass(frozen=True)
-class CourseResult:
+
+@dataclass(frozen=True, repr=False)
+class CourseResult(Summary):
     """The whole run: per-opening results and the world-frame frames for animation."""
 
     course: Course
@@ -296,6 +319,23 @@ class CourseResult:
         return all(
             o.fitted and o.transition.continuous and o.collisions == 0 for o in self.openings
         )
+
+    def _summary(self) -> dict[str, object]:
+        runs = self.openings
+        return {
+            "course": repr(self.course.name),
+            "passed": self.passed,
+            "openings": len(runs),
+            "fitted": share([r.fitted for r in runs]),
+            "continuous": share([r.transition.continuous for r in runs]),
+            "collisions": sum(r.collisions for r in runs),
+            "clearance": span([r.clearance for r in runs], "+.3g"),
+            "frames": len(self.frames),
+        }
+
+    def _details(self) -> list[dict[str, object]]:
+        gaps = [f"{self.course.openings[r.index].width:.4f}" for r in self.openings]
+        return [{"gap_h": h, **r._summary()} for h, r in zip(gaps, self.openings)]
 
     def table(self) -> str:
         """A markdown table, one row per opening."""

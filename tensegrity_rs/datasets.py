@@ -33,6 +33,7 @@ from tqdm.auto import tqdm
 from tensegrity_rs import _core
 from tensegrity_rs._checks import DEFAULTS, SEED_MAX, floats, integer, pair, real, structure_arg
 from tensegrity_rs._checks import threads as _threads
+from tensegrity_rs._summary import Summary, fraction, span
 from tensegrity_rs.structure import Structure
 
 METADATA_KEY = "tensegrity_rs"
@@ -158,7 +159,7 @@ def _kind(text: str) -> str | None:
     return kind if isinstance(kind, str) else None
 
 
-class _Dataset:
+class _Dataset(Summary):
     """What pools and labels share: a frame of one kind and the metadata that describes it.
 
     Setting :attr:`frame` checks the new frame against the schema and recomputes the
@@ -265,9 +266,16 @@ class Pool(_Dataset):
         ((8, 12, 3), (8, 24), 8)
     """
 
-    def __repr__(self) -> str:
+    def _summary(self) -> dict[str, object]:
         c = self.counts
-        return f"Pool(samples={c['samples']}, usable={c['usable']}, structure={self.structure})"
+        n = c["samples"]
+        return {
+            "samples": n,
+            "usable": fraction(c["usable"], n),
+            "converged": fraction(c["converged"], n),
+            "stable": fraction(c["stable"], n),
+            "structure": self.structure,
+        }
 
     @property
     def counts(self) -> dict[str, int]:
@@ -341,8 +349,11 @@ class Openings(_Dataset):
         """Openings, fitted and unfitted counts."""
         return self.metadata["counts"]
 
-    def __repr__(self) -> str:
-        return f"Openings(kind={self.kind!r}, counts={self.counts})"
+    def _summary(self) -> dict[str, object]:
+        head: dict[str, object] = {"kind": repr(self.kind), "openings": len(self)}
+        if self.kind == "openings":
+            head["fitted"] = fraction(self.counts["fitted"], len(self))
+        return head | {"widths": span(self.widths)}
 
     @property
     def directions(self) -> NDArray[np.float64]:

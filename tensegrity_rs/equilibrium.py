@@ -11,6 +11,7 @@ from numpy.typing import ArrayLike, NDArray
 from tensegrity_rs import _core
 from tensegrity_rs._checks import DEFAULTS, floats, integer, real, structure_arg
 from tensegrity_rs._checks import threads as _threads
+from tensegrity_rs._summary import Summary, share, span, tally
 from tensegrity_rs.structure import Structure
 
 SOLVER_DEFAULTS: dict[str, Any] = DEFAULTS["solver"]
@@ -19,13 +20,20 @@ SOLVER_DEFAULTS: dict[str, Any] = DEFAULTS["solver"]
 Frame = Literal["body", "solver"]
 
 
-@dataclass(frozen=True)
-class Equilibrium:
+@dataclass(frozen=True, repr=False)
+class Equilibrium(Summary):
     """Result of :func:`solve_equilibrium`; per-sample failure is data, not an exception.
 
     Batched input gives ``positions`` (B, n, 3) and the rest (B,); unbatched input gives
     (n, 3) and scalars. ``status`` is one of ``converged``, ``max_iterations``,
-    ``line_search_failed``, ``diverged`` or ``cancelled``.
+    ``line_search_failed``, ``diverged`` or ``cancelled``. It prints as a summary (counts,
+    shares, ranges), in a notebook as a table.
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> s = tr.six_bar()
+        >>> tr.solve_equilibrium(s, s.rest_lengths)  # doctest: +ELLIPSIS
+        Equilibrium(nodes=12, converged=True, stable=True, iterations=0, residual=..., energy=3.294)
     """
 
     positions: NDArray[np.float64]
@@ -40,6 +48,28 @@ class Equilibrium:
     def ok(self) -> NDArray[np.bool_]:
         """Converged and stable."""
         return self.converged & self.stable
+
+    def _summary(self) -> dict[str, object]:
+        nodes = self.positions.shape[-2]
+        if np.ndim(self.converged) == 0:
+            return {
+                "nodes": nodes,
+                "converged": bool(self.converged),
+                "stable": bool(self.stable),
+                "iterations": int(self.iterations),
+                "residual": f"{float(self.residual):.2g}",
+                "energy": f"{float(self.energy):.4g}",
+            } | ({} if self.status == "converged" else {"status": str(self.status)})
+        return {
+            "samples": len(self.converged),
+            "nodes": nodes,
+            "converged": share(self.converged),
+            "stable": share(self.stable),
+            "iterations": span(self.iterations),
+            "residual": span(self.residual, ".2g"),
+            "energy": span(self.energy),
+            "status": tally(self.status),
+        }
 
 
 def solve_equilibrium(

@@ -10,6 +10,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from tensegrity_rs import _core
 from tensegrity_rs._checks import DEFAULTS, floats, indices, integer, real, structure_arg
+from tensegrity_rs._summary import Summary, span
 from tensegrity_rs.structure import Structure
 
 
@@ -47,8 +48,8 @@ def equilibrium_jacobian(
     return jac.reshape(structure.num_nodes, 3, len(chosen))
 
 
-@dataclass(frozen=True)
-class IKResult:
+@dataclass(frozen=True, repr=False)
+class IKResult(Summary):
     """Outcome of :func:`inverse_kinematics`: the closest stable result when unreachable."""
 
     rest_lengths: NDArray[np.float64]
@@ -58,6 +59,16 @@ class IKResult:
     iterations: int
     converged: bool
     stable: bool
+
+    def _summary(self) -> dict[str, object]:
+        return {
+            "converged": bool(self.converged),
+            "stable": bool(self.stable),
+            "residual": f"{float(self.residual):.2g}",
+            "iterations": int(self.iterations),
+            "outputs": np.size(self.output),
+            "rest_lengths": span(self.rest_lengths),
+        }
 
 
 def inverse_kinematics(

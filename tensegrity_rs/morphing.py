@@ -20,6 +20,7 @@ from numpy.typing import ArrayLike, NDArray
 from tensegrity_rs import _core
 from tensegrity_rs._checks import DEFAULTS, floats, integer, pair, real
 from tensegrity_rs._checks import threads as _threads
+from tensegrity_rs._summary import Summary, share, span, tally
 from tensegrity_rs.openings import check_openings
 from tensegrity_rs.structure import Structure
 
@@ -33,8 +34,8 @@ Proposer = Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray[np.float
 """Maps openings, directions (K, 3) and widths (K,), to full rest lengths (K, m)."""
 
 
-@dataclass(frozen=True)
-class MorphResult:
+@dataclass(frozen=True, repr=False)
+class MorphResult(Summary):
     """Per opening: the verified configuration, or the narrowest valid one when unfit.
 
     ``source`` says where it came from: ``proposal`` (fitted as proposed), ``repaired``
@@ -55,6 +56,30 @@ class MorphResult:
     source: NDArray[np.str_]
     iterations: NDArray[np.int64]
     path: tuple[NDArray[np.float64], ...]
+
+    def _summary(self) -> dict[str, object]:
+        return {
+            "openings": len(self.fitted),
+            "fitted": share(self.fitted),
+            "stable": share(self.stable),
+            "source": tally(self.source),
+            "clearance": span(self.clearance, "+.3g"),
+            "iterations": span(self.iterations),
+            "path_steps": span([len(p) - 1 for p in self.path]),
+        }
+
+    def _details(self) -> list[dict[str, object]]:
+        return [
+            {
+                "opening": i,
+                "fitted": bool(self.fitted[i]),
+                "source": str(self.source[i]),
+                "width": f"{self.width[i]:.4f}",
+                "clearance": f"{self.clearance[i]:+.4f}",
+                "path_steps": len(self.path[i]) - 1,
+            }
+            for i in range(len(self.fitted))
+        ]
 
 
 def certify(

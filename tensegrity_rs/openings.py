@@ -17,6 +17,7 @@ from numpy.typing import ArrayLike, NDArray
 from tensegrity_rs import _core
 from tensegrity_rs._checks import flags, floats, real, structure_arg
 from tensegrity_rs._checks import threads as _threads
+from tensegrity_rs._summary import Summary, share, span
 from tensegrity_rs.structure import Structure
 
 Criterion = Literal["rest_lengths", "shape"]
@@ -189,8 +190,8 @@ def min_width_opening(
     return _opening(positions, threads, _core.min_width_openings)
 
 
-@dataclass(frozen=True)
-class PolytopeFit:
+@dataclass(frozen=True, repr=False)
+class PolytopeFit(Summary):
     """Result of :func:`fit_polytope`.
 
     ``fits`` says whether some translation places every node in ``A y <= b``;
@@ -202,6 +203,17 @@ class PolytopeFit:
     fits: bool
     translation: NDArray[np.float64] | None
     max_constraint: float
+
+    def _summary(self) -> dict[str, object]:
+        if self.translation is None:
+            return {"fits": False}
+        t = self.translation
+        return {
+            "fits": True,
+            "translation": f"({t[0]:+.4g}, {t[1]:+.4g}, {t[2]:+.4g})",
+            "distance": f"{np.linalg.norm(t):.4g}",
+            "max_constraint": f"{self.max_constraint:.2g}",
+        }
 
 
 def fit_polytope(positions: ArrayLike, A: ArrayLike, b: ArrayLike) -> PolytopeFit:  # noqa: N803
@@ -236,8 +248,8 @@ def fit_polytope(positions: ArrayLike, A: ArrayLike, b: ArrayLike) -> PolytopeFi
     return PolytopeFit(True, t, float(((x + t) @ a.T - bb).max()))
 
 
-@dataclass(frozen=True)
-class BestFit:
+@dataclass(frozen=True, repr=False)
+class BestFit(Summary):
     """Result of :func:`best_fit` for K openings.
 
     ``index`` (K,) is the chosen pool configuration (-1 where nothing fits), ``width`` (K,)
@@ -249,6 +261,14 @@ class BestFit:
     width: NDArray[np.float64]
     fitted: NDArray[np.bool_]
     num_unfitted: int
+
+    def _summary(self) -> dict[str, object]:
+        return {
+            "openings": len(self.fitted),
+            "fitted": share(self.fitted),
+            "configurations": len(np.unique(self.index[self.fitted])),
+            "width": span(self.width[self.fitted]),
+        }
 
 
 def _pool(
@@ -393,8 +413,8 @@ def narrowest_along(
     return float(out[0]) if d.ndim == 1 else out
 
 
-@dataclass(frozen=True)
-class RotationFit:
+@dataclass(frozen=True, repr=False)
+class RotationFit(Summary):
     """Result of :func:`fit_with_rotation` (the paper's eq. 7, rotations allowed).
 
     ``rotation`` (..., 3, 3) turns the configuration's narrowest direction onto ``a`` (the
@@ -406,6 +426,14 @@ class RotationFit:
     min_width: NDArray[np.float64]
     rotation: NDArray[np.float64]
     rotated: NDArray[np.float64]
+
+    def _summary(self) -> dict[str, object]:
+        turn = np.trace(self.rotation, axis1=-2, axis2=-1)
+        angle = np.degrees(np.arccos(np.clip((turn - 1) / 2, -1.0, 1.0)))
+        head = {"fits": share(self.fits)}
+        if np.ndim(self.fits):
+            head = {"configurations": self.fits.size, **head}
+        return head | {"min_width": span(self.min_width), "rotation_deg": span(angle, ".3g")}
 
 
 def _axis(value: ArrayLike, name: str) -> NDArray[np.float64]:

@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 from tqdm.auto import tqdm
 
 from tensegrity_rs import _core
+from tensegrity_rs._summary import Summary, span
 from tensegrity_rs.predictor import (
     OutputCodec,
     Predictor,
@@ -381,8 +382,8 @@ AccuracyFn = Callable[[NDArray[np.float64]], NDArray[np.float64]]
 HISTORY_KEYS = ("train_loss", "train_mse", "val_loss", "val_mse", "val_accuracy")
 
 
-@dataclass
-class LayoutResult:
+@dataclass(repr=False)
+class LayoutResult(Summary):
     """All repeats of one layout: the stacked network (best weights), histories, split.
 
     ``history[key]`` is (R, epochs_run) for ``train_loss``, ``train_mse``, ``val_loss``,
@@ -403,6 +404,25 @@ class LayoutResult:
     seconds: float
     provenance: dict[str, Any]
     train_fraction: float = 1.0
+
+    def _summary(self) -> dict[str, object]:
+        val = self.history["val_mse"]
+        at_best = val[np.arange(len(val)), self.best_epoch]
+        acc = self.history["val_accuracy"]
+        best_acc = np.nanmax(acc[np.isfinite(acc).any(axis=1)], axis=1)  # measured repeats
+        sizes = (len(self.split.train), len(self.split.validation), len(self.split.test))
+        return {
+            "layout": self.layout,
+            "profile": self.profile.name,
+            "repeats": len(self.seeds),
+            "epochs": val.shape[1],
+            "best_epoch": span(self.best_epoch),
+            "val_mse": span(at_best, ".3g"),
+            "val_accuracy": span(best_acc, ".3g"),
+            "train/val/test": "/".join(map(str, sizes)),
+            "train_fraction": self.train_fraction,
+            "seconds": f"{self.seconds:.3g}",
+        }
 
     def predict(
         self, directions: NDArray, widths: NDArray
