@@ -7,9 +7,22 @@ STAMP := $(VENV)/.deps-installed
 EXT_STAMP := $(VENV)/.ext-built
 RUST_SOURCES := $(shell find rust -name '*.rs') rust/Cargo.toml Cargo.toml Cargo.lock
 
-.PHONY: install test demo bench lint clean
+.PHONY: install browser test demo bench lint clean
 
-install: $(EXT_STAMP)
+install: $(EXT_STAMP) browser
+
+# Debian's Chromium for the browser test of the interactive views (tests/test_view.py):
+# installed when missing where we are root and have apt-get; otherwise a note (that test
+# then skips), never a failed install.
+browser:
+	@if command -v chromium >/dev/null 2>&1; then :; \
+	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+		(apt-get update -qq && DEBIAN_FRONTEND=noninteractive \
+			apt-get install -y -qq --no-install-recommends chromium >/dev/null) \
+		|| echo "note: apt-get could not install chromium; the browser test will skip"; \
+	else \
+		echo "note: chromium not found (install Debian's chromium as root for the browser test)"; \
+	fi
 
 # Third-party packages (torch is large: installed once, skipped while the stamp is fresh).
 $(STAMP): pyproject.toml

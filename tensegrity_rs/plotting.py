@@ -84,12 +84,26 @@ def plot_configuration(
     return path
 
 
-def _box_faces(box) -> list[np.ndarray]:
+# The six faces of a box as quads of corner indices (see box_corners), each in cyclic order.
+BOX_FACES = ((0, 1, 3, 2), (4, 5, 7, 6), (0, 1, 5, 4), (2, 3, 7, 6), (0, 2, 6, 4), (1, 3, 7, 5))
+
+
+def box_corners(box) -> np.ndarray:
+    """The (8, 3) corners of an oriented box (centre, axes (3, 3) rows, half extents), as
+    :meth:`Course.plates <tensegrity_rs.course.Course.plates>` gives them.
+
+    Example:
+        >>> box_corners((np.zeros(3), np.eye(3), np.ones(3)))[[0, 7]].tolist()
+        [[-1.0, -1.0, -1.0], [1.0, 1.0, 1.0]]
+    """
     centre, axes, half = box
     signs = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], float)
-    corners = centre + (signs * half) @ axes
-    faces = [[0, 1, 3, 2], [4, 5, 7, 6], [0, 1, 5, 4], [2, 3, 7, 6], [0, 2, 6, 4], [1, 3, 7, 5]]
-    return [corners[f] for f in faces]
+    return centre + (signs * half) @ axes
+
+
+def _box_faces(box) -> list[np.ndarray]:
+    corners = box_corners(box)
+    return [corners[list(f)] for f in BOX_FACES]
 
 
 def draw_plates(ax, course, indices=None, *, alpha: float = 0.25) -> None:
