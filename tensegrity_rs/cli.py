@@ -278,6 +278,13 @@ def _run_course(args: argparse.Namespace) -> int:
     from tensegrity_rs.plotting import animate_course, plot_course, plot_opening
 
     _check_out(args, folder=True)
+    if args.html:  # before the run, not after it
+        from tensegrity_rs.view import require_plotly, view_course
+
+        try:
+            require_plotly()
+        except ImportError as e:
+            raise _core.TensegrityInputError(f"--html: {e}") from None
     structure = _structure(args.structure)
     course = (
         random_course(structure, args.count, args.seed)
@@ -302,6 +309,8 @@ def _run_course(args: argparse.Namespace) -> int:
                 for k in range(len(course.openings))]  # fmt: skip
     if not args.no_animation:
         figures.append(animate_course(result, args.out / f"{course.name}.gif"))
+    if args.html:
+        figures.append(view_course(result, args.out / f"{course.name}.html"))
     print("\n".join(f"wrote {f}" for f in figures), file=sys.stderr)
     return 0 if result.passed else 1
 
@@ -330,6 +339,11 @@ def add_course(subparsers: argparse._SubParsersAction) -> None:
         help="actuator range: cable rest lengths within 0.25 +/- spread (default: 0.1)",
     )
     course.add_argument("--no-animation", action="store_true", help="skip the GIF")
+    course.add_argument(
+        "--html",
+        action="store_true",
+        help="also write OUT/COURSE.html, an interactive 3-D view (the view extra: plotly)",
+    )
     course.add_argument("--out", type=Path, default=Path("runs/course"), help="output folder")
     course.set_defaults(run=_run_course)
 

@@ -53,8 +53,13 @@ gd.data.forEach(function (t) {
 """
 
 
-def _plotly() -> Any:
-    """``plotly.graph_objects``, or an ImportError that says how to install it."""
+def require_plotly() -> Any:
+    """``plotly.graph_objects``, or an ImportError that says how to install it.
+
+    Example:
+        >>> require_plotly().__name__
+        'plotly.graph_objects'
+    """
     try:
         import plotly.graph_objects as go
     except ImportError as e:
@@ -146,7 +151,7 @@ def view_configuration(
         >>> out.exists(), '"kind":"rods"' in out.read_text().replace(" ", "")
         (True, True)
     """
-    go = _plotly()
+    go = require_plotly()
     x = np.asarray(positions, dtype=float)
     if x.shape != (structure.num_nodes, 3) or not np.isfinite(x).all():
         raise _core.TensegrityInputError(
@@ -212,7 +217,7 @@ def view_course(result: CourseResult, path: str | Path) -> Path:
         >>> view_course(r, tempfile.mkdtemp() + "/slots.html").stat().st_size > 1e6
         True
     """
-    go = _plotly()
+    go = require_plotly()
     course, structure = result.course, result.structure
     keys = _key_frames(result)
     shown = frame_indices(len(result.frames), list(keys), MAX_FRAMES)

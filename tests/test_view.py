@@ -163,3 +163,23 @@ def test_pages_render_in_a_headless_browser(robot, pages, name) -> None:
     scene = image[:, : int(0.8 * image.shape[1])]  # left of the legend: the WebGL scene
     least = 1000 if name == "configuration" else 20  # the robot is small in a course
     assert pixels_of(scene, ROD_COLOR) > least and pixels_of(scene, CABLE_COLOR) > least / 10
+
+
+def test_the_course_command_writes_the_page_beside_the_figures(robot, tmp_path, capsys) -> None:
+    from tensegrity_rs.cli import main
+
+    assert main(["course", "--no-animation", "--html", "--out", str(tmp_path)]) == 0
+    page = tmp_path / "slots.html"
+    assert (tmp_path / "slots.png").exists() and f"wrote {page}" in capsys.readouterr().err
+    data, _, frames = embedded(page)
+    assert segments(by_kind(data)["rods"]) == int(robot.is_rod.sum()) and frames
+
+
+def test_the_course_command_without_plotly_fails_before_running(tmp_path, monkeypatch, capsys):
+    from tensegrity_rs.cli import main
+
+    monkeypatch.setitem(sys.modules, "plotly.graph_objects", None)
+    assert main(["course", "--html", "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "tensegrity_rs[view]" in err
+    assert not (tmp_path / "out").exists()
