@@ -123,8 +123,53 @@ def draw_plates(ax, course, indices=None, *, alpha: float = 0.25) -> None:
             )
 
 
+def opening_figure(result, k: int) -> Figure:
+    """The figure of :func:`plot_opening`: a perspective view, and the view along the path
+    (x), which looks into the gap; there the x axis points at the viewer, so it has no
+    ticks (their labels would all fall on one spot). At most four ticks per axis keep the
+    labels of the foreshortened axes apart.
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> from tensegrity_rs.course import preset_course, run_course
+        >>> s = tr.six_bar()
+        >>> r = run_course(s, preset_course(s), steps=4, frames_per_segment=4)
+        >>> side = opening_figure(r, 0).axes[1]
+        >>> len(side.get_xticks()), side.get_title()
+        (0, 'along the path (x points at you)')
+    """
+    from matplotlib.ticker import MaxNLocator, NullLocator
+
+    o = result.course.openings[k]
+    r = result.openings[k]
+    world = r.morph.positions[0] + r.placement
+    fig = Figure(figsize=(10, 5))
+    FigureCanvasAgg(fig)
+    for view, (elev, azim) in enumerate([(18, -60), (0, 0)]):
+        ax = fig.add_subplot(1, 2, view + 1, projection="3d")
+        draw_plates(ax, result.course, [k])
+        draw_configuration(ax, result.structure, world)
+        set_equal_3d(
+            ax, np.vstack([world, o.position + 0.45 * np.eye(3), o.position - 0.45 * np.eye(3)])
+        )
+        ax.view_init(elev=elev, azim=azim)
+        for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
+            axis.set_major_locator(MaxNLocator(4))
+    side = fig.axes[1]
+    side.xaxis.set_major_locator(NullLocator())
+    side.set_xlabel("")
+    side.set_title("along the path (x points at you)", fontsize=9)
+    fig.suptitle(
+        f"opening {k}: normal ({o.normal[0]:+.2f}, {o.normal[1]:+.2f}, {o.normal[2]:+.2f}), "
+        f"gap h = {o.width:.3f}, robot width {r.morph.width[0]:.3f}, "
+        f"clearance {r.clearance:+.4f} ({r.morph.source[0]})"
+    )
+    return fig
+
+
 def plot_opening(result, k: int, path: str | Path) -> Path:
-    """The robot inside opening k between its two plates (the paper's Fig. 1), two views.
+    """The robot inside opening k between its two plates (the paper's Fig. 1), two views
+    (see :func:`opening_figure`), written as a PNG.
 
     Example:
         >>> import tempfile, tensegrity_rs as tr
@@ -134,27 +179,8 @@ def plot_opening(result, k: int, path: str | Path) -> Path:
         >>> plot_opening(r, 0, tempfile.mkdtemp() + "/figure.png").exists()
         True
     """
-    o = result.course.openings[k]
-    r = result.openings[k]
-    world = r.morph.positions[0] + r.placement
-    fig = plt.figure(figsize=(10, 5))
-    # A perspective view, and the view along the path (x), which looks into the gap.
-    for view, (elev, azim) in enumerate([(18, -60), (0, 0)]):
-        ax = fig.add_subplot(1, 2, view + 1, projection="3d")
-        draw_plates(ax, result.course, [k])
-        draw_configuration(ax, result.structure, world)
-        set_equal_3d(
-            ax, np.vstack([world, o.position + 0.45 * np.eye(3), o.position - 0.45 * np.eye(3)])
-        )
-        ax.view_init(elev=elev, azim=azim)
-    fig.suptitle(
-        f"opening {k}: normal ({o.normal[0]:+.2f}, {o.normal[1]:+.2f}, {o.normal[2]:+.2f}), "
-        f"gap h = {o.width:.3f}, robot width {r.morph.width[0]:.3f}, "
-        f"clearance {r.clearance:+.4f} ({r.morph.source[0]})"
-    )
     path = Path(path)
-    fig.savefig(path, dpi=110, bbox_inches="tight")
-    plt.close(fig)
+    opening_figure(result, k).savefig(path, dpi=110, bbox_inches="tight")
     return path
 
 
