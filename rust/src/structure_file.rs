@@ -142,7 +142,11 @@ pub fn parse(text: &str, source: &str) -> Result<Structure> {
     } else {
         Structure::with_nominal(rows.len(), members, &positions)
     };
-    built.map_err(located)
+    // The node count is the number of position rows: the file has no num_nodes field.
+    built.map_err(|e| match e.argument.as_str() {
+        "num_nodes" => fail(key, e.problem),
+        _ => located(e),
+    })
 }
 
 /// The members of a structure object: the columns `members`, `is_rod`, `stiffness`,
