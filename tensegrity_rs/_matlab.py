@@ -12,6 +12,16 @@ from tensegrity_rs import _core
 MATRICES = ("Cables", "Rods", "rest_lengths", "stiffness_coef")
 
 
+FILE_FIELDS = {
+    "members": "Cables",
+    "stiffness": "stiffness_coef",
+    "rest_lengths": "rest_lengths",
+    "initial_guess": "nodes_position",
+    "num_nodes": "nodes_position",
+}
+"""The file's key for each argument of ``Structure(...)``, to name it in the model's errors."""
+
+
 def robot_arrays(path: str | os.PathLike[str]) -> dict[str, NDArray]:
     """The keyword arguments of ``Structure(...)`` for the robot in ``path`` (see
     :meth:`tensegrity_rs.Structure.from_matlab` for the layout).
@@ -25,6 +35,7 @@ def robot_arrays(path: str | os.PathLike[str]) -> dict[str, NDArray]:
     """
     try:
         import scipy.io
+        import scipy.sparse
     except ImportError as e:
         raise _core.TensegrityInputError(
             f"{os.fspath(path)}: reading MATLAB files needs scipy "
@@ -35,6 +46,7 @@ def robot_arrays(path: str | os.PathLike[str]) -> dict[str, NDArray]:
     def fail(field: str, problem: str) -> _core.TensegrityInputError:
         return _core.TensegrityInputError(f"{name}: {field}: {problem}")
 
+    _core.check_regular_file(name, name)  # a FIFO would block loadmat
     try:
         data = scipy.io.loadmat(name)
     except (OSError, ValueError, NotImplementedError, TypeError, scipy.io.matlab.MatReadError) as e:
@@ -46,6 +58,8 @@ def robot_arrays(path: str | os.PathLike[str]) -> dict[str, NDArray]:
             raise fail(key, "is missing (the authors' files hold " + ", ".join(MATRICES)
                        + " and nodes_position)")  # fmt: skip
         value = data[key]
+        if scipy.sparse.issparse(value):  # MATLAB's sparse() matrices
+            value = value.toarray()
         if value.dtype.kind not in "biuf" or not np.isfinite(value).all():
             raise fail(key, "must be a matrix of finite numbers")
         matrices[key] = np.asarray(value, dtype=np.float64)
@@ -80,6 +94,10 @@ def robot_arrays(path: str | os.PathLike[str]) -> dict[str, NDArray]:
         if clash.any():
             k = int(np.flatnonzero(clash)[0])
             raise fail(key, f"({i[k]}, {j[k]}) and ({j[k]}, {i[k]}) differ: {a[k]} and {b[k]}")
+        missing = (a == 0) & (b == 0)
+        if missing.any():  # a zero here is a forgotten entry far more often than a value
+            k = int(np.flatnonzero(missing)[0])
+            raise fail(key, f"no value for the member ({i[k]}, {j[k]})")
         values[key] = np.where(a != 0, a, b)
     is_rod = np.arange(len(i)) >= int(cables.sum())
     return {

@@ -150,7 +150,16 @@ def load_arrays(args: argparse.Namespace, structure: Structure) -> tuple[dict, d
 
 
 def _check_arrays_structure(arrays: dict, structure: Structure) -> None:
-    """Training arrays of another structure (other actuated count or node count) are refused."""
+    """Training arrays of another structure are refused: other actuated or node counts, or
+    label shapes that are not equilibria of this structure's members at their rest lengths.
+
+    The .npz carries no structure identity, so the physics decides: the net node force of
+    the first 1000 labels must stay below 1e-4 of a typical member force (max stiffness x
+    median rest length); a structure differing in one stiffness leaves forces of the order
+    of a member force.
+    """
+    from tensegrity_rs.equilibrium import forces
+
     k, n = len(structure.actuated_indices), structure.num_nodes
     shapes = {"rest_lengths": (k,), "positions": (n, 3)}
     for key, shape in shapes.items():
@@ -159,6 +168,18 @@ def _check_arrays_structure(arrays: dict, structure: Structure) -> None:
                 f"arrays: {key} has shape {np.shape(arrays[key])}, but the structure has "
                 f"{k} actuated members and {n} nodes: the dataset is of another structure"
             )
+    if "rest_lengths" not in arrays or "positions" not in arrays:
+        return  # training_arrays' own key check names what is missing
+    rest = structure.full_rest_lengths(np.asarray(arrays["rest_lengths"], float)[:1000])
+    shapes_ = np.asarray(arrays["positions"], float)[:1000]
+    net = np.abs([forces(structure, x, r) for x, r in zip(shapes_, rest)])
+    scale = structure.stiffness.max() * np.median(structure.rest_lengths)
+    if net.size and not net.max() <= 1e-4 * scale:  # NaN fails too
+        raise _core.TensegrityInputError(
+            f"arrays: the label shapes are not equilibria of this structure (net node force "
+            f"up to {net.max():.2e}, allowed {1e-4 * scale:.1e}): the dataset is of another "
+            "structure"
+        )
 
 
 def _overrides(pairs: list[str]) -> dict[str, Any]:

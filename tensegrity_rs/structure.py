@@ -130,13 +130,15 @@ class Structure:
             >>> Structure.from_matlab(path) == s
             True
         """
-        from tensegrity_rs._matlab import robot_arrays
+        from tensegrity_rs._matlab import FILE_FIELDS, robot_arrays
 
         arrays = robot_arrays(path)
         try:
             return cls(**arrays)
         except _core.TensegrityInputError as e:
-            raise _core.TensegrityInputError(f"{os.fspath(path)}: {e}") from None
+            argument, _, problem = str(e).partition(": ")
+            field = FILE_FIELDS.get(argument, argument)
+            raise _core.TensegrityInputError(f"{os.fspath(path)}: {field}: {problem}") from None
 
     @classmethod
     def _wrap(cls, core: _core.Structure) -> Structure:
@@ -364,7 +366,7 @@ def load_structure(spec: str | os.PathLike[str], argument: str = "structure") ->
         (True, True)
     """
     text = os.fspath(spec)
-    if text.endswith(".mat"):
+    if text.lower().endswith(".mat"):
         return Structure.from_matlab(text)
     return Structure._wrap(_core.structure_from_spec(argument, text))
 

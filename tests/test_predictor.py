@@ -252,10 +252,17 @@ def test_cli_train_and_evaluate(arrays, tmp_path, capsys):
     model = str(out / "models" / "quick-10")
     assert main(["evaluate", model, "--arrays", str(data), "--structure", "six-bar"]) == 0
     assert "FK-verified accuracy" in capsys.readouterr().out
-    # A predictor, a dataset and a course of different structures are not mixed.
+    # A predictor, a dataset and a course of different structures are not mixed; arrays
+    # carry no structure, so shapes that are not its equilibria give it away.
+    six = tr.six_bar()
+    cables_stiffer = np.where(six.is_rod, 1.0, 1.5) * six.stiffness
+    stiffer = tr.Structure(six.members, six.is_rod, cables_stiffer, six.rest_lengths,
+                           six.nominal_positions, six.actuated)  # fmt: skip
+    variant = stiffer.write(tmp_path / "variant.json")
     for argv in (
         ["evaluate", model, "--arrays", str(data), "--structure", "prism:4"],
         [*args, "--structure", "prism:4", "--out", str(tmp_path / "prism")],
+        [*args, "--structure", str(variant), "--out", str(tmp_path / "prism")],
         ["course", "--structure", "prism:4", "--predictor", model, "--out", str(tmp_path / "c")],
     ):
         assert main(argv) == 2, argv

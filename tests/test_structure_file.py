@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -11,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import scipy.io
+import scipy.sparse
 
 import tensegrity_rs as tr
 from conftest import numpy_forces
@@ -162,7 +164,8 @@ def test_bad_mat_files_name_the_file_and_the_field(tmp_path: Path) -> None:
         ({"nodes_position": good["nodes_position"][:2]}, r"nodes_position: must be 3 x 6 or 6 x 3"),
         ({"Cables": both}, r"x.mat: Rods: nodes \(0, 5\) are a cable and a rod"),
         ({"rest_lengths": clash}, r"x.mat: rest_lengths: \(0, 1\) and \(1, 0\) differ"),
-        ({"stiffness_coef": -good["stiffness_coef"]}, r"x.mat: stiffness: member 0 has"),
+        ({"stiffness_coef": -good["stiffness_coef"]}, r"x.mat: stiffness_coef: member 0 has"),
+        ({"rest_lengths": np.triu(good["rest_lengths"]) * (good["Rods"] != 0)}, r"no value for"),
     ]  # fmt: skip
     for change, match in cases:
         data = {k: good[k] for k in keys}
@@ -170,6 +173,13 @@ def test_bad_mat_files_name_the_file_and_the_field(tmp_path: Path) -> None:
         scipy.io.savemat(tmp_path / "x.mat", {k: v for k, v in data.items() if v is not None})
         with pytest.raises(tr.TensegrityInputError, match=match):
             tr.Structure.from_matlab(tmp_path / "x.mat")
+    # MATLAB's sparse() matrices read as the dense ones
+    sparse = {k: scipy.sparse.csc_matrix(good[k]) for k in keys[:4]}
+    scipy.io.savemat(tmp_path / "sparse.mat", dict(sparse, nodes_position=good["nodes_position"]))
+    assert tr.Structure.from_matlab(tmp_path / "sparse.mat") == load_structure(THREE_PRISM_MAT)
+    os.mkfifo(tmp_path / "fifo.mat")  # refused, not read (a FIFO would block)
+    with pytest.raises(tr.TensegrityInputError, match="not a regular file"):
+        load_structure(tmp_path / "fifo.mat")
     (tmp_path / "y.mat").write_text("not a mat file")
     with pytest.raises(tr.TensegrityInputError, match="y.mat: cannot be read"):
         tr.Structure.from_matlab(tmp_path / "y.mat")

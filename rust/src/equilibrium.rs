@@ -459,12 +459,45 @@ pub fn nominal_equilibrium(
         &mut workspace,
     );
     if !(report.converged && report.stable) {
+        let why = if report.converged {
+            "the equilibrium found is not stable".to_string()
+        } else {
+            format!(
+                "the largest net node force is still {:.3e} after {} iterations, above the \
+                 absolute tolerance {:.0e} (forces scale with stiffness x length)",
+                report.residual, report.iterations, settings.tol
+            )
+        };
         return Err(InputError::new(
             "rest_lengths",
             format!(
-                "the nominal rest lengths have no stable equilibrium near the initial guess \
-                 (converged={}, stable={}, residual={:.3e} after {} iterations)",
-                report.converged, report.stable, report.residual, report.iterations
+                "the nominal rest lengths have no stable equilibrium near the initial guess: {why}"
+            ),
+        ));
+    }
+    // A member solved to (numerically) zero length: the structure collapsed onto itself.
+    let length = |x: &[f64], m: &Member| {
+        let [i, j] = m.nodes;
+        (0..3)
+            .map(|a| (x[3 * i + a] - x[3 * j + a]).powi(2))
+            .sum::<f64>()
+            .sqrt()
+    };
+    let members = model.members();
+    let scale = members
+        .iter()
+        .map(|m| m.rest_length.max(length(initial_guess, m)))
+        .fold(0.0, f64::max);
+    let shortest = (0..members.len())
+        .map(|k| (length(&positions, &members[k]), k))
+        .fold((f64::INFINITY, 0), |a, b| if b.0 < a.0 { b } else { a });
+    if shortest.0 <= 1e-9 * scale {
+        return Err(InputError::new(
+            "rest_lengths",
+            format!(
+                "the nominal equilibrium collapses member {} to length {:.1e}: the rest \
+                 lengths hold no shape",
+                shortest.1, shortest.0
             ),
         ));
     }
@@ -884,7 +917,7 @@ mod tests {
         let (members, x) = hinge();
         let e = nominal_equilibrium(3, members, &x).unwrap_err();
         assert_eq!(e.argument, "rest_lengths");
-        assert!(e.problem.contains("stable=false"), "{e}");
+        assert!(e.problem.contains("is not stable"), "{e}");
         let e = nominal_equilibrium(12, s.members().to_vec(), &guess[..30]).unwrap_err();
         assert_eq!(e.argument, "initial_guess");
     }

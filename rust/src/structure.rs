@@ -79,8 +79,12 @@ impl Structure {
         positions: &[f64],
         positions_argument: &str,
     ) -> Result<Self> {
-        if num_nodes < 2 {
-            return Err(InputError::new("num_nodes", "needs at least 2 nodes"));
+        // Two nodes leave nothing to solve once the six rigid-body motions are pinned.
+        if num_nodes < 3 {
+            return Err(InputError::new(
+                "num_nodes",
+                "needs at least 3 nodes (a structure in space; 2 nodes are one member)",
+            ));
         }
         if members.is_empty() {
             return Err(InputError::new("members", "needs at least one member"));

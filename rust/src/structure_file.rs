@@ -12,7 +12,9 @@ use crate::dataset::files;
 use crate::equilibrium::nominal_equilibrium;
 use crate::error::{InputError, Result};
 use crate::structure::{Member, MemberKind, Structure};
+use serde::de::{Deserialize, Deserializer, MapAccess, Visitor};
 use serde_json::{Map, Value};
+use std::fmt;
 use std::io::Write;
 use std::path::Path;
 
@@ -50,7 +52,10 @@ pub fn from_spec(argument: &str, spec: &str) -> Result<Structure> {
             .map_err(|e| InputError::new(argument, format!("{spec}: {}", e.problem)));
     }
     let path = Path::new(spec);
-    if path.extension().is_some_and(|e| e == "mat") {
+    if path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("mat"))
+    {
         return Err(InputError::new(
             argument,
             format!(
@@ -80,11 +85,20 @@ pub fn read(path: &Path) -> Result<Structure> {
 pub fn parse(text: &str, source: &str) -> Result<Structure> {
     let fail =
         |field: &str, problem: String| InputError::new(format!("{source}: {field}"), problem);
-    let value: Value = serde_json::from_str(text)
-        .map_err(|e| InputError::new(source, format!("is not valid JSON ({e})")))?;
-    let Value::Object(object) = value else {
-        return Err(InputError::new(source, "must hold a JSON object"));
-    };
+    let Fields(fields) = serde_json::from_str(text).map_err(|e| {
+        let what = if e.is_data() {
+            "must hold a JSON object"
+        } else {
+            "is not valid JSON"
+        };
+        InputError::new(source, format!("{what} ({e})"))
+    })?;
+    let mut object = Map::new();
+    for (key, value) in fields {
+        if object.insert(key.clone(), value).is_some() {
+            return Err(fail(&key, "is given twice".into()));
+        }
+    }
     if let Some(key) = object.keys().find(|k| !FIELDS.contains(&k.as_str())) {
         return Err(fail(
             key,
@@ -147,6 +161,32 @@ pub fn parse(text: &str, source: &str) -> Result<Structure> {
         "num_nodes" => fail(key, e.problem),
         _ => located(e),
     })
+}
+
+/// A JSON object's fields in file order, duplicates kept (a `Map` keeps the last silently).
+struct Fields(Vec<(String, Value)>);
+
+impl<'de> Deserialize<'de> for Fields {
+    fn deserialize<D: Deserializer<'de>>(deserializer: D) -> std::result::Result<Self, D::Error> {
+        struct FieldsVisitor;
+        impl<'de> Visitor<'de> for FieldsVisitor {
+            type Value = Fields;
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                f.write_str("a JSON object")
+            }
+            fn visit_map<A: MapAccess<'de>>(
+                self,
+                mut map: A,
+            ) -> std::result::Result<Fields, A::Error> {
+                let mut fields = Vec::new();
+                while let Some(entry) = map.next_entry::<String, Value>()? {
+                    fields.push(entry);
+                }
+                Ok(Fields(fields))
+            }
+        }
+        deserializer.deserialize_map(FieldsVisitor)
+    }
 }
 
 /// The members of a structure object: the columns `members`, `is_rod`, `stiffness`,
