@@ -42,7 +42,7 @@ from tensegrity_rs.openings import (
     svd_opening,
     width,
 )
-from tensegrity_rs.structure import Structure, prism, six_bar
+from tensegrity_rs.structure import Structure, load_structure, prism, six_bar
 
 try:
     __version__ = version("tensegrity_rs")
@@ -71,6 +71,7 @@ __all__ = [
     "inverse_kinematics",
     "inverse_openings",
     "label_openings",
+    "load_structure",
     "min_width_opening",
     "narrowest_along",
     "prism",

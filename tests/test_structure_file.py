@@ -16,7 +16,7 @@ import scipy.sparse
 
 import tensegrity_rs as tr
 from conftest import numpy_forces
-from tensegrity_rs.structure import load_structure
+from tensegrity_rs.structure import load_structure  # also tr.load_structure
 
 ROBOTS = Path(__file__).parent / "data" / "robots"
 THREE_PRISM_JSON = ROBOTS / "three_prism.json"
