@@ -24,8 +24,13 @@ from tensegrity_rs.morphing import MorphResult, Proposer, certify
 from tensegrity_rs.openings import unit_directions, width
 from tensegrity_rs.structure import Structure
 
-# Distance between openings in the generated scenes: room to morph between plates.
-SPACING = 2.6
+# The generated scenes in units of the robot's nominal diameter d (its largest width over
+# all directions, the largest distance between two nodes): openings SPACING d apart (room to
+# morph between plates), square plates of side PLATE_SIZE d and thickness PLATE_THICKNESS d.
+# For the six-bar (d = 0.546) that is 2.59 apart, plates 0.98 wide and 0.041 thick.
+SPACING = 4.75
+PLATE_SIZE = 1.8
+PLATE_THICKNESS = 0.075
 
 
 @dataclass(frozen=True)
@@ -400,11 +405,35 @@ def _collides(structure: Structure, course: Course, world: NDArray[np.float64]) 
                    for box in course.plates(k)))  # fmt: skip
 
 
+def nominal_diameter(structure: Structure) -> float:
+    """The robot's size: the largest width of its nominal configuration over all directions,
+    which is the largest distance between two of its nodes (the scenes scale with it).
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> round(nominal_diameter(tr.six_bar()), 4)
+        0.5456
+    """
+    x = structure.nominal_positions
+    return float(np.linalg.norm(x[:, None] - x[None], axis=-1).max())
+
+
+def _scene(structure: Structure, normals: NDArray, fractions: NDArray, name: str) -> Course:
+    """Openings along x, ``SPACING`` diameters apart, widths ``fractions`` of the nominal
+    width along each normal, plates sized by the robot's nominal diameter."""
+    d = nominal_diameter(structure)
+    h = fractions * width(structure.nominal_positions, normals)
+    positions = [[SPACING * d * k, 0.0, 0.0] for k in range(len(normals))]
+    plates = {"plate_size": PLATE_SIZE * d, "plate_thickness": PLATE_THICKNESS * d}
+    return Course.from_arrays(positions, normals, h, name=name, lead=SPACING * d, **plates)
+
+
 def preset_course(structure: Structure, name: str = "slots") -> Course:
     """Named scenes: ``slots`` (a low gap, a vertical slot, a slanted slot, a tight low gap).
 
-    Widths are fractions of the robot's nominal width along each normal, so the scene
-    adapts to the structure.
+    Widths are fractions of the robot's nominal width along each normal, and distances and
+    plates multiples of its nominal diameter (:data:`SPACING`, :data:`PLATE_SIZE`), so the
+    scene adapts to the structure.
 
     Example:
         >>> import tensegrity_rs as tr
@@ -420,18 +449,14 @@ def preset_course(structure: Structure, name: str = "slots") -> Course:
     if name not in scenes:
         raise _core.TensegrityInputError(f"name: unknown scene {name!r}; known: {sorted(scenes)}")
     normals, fractions = scenes[name]
-    fractions = np.array(fractions)
-    a = unit_directions(normals)
-    x = structure.nominal_positions
-    h = fractions * width(x, a)
-    positions = [[SPACING * k, 0.0, 0.0] for k in range(len(a))]
-    return Course.from_arrays(positions, a, h, name=name)
+    return _scene(structure, unit_directions(normals), np.array(fractions), name)
 
 
 def random_course(structure: Structure, count: int = 6, seed: int = 0,
                   fraction: tuple[float, float] = (0.82, 0.97)) -> Course:  # fmt: skip
     """Openings along x, normals at random angles about the path (perpendicular to it, so the
-    robot travels within each gap), widths a random fraction of the robot's nominal width.
+    robot travels within each gap), widths a random fraction of the robot's nominal width;
+    distances and plates as in :func:`preset_course`.
 
     Example:
         >>> import tensegrity_rs as tr
@@ -442,7 +467,4 @@ def random_course(structure: Structure, count: int = 6, seed: int = 0,
     rng = np.random.default_rng(seed)
     angle = rng.uniform(0, np.pi, count)
     a = unit_directions(np.stack([np.zeros(count), np.cos(angle), np.sin(angle)], axis=1))
-    x = structure.nominal_positions
-    h = rng.uniform(*fraction, count) * width(x, a)
-    positions = [[SPACING * k, 0.0, 0.0] for k in range(count)]
-    return Course.from_arrays(positions, a, h, name=f"random-{seed}")
+    return _scene(structure, a, rng.uniform(*fraction, count), f"random-{seed}")

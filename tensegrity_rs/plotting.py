@@ -129,9 +129,8 @@ def plot_opening(result, k: int, path: str | Path) -> Path:
         ax = fig.add_subplot(1, 2, view + 1, projection="3d")
         draw_plates(ax, result.course, [k])
         draw_configuration(ax, result.structure, world)
-        set_equal_3d(
-            ax, np.vstack([world, o.position + 0.45 * np.eye(3), o.position - 0.45 * np.eye(3)])
-        )
+        around = 0.45 * result.course.plate_size * np.eye(3)  # most of the plates in view
+        set_equal_3d(ax, np.vstack([world, o.position + around, o.position - around]))
         ax.view_init(elev=elev, azim=azim)
     fig.suptitle(
         f"opening {k}: normal ({o.normal[0]:+.2f}, {o.normal[1]:+.2f}, {o.normal[2]:+.2f}), "
@@ -225,10 +224,10 @@ def animate_course(result, path: str | Path, *, fps: int = 12) -> Path:
         ax.cla()
         draw_plates(ax, course)
         draw_configuration(ax, result.structure, frames[f])
-        centre = frames[f].mean(axis=0)
-        ax.set_xlim(centre[0] - 1.5, centre[0] + 1.5)
-        ax.set_ylim(-0.75, 0.75)
-        ax.set_zlim(-0.75, 0.75)
+        centre, side = frames[f].mean(axis=0), course.plate_size  # the view scales with it
+        ax.set_xlim(centre[0] - 1.5 * side, centre[0] + 1.5 * side)
+        ax.set_ylim(-0.75 * side, 0.75 * side)
+        ax.set_zlim(-0.75 * side, 0.75 * side)
         ax.set_box_aspect((2, 1, 1))
         ax.view_init(elev=22, azim=-65)
         ax.set_title(f"{course.name}: frame {f + 1}/{len(frames)}", fontsize=9)
