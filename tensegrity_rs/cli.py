@@ -255,11 +255,12 @@ def add_generate(subparsers: argparse._SubParsersAction) -> None:
 def _run_course(args: argparse.Namespace) -> int:
     from tensegrity_rs.course import preset_course, random_course, run_course
     from tensegrity_rs.datasets import Pool
-    from tensegrity_rs.morphing import pool_proposer
+    from tensegrity_rs.morphing import actuator_bounds, pool_proposer
     from tensegrity_rs.plotting import animate_course, plot_course, plot_opening
 
     _check_out(args, folder=True)
     structure = _structure("six-bar")
+    bounds = actuator_bounds(structure, args.spread)  # bad --spread: refused before any work
     course = (
         random_course(structure, args.count, args.seed)
         if args.scene == "random"
@@ -274,7 +275,6 @@ def _run_course(args: argparse.Namespace) -> int:
         proposer = lambda a, h: structure.full_rest_lengths(predictor.predict(a, h)[0])  # noqa: E731
     if args.pool is not None:
         fallbacks = pool_proposer(Pool.read(args.pool, structure))
-    bounds = (0.25 - args.spread, 0.25 + args.spread)
     result = run_course(structure, course, proposer, fallbacks=fallbacks, bounds=bounds)
     args.out.mkdir(exist_ok=True)
     print(result.table())
@@ -306,8 +306,10 @@ def add_course(subparsers: argparse._SubParsersAction) -> None:
     course.add_argument(
         "--spread",
         type=float,
-        default=0.1,
-        help="actuator range: cable rest lengths within 0.25 +/- spread (default: 0.1)",
+        default=None,
+        help="actuator range: every actuated rest length within [smallest actuated nominal "
+        "rest length - spread, largest + spread] (default: 40%% of the smallest actuated "
+        "nominal rest length, 0.1 for the six-bar)",
     )
     course.add_argument("--no-animation", action="store_true", help="skip the GIF")
     course.add_argument("--out", type=Path, default=Path("runs/course"), help="output folder")

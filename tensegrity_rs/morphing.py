@@ -29,6 +29,10 @@ if TYPE_CHECKING:
 DEFAULT_BOUNDS: tuple[float, float] = DEFAULTS["morph"]["bounds"]
 """Actuator range of every actuated rest length when ``bounds`` is None: positive, unbounded."""
 
+SPREAD_FRACTION = 0.4
+"""Default half-range of the actuated rest lengths as a fraction of the smallest actuated
+nominal rest length: the six-bar's 0.25 +/- 0.1 (see :func:`default_spread`)."""
+
 Proposer = Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray[np.float64]]
 """Maps openings, directions (K, 3) and widths (K,), to full rest lengths (K, m)."""
 
@@ -110,6 +114,54 @@ def certify(
     )  # fmt: skip
     source, path = np.array(out.pop("source")), tuple(out.pop("path"))
     return MorphResult(clearance=h - out["width"], source=source, path=path, **out)
+
+
+def _actuated_nominal(structure: Structure) -> NDArray[np.float64]:
+    """The actuated members' nominal rest lengths; an empty actuated set is an error."""
+    rest = structure.rest_lengths[structure.actuated_indices]
+    if rest.size == 0:
+        raise _core.TensegrityInputError(
+            "actuated: the structure has no actuated members (nothing can morph)"
+        )
+    return rest
+
+
+def default_spread(structure: Structure, fraction: float = SPREAD_FRACTION) -> float:
+    """Half-range of the actuated rest lengths: ``fraction`` of the smallest actuated
+    nominal rest length, so every sampled rest length stays positive and the range
+    scales with the robot (six-bar: 0.4 x 0.25 = 0.1).
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> default_spread(tr.six_bar()), round(default_spread(tr.prism(4)), 4)
+        (0.1, 0.7873)
+    """
+    f = real(fraction, "fraction")
+    if not 0 < f < 1:
+        raise _core.TensegrityInputError(f"fraction: must be in (0, 1), got {fraction}")
+    return f * float(_actuated_nominal(structure).min())
+
+
+def actuator_bounds(structure: Structure, spread: float | None = None) -> tuple[float, float]:
+    """The actuator range ``(lo, hi)`` of :func:`certify` for a rest-length ``spread``
+    (default :func:`default_spread`): the smallest actuated nominal rest length minus the
+    spread to the largest plus the spread. One range holds for every actuated member, so
+    with actuated rest lengths that differ it is wider than nominal +/- spread for some.
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> actuator_bounds(tr.six_bar(), 0.05)
+        (0.2, 0.3)
+    """
+    rest = _actuated_nominal(structure)
+    s = default_spread(structure) if spread is None else real(spread, "spread")
+    lo, hi = float(rest.min()) - s, float(rest.max()) + s
+    if not (np.isfinite(s) and s >= 0 and lo > 0):
+        raise _core.TensegrityInputError(
+            f"spread: must be in [0, {float(rest.min())}) (the smallest actuated nominal rest "
+            f"length), got {spread}"
+        )
+    return lo, hi
 
 
 def _bounds(bounds: tuple[float, float] | None) -> tuple[float, float]:
