@@ -255,7 +255,7 @@ def add_generate(subparsers: argparse._SubParsersAction) -> None:
 def _run_course(args: argparse.Namespace) -> int:
     from tensegrity_rs.course import preset_course, random_course, run_course
     from tensegrity_rs.datasets import Pool
-    from tensegrity_rs.morphing import actuator_bounds, pool_proposer
+    from tensegrity_rs.morphing import actuator_bounds, pool_proposer, predictor_proposer
     from tensegrity_rs.plotting import animate_course, plot_course, plot_opening
 
     _check_out(args, folder=True)
@@ -272,7 +272,7 @@ def _run_course(args: argparse.Namespace) -> int:
 
         predictor = Predictor.load(args.predictor)
         predictor.check_structure(structure)
-        proposer = lambda a, h: structure.full_rest_lengths(predictor.predict(a, h)[0])  # noqa: E731
+        proposer = predictor_proposer(predictor)
     if args.pool is not None:
         fallbacks = pool_proposer(Pool.read(args.pool, structure))
     result = run_course(structure, course, proposer, fallbacks=fallbacks, bounds=bounds)

@@ -16,7 +16,7 @@ import numpy as np
 
 import tensegrity_rs as tr
 from tensegrity_rs.course import preset_course, random_course, run_course
-from tensegrity_rs.morphing import pool_proposer
+from tensegrity_rs.morphing import actuator_bounds, pool_proposer, predictor_proposer
 
 
 def _fk_section(robot: tr.Structure, samples: int, seed: int) -> list[str]:
@@ -170,7 +170,8 @@ def main(argv: list[str] | None = None) -> Path:
     test = best.split.report
     a, h = arrays["directions"][test], arrays["widths"][test]
     t0 = time.perf_counter()
-    morph = predictor.morph(a, h, pool=pool, bounds=(0.25 - args.spread, 0.25 + args.spread))
+    bounds = actuator_bounds(robot, args.spread)
+    morph = predictor.morph(a, h, pool=pool, bounds=bounds)
     per_opening = (time.perf_counter() - t0) / len(h)
     names, numbers = np.unique(morph.source, return_counts=True)
     sources = ", ".join(f"{n}: {c}" for n, c in zip(names.tolist(), numbers.tolist()))
@@ -206,10 +207,7 @@ def main(argv: list[str] | None = None) -> Path:
     ]
 
     # Obstacle courses ------------------------------------------------------------------------
-    def proposer(d, w):
-        return robot.full_rest_lengths(predictor.predict(d, w)[0])
-
-    bounds = (0.25 - args.spread, 0.25 + args.spread)
+    proposer = predictor_proposer(predictor)
     lines += ["## Obstacle courses", ""]
     for course in (preset_course(robot, "slots"), random_course(robot, 6, args.seed)):
         result = run_course(robot, course, proposer, fallbacks=pool_proposer(pool), bounds=bounds)

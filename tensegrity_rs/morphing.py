@@ -25,6 +25,7 @@ from tensegrity_rs.structure import Structure
 
 if TYPE_CHECKING:
     from tensegrity_rs.datasets import Pool
+    from tensegrity_rs.predictor import Predictor
 
 DEFAULT_BOUNDS: tuple[float, float] = DEFAULTS["morph"]["bounds"]
 """Actuator range of every actuated rest length when ``bounds`` is None: positive, unbounded."""
@@ -258,3 +259,20 @@ def pool_proposer(
         return out
 
     return propose
+
+
+def predictor_proposer(predictor: Predictor) -> Proposer:
+    """Proposes the predictor's rest lengths for each opening (full (K, m) vectors, the
+    passive members nominal): the network proposal of :func:`certify` and of a course.
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> from tensegrity_rs.predictor import OutputCodec, Predictor, StackedMLP
+        >>> codec = OutputCodec(np.zeros(7), np.ones(7), np.full(60, 0.25), np.ones(60))
+        >>> p = Predictor(tr.six_bar(), StackedMLP([0], 7, (3,), 60), codec, "sign_invariant",
+        ...               "regression")
+        >>> predictor_proposer(p)(np.array([[0.0, 0, 1]]), np.array([0.5])).shape
+        (1, 30)
+    """
+    structure = predictor.structure
+    return lambda a, h: structure.full_rest_lengths(predictor.predict(a, h)[0])
