@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING
 
 from tensegrity_rs import _core
 from tensegrity_rs._checks import DEFAULTS
+from tensegrity_rs.card import add_card
 from tensegrity_rs.cli_train import add_subcommands as add_train_commands
 
 if TYPE_CHECKING:
@@ -316,7 +317,7 @@ def add_course(subparsers: argparse._SubParsersAction) -> None:
     course.set_defaults(run=_run_course)
 
 
-COMMANDS: list[Callable[..., None]] = [add_generate, add_train_commands, add_course]
+COMMANDS: list[Callable[..., None]] = [add_generate, add_train_commands, add_course, add_card]
 """Subcommand registrars, in --help order."""
 
 

@@ -4,7 +4,7 @@ take the polars tables that :mod:`tensegrity_rs.evaluation` writes."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import matplotlib
@@ -429,6 +429,39 @@ def plot_accuracy_by_difficulty(
             ax.grid(alpha=0.3)
             if ax.get_legend_handles_labels()[0]:
                 ax.legend(fontsize=6)
+    return _save(fig, path)
+
+
+def plot_histograms(
+    samples: Mapping[str, ArrayLike],
+    path: str | Path | None = None,
+    *,
+    xlabel: str = "",
+    title: str = "",
+    marks: Mapping[str, float] | None = None,
+    bins: int = 40,
+) -> Figure:
+    """Overlaid histograms of named samples on shared bins (e.g. the inverse-fitting widths
+    by SVD and exact), with dotted vertical lines at the named ``marks``.
+
+    Example:
+        >>> rng = np.random.default_rng(0)
+        >>> fig = plot_histograms({"a": rng.normal(size=50), "b": rng.normal(1, 1, 50)},
+        ...                       marks={"zero": 0.0})
+        >>> len(fig.axes)
+        1
+    """
+    data = {name: np.asarray(v, dtype=float).reshape(-1) for name, v in samples.items()}
+    values = np.concatenate([v[np.isfinite(v)] for v in data.values()])
+    edges = np.histogram_bin_edges(values if values.size else [0.0, 1.0], bins=bins)
+    fig, (ax,) = _figure(6, 3.4)
+    for name, v in data.items():
+        ax.hist(v[np.isfinite(v)], bins=edges, alpha=0.55, label=f"{name} ({v.size})")
+    for k, (name, x) in enumerate((marks or {}).items()):
+        ax.axvline(x, color=f"C{k + 2}", ls=":", lw=1.2, label=name)
+    ax.set(xlabel=xlabel, ylabel="count", title=title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
     return _save(fig, path)
 
 

@@ -20,6 +20,25 @@ def random_rest(robot: tr.Structure) -> np.ndarray:
     return robot.full_rest_lengths(rng.uniform(0.20, 0.30, (64, 24)))
 
 
+def three_prism() -> tr.Structure:
+    """The paper's authors' three-prism, from their published model (1-based pairs there):
+    cables (1,2) (1,3) (2,3) (1,4) (2,5) (3,6) (4,5) (4,6) (5,6), rest length 0.5, stiffness
+    10, all actuated; rods (1,6) (2,4) (3,5), rest length 3, stiffness 100."""
+    cables = [(1, 2), (1, 3), (2, 3), (1, 4), (2, 5), (3, 6), (4, 5), (4, 6), (5, 6)]
+    rods = [(1, 6), (2, 4), (3, 5)]
+    is_rod = np.array([False] * len(cables) + [True] * len(rods))
+    guess = [(0.866, 0.5, 0), (-0.866, 0.5, 0), (0, -1, 0), (1, 0, 1), (-0.5, -0.866, 1),
+             (-0.5, 0.866, 1)]  # fmt: skip
+    return tr.Structure(
+        np.array(cables + rods) - 1,
+        is_rod,
+        np.where(is_rod, 100.0, 10.0),
+        np.where(is_rod, 3.0, 0.5),
+        guess,
+        ~is_rod,
+    )
+
+
 def numpy_energy(s: tr.Structure, x: np.ndarray, rest: np.ndarray) -> float:
     """Independent energy: sum 1/2 mu (l - rho)^2."""
     d = x[s.members[:, 0]] - x[s.members[:, 1]]

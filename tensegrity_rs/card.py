@@ -1,0 +1,729 @@
+"""The robot card: any tensegrity, from a structure to a trained, certified predictor.
+
+:func:`robot_card` runs, for one structure: the nominal equilibrium and its stability; a
+pool of equilibria with its convergence and stability shares; the inverse-fitting widths
+(SVD and exact); direct-fitting openings; a predictor trained with our default protocol
+and FK-verified beside the baselines and by slack; certified morphing on the held-out
+openings; and a short obstacle course. It writes ``OUT/card.md`` with the figures and
+``OUT/card.json`` with the headline numbers, which :func:`compare` lays side by side.
+
+Sizes come from the structure, never from six-bar constants (:func:`card_sizes`):
+
+- rest-length spread: a fraction of the smallest actuated nominal rest length, the largest
+  of 40%, 20%, 10%, ... (40% is the six-bar's 0.25 +/- 0.1) at which at least 95% of a
+  probe pool is converged and stable, so a robot that buckles at large changes gets a
+  smaller range instead of a pool of failures;
+- actuator range of morphing and the course: smallest actuated nominal rest length minus
+  the spread to the largest plus the spread (one scalar range for every actuator);
+- pool: 400 samples per actuated member, at least 2,000 and at most 10,000; openings:
+  twice the pool; widths and course gaps relative to the robot's nominal widths, course
+  distances and plates in multiples of its nominal diameter.
+
+Command line: ``tensegrity card --structure SPEC --out runs/NAME [--size tiny|default]``;
+``python -m tensegrity_rs.card compare CARD_DIR... --out docs/robots.md`` builds the
+comparison page.
+
+Example:
+    >>> import tensegrity_rs as tr
+    >>> card_sizes(tr.prism(4), "tiny").pool
+    100
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from tensegrity_rs import _core
+from tensegrity_rs._checks import SEED_MAX, integer
+from tensegrity_rs.structure import Structure
+
+Size = Literal["default", "tiny"]
+
+SIZES: dict[str, dict[str, int]] = {
+    # The default card: minutes on 2 cores for the six-bar (the largest of the three robots).
+    "default": {
+        "pool_per_actuated": 400,
+        "pool_min": 2_000,
+        "pool_max": 10_000,
+        "epochs": 120,
+        "repeats": 3,
+        "patience": 30,
+        "course": 6,
+        "steps": 20,
+        "frames": 24,
+        "probe": 512,
+    },
+    # Seconds: the tests and the docstring examples.
+    "tiny": {
+        "pool_per_actuated": 10,
+        "pool_min": 100,
+        "pool_max": 300,
+        "epochs": 3,
+        "repeats": 1,
+        "patience": 3,
+        "course": 2,
+        "steps": 4,
+        "frames": 4,
+        "probe": 64,
+    },
+}
+"""Per card size: pool samples per actuated member and the pool's bounds, training epochs,
+repeats and early-stopping patience, course openings, morphing steps and frames between
+openings, and the probe pool of the spread rule."""
+
+OPENINGS_PER_SAMPLE = 2
+"""Direct-fitting openings per pool sample."""
+USABLE_TARGET = 0.95
+"""The spread rule's least converged-and-stable share of the probe pool."""
+PROBE_HALVINGS = 6
+"""How often the spread rule halves the fraction before it gives up (40% down to 1.25%)."""
+CLEARANCE = 0.03
+"""Label clearance of our protocol (labels fit ``(1 - 0.03) h``)."""
+LAYOUT = "80-80-60-50"
+"""The hidden layout trained (the paper's best of Table 1)."""
+_PROBE_SEED_OFFSET = 7_919  # the probe draws other samples than the pool
+_FIGURES = ("nominal.png", "inverse_widths.png", "learning_curves.png", "course.png")
+
+
+@dataclass(frozen=True)
+class CardSizes:
+    """What a card runs for one structure (see :func:`card_sizes`).
+
+    ``fraction`` and ``spread`` are the rest-length half-range (relative to the smallest
+    actuated nominal rest length, and absolute); ``probe`` maps each fraction tried to its
+    probe pool's usable share; ``bounds`` is the actuator range.
+    """
+
+    size: str
+    actuated: int
+    fraction: float
+    spread: float
+    probe: dict[float, float]
+    bounds: tuple[float, float]
+    pool: int
+    openings: int
+    epochs: int
+    repeats: int
+    patience: int
+    course: int
+    steps: int
+    frames: int
+
+
+def _check_structure(structure: Structure) -> Structure:
+    from tensegrity_rs._checks import structure_arg
+
+    structure = structure_arg(structure)
+    if len(structure.actuated_indices) == 0:
+        raise _core.TensegrityInputError(
+            "actuated: the structure has no actuated members; a card needs at least one"
+        )
+    return structure
+
+
+def probe_spread(
+    structure: Structure, count: int = 512, *, seed: int = 0, target: float = USABLE_TARGET
+) -> tuple[float, float, dict[float, float]]:
+    """The spread rule: the largest fraction 40%, 20%, 10%, ... of the smallest actuated
+    nominal rest length at which at least ``target`` of a ``count``-sample probe pool is
+    converged and stable. Returns the fraction, the spread and every fraction's share; no
+    fraction down to 40% / 2**6 reaching the target is an error naming ``structure``.
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> fraction, spread, shares = probe_spread(tr.prism(4), 256)
+        >>> fraction, sorted(shares)
+        (0.1, [0.1, 0.2, 0.4])
+    """
+    from tensegrity_rs.datasets import generate_pool
+    from tensegrity_rs.morphing import SPREAD_FRACTION, default_spread
+
+    structure = _check_structure(structure)
+    count = integer(count, "count", 1)
+    seed = integer(seed, "seed", 0, SEED_MAX - _PROBE_SEED_OFFSET)
+    shares: dict[float, float] = {}
+    fraction = SPREAD_FRACTION
+    for _ in range(PROBE_HALVINGS + 1):
+        spread = default_spread(structure, fraction)
+        pool = generate_pool(
+            structure, count, spread=spread, seed=seed + _PROBE_SEED_OFFSET, progress=False
+        )
+        shares[fraction] = pool.counts["usable"] / count
+        if shares[fraction] >= target:
+            return fraction, spread, shares
+        fraction /= 2
+    raise _core.TensegrityInputError(
+        f"structure: fewer than {target:.0%} of the equilibria are converged and stable even "
+        f"with the actuated rest lengths within {100 * fraction * 2:.2g}% of nominal "
+        f"(usable shares {shares})"
+    )
+
+
+def card_sizes(structure: Structure, size: Size = "default", *, seed: int = 0) -> CardSizes:
+    """The sizes of a card for ``structure`` (the rules of the module docstring).
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> s = card_sizes(tr.six_bar())
+        >>> s.fraction, s.spread, s.bounds, s.pool, s.openings
+        (0.4, 0.1, (0.15, 0.35), 9600, 19200)
+    """
+    from tensegrity_rs.morphing import actuator_bounds
+
+    if size not in SIZES:
+        raise _core.TensegrityInputError(f"size: must be one of {sorted(SIZES)}, got {size!r}")
+    structure = _check_structure(structure)
+    rule = SIZES[size]
+    k = len(structure.actuated_indices)
+    fraction, spread, shares = probe_spread(structure, rule["probe"], seed=seed)
+    pool = int(np.clip(rule["pool_per_actuated"] * k, rule["pool_min"], rule["pool_max"]))
+    return CardSizes(
+        size=size,
+        actuated=k,
+        fraction=fraction,
+        spread=spread,
+        probe=shares,
+        bounds=actuator_bounds(structure, spread),
+        pool=pool,
+        openings=OPENINGS_PER_SAMPLE * pool,
+        epochs=rule["epochs"],
+        repeats=rule["repeats"],
+        patience=rule["patience"],
+        course=rule["course"],
+        steps=rule["steps"],
+        frames=rule["frames"],
+    )
+
+
+def _stats(values: np.ndarray) -> dict[str, float]:
+    v = np.asarray(values, dtype=float)
+    return {"min": float(v.min()), "median": float(np.median(v)), "max": float(v.max())}
+
+
+def _fmt(stats: dict[str, float], digits: int = 4) -> str:
+    return f"min {stats['min']:.{digits}f}, median {stats['median']:.{digits}f}, max " + (
+        f"{stats['max']:.{digits}f}"
+    )
+
+
+def _nominal(structure: Structure, out: Path, name: str) -> tuple[list[str], dict[str, Any]]:
+    """The nominal equilibrium, its stability margin, member lengths and widths."""
+    from tensegrity_rs.course import nominal_diameter
+    from tensegrity_rs.equilibrium import solve_equilibrium, stiffness_matrix
+    from tensegrity_rs.openings import min_width_opening
+    from tensegrity_rs.plotting import plot_configuration
+
+    x, rest = structure.nominal_positions, structure.rest_lengths
+    eq = solve_equilibrium(structure, rest)
+    eigenvalues = np.linalg.eigvalsh(stiffness_matrix(structure, x, rest))
+    # Six zero modes (rigid translations and rotations); the next one is the margin.
+    rigid, margin = eigenvalues[:6], float(eigenvalues[6])
+    lengths = np.linalg.norm(x[structure.members[:, 0]] - x[structure.members[:, 1]], axis=1)
+    direction, w_min = min_width_opening(x)
+    numbers = {
+        "converged": bool(eq.converged),
+        "stable": bool(eq.stable),
+        "residual": float(eq.residual),
+        "stability_margin": margin,
+        "largest_eigenvalue": float(eigenvalues[-1]),
+        "rigid_modes_max": float(np.abs(rigid).max()),
+        "cable_lengths": _stats(lengths[~structure.is_rod]),
+        "rod_lengths": _stats(lengths[structure.is_rod]),
+        "min_width": float(w_min),
+        "min_width_direction": direction.tolist(),
+        "max_width": nominal_diameter(structure),
+    }
+    rods, cables = int(structure.is_rod.sum()), int((~structure.is_rod).sum())
+    plot_configuration(structure, x, out / "nominal.png",
+                       title=f"{name} at nominal rest lengths")  # fmt: skip
+    lines = [
+        "## Nominal equilibrium",
+        "",
+        f"- {structure.num_nodes} nodes, {rods} rods, {cables} cables, "
+        f"{len(structure.actuated_indices)} actuated members",
+        f"- solved again from the nominal shape: converged={numbers['converged']}, "
+        f"stable={numbers['stable']}, residual {numbers['residual']:.1e}",
+        f"- stability margin (smallest Hessian eigenvalue beyond the six rigid-body modes, "
+        f"which are at most {numbers['rigid_modes_max']:.1e}): {margin:.4g}; largest "
+        f"eigenvalue {numbers['largest_eigenvalue']:.4g}",
+        f"- cable lengths {_fmt(numbers['cable_lengths'])}; rod lengths "
+        f"{_fmt(numbers['rod_lengths'])}",
+        f"- width over all directions: from {w_min:.4f} (exact minimum, normal "
+        f"({direction[0]:+.3f}, {direction[1]:+.3f}, {direction[2]:+.3f})) to "
+        f"{numbers['max_width']:.4f} (the largest node distance)",
+        "",
+        "![nominal configuration](nominal.png)",
+        "",
+    ]
+    return lines, numbers
+
+
+def _sizes_section(sizes: CardSizes, structure: Structure) -> list[str]:
+    rest = structure.rest_lengths[structure.actuated_indices]
+    probe = ", ".join(f"{f:.4g}: {s:.1%}" for f, s in sizes.probe.items())
+    return [
+        "## Sizes (derived from the structure)",
+        "",
+        f"- actuated nominal rest lengths {rest.min():.4g} to {rest.max():.4g}; spread "
+        f"+/- {sizes.spread:.4g} = {sizes.fraction:.4g} x the smallest, the largest fraction of "
+        f"40%, 20%, 10%, ... with at least {USABLE_TARGET:.0%} of a {SIZES[sizes.size]['probe']}"
+        f"-sample probe pool converged and stable (usable share per fraction: {probe})",
+        f"- actuator range of morphing and the course: [{sizes.bounds[0]:.4g}, "
+        f"{sizes.bounds[1]:.4g}] (smallest actuated nominal - spread to largest + spread)",
+        f"- pool {sizes.pool} ({SIZES[sizes.size]['pool_per_actuated']} per actuated member, "
+        f"within [{SIZES[sizes.size]['pool_min']}, {SIZES[sizes.size]['pool_max']}]), "
+        f"{sizes.openings} openings ({OPENINGS_PER_SAMPLE} per sample); training "
+        f"{sizes.epochs} epochs x {sizes.repeats} repeats (patience {sizes.patience}); course "
+        f"{sizes.course} openings",
+        "",
+    ]
+
+
+def robot_card(
+    structure: Structure,
+    out: str | Path,
+    *,
+    name: str | None = None,
+    size: Size = "default",
+    seed: int = 0,
+    progress: bool = True,
+) -> Path:
+    """Runs the card of ``structure`` into the folder ``out`` (made if missing) and returns
+    the path of ``out/card.md``; ``out/card.json`` holds the headline numbers, beside the
+    figures, ``pool.parquet``, ``openings.parquet``, ``training/`` (every run), the
+    predictor checkpoint ``predictor/`` and ``morph.npz`` (the held-out openings, the
+    certified rest lengths and their certificates: ``paths`` rows ``path_starts[i]`` to
+    ``path_starts[i + 1]`` are opening i's). ``size="tiny"`` runs in seconds (tests),
+    ``"default"`` in minutes on 2 cores. Bad input (no actuated member, a structure whose
+    equilibria are unstable even for small rest-length changes, an unknown size) raises
+    :class:`TensegrityInputError` before anything is written.
+
+    Example:
+        >>> import tempfile, tensegrity_rs as tr
+        >>> card = robot_card(tr.prism(3), tempfile.mkdtemp(), size="tiny", progress=False)
+        >>> card.name, (card.parent / "card.json").exists()
+        ('card.md', True)
+    """
+    import polars as pl
+    from tqdm.auto import tqdm
+
+    from tensegrity_rs.course import random_course, run_course
+    from tensegrity_rs.datasets import (
+        generate_pool,
+        inverse_openings,
+        label_openings,
+        training_arrays,
+    )
+    from tensegrity_rs.evaluation import (
+        baseline_runs,
+        difficulty_table,
+        evaluate,
+        history_frame,
+        table1,
+        write_results,
+    )
+    from tensegrity_rs.morphing import pool_proposer, predictor_proposer
+    from tensegrity_rs.openings import narrowest_along
+    from tensegrity_rs.plotting import plot_course, plot_histograms, plot_learning_curves
+    from tensegrity_rs.training import get_profile, train_layout
+    from tensegrity_rs.verification import difficulty
+
+    clock = time.perf_counter()
+    seed = integer(seed, "seed", 0, SEED_MAX - _PROBE_SEED_OFFSET)
+    structure = _check_structure(structure)
+    sizes = card_sizes(structure, size, seed=seed)  # every input check before any file
+    out = Path(out)
+    name = out.name if name is None else str(name)
+    out.mkdir(parents=True, exist_ok=True)
+    bar = tqdm(total=7, desc=f"card {name}", disable=not progress)
+
+    def step(section: str) -> None:
+        bar.set_postfix_str(section)
+        bar.update(1)
+
+    lines, nominal = _nominal(structure, out, name)
+    lines = [f"# Robot card: {name}", "", *_sizes_section(sizes, structure), *lines]
+    card: dict[str, Any] = {"name": name, "structure": _describe(structure),
+                            "sizes": asdict(sizes), "seed": seed, "nominal": nominal}  # fmt: skip
+    card["sizes"]["probe"] = {str(k): v for k, v in sizes.probe.items()}
+    step("nominal")
+
+    # Pool -----------------------------------------------------------------------------------
+    t0 = time.perf_counter()
+    pool = generate_pool(structure, sizes.pool, spread=sizes.spread, seed=seed, progress=progress)
+    t_pool = time.perf_counter() - t0
+    pool.write(out / "pool.parquet", overwrite=True)
+    c = pool.counts
+    card["pool"] = {
+        "samples": c["samples"],
+        "converged": c["converged"] / c["samples"],
+        "stable": c["stable"] / c["samples"],
+        "usable": c["usable"] / c["samples"],
+        "seconds": t_pool,
+    }
+    lines += [
+        "## Pool of equilibria",
+        "",
+        f"- {c['samples']} samples, actuated rest lengths uniform in nominal +/- "
+        f"{sizes.spread:.4g}: converged {card['pool']['converged']:.2%}, stable "
+        f"{card['pool']['stable']:.2%}, usable (both) {card['pool']['usable']:.2%} "
+        f"({t_pool:.2f} s, {c['samples'] / t_pool:,.0f} solves/s)",
+        "",
+    ]
+    step("pool")
+
+    # Inverse fitting ------------------------------------------------------------------------
+    w_min = nominal["min_width"]
+    inverse = {}
+    for method in ("svd", "exact"):
+        t0 = time.perf_counter()
+        widths = inverse_openings(pool, method, progress=progress).widths
+        inverse[method] = {**_stats(widths / w_min), "seconds": time.perf_counter() - t0}
+        inverse[method]["widths"] = widths
+    gap = inverse["svd"]["widths"] - inverse["exact"]["widths"]
+    plot_histograms(
+        {m: inverse[m].pop("widths") / w_min for m in ("svd", "exact")},
+        out / "inverse_widths.png",
+        xlabel="tightest opening width / nominal minimum width",
+        title=f"{name}: inverse fitting, each usable pool configuration",
+        marks={"nominal minimum width": 1.0},
+    )
+    card["inverse"] = {**inverse, "exact_narrower_share": float(np.mean(gap > 1e-12)),
+                       "svd_excess_median": float(np.median(gap) / w_min)}  # fmt: skip
+    lines += [
+        "## Inverse fitting (each usable configuration with its tightest opening)",
+        "",
+        f"Widths relative to the nominal exact minimum width {w_min:.4f}:",
+        "",
+        "| method | min | median | max | time (s) |",
+        "|---|---|---|---|---|",
+        *(
+            f"| {m} | {inverse[m]['min']:.4f} | {inverse[m]['median']:.4f} "
+            f"| {inverse[m]['max']:.4f} | {inverse[m]['seconds']:.2f} |"
+            for m in ("svd", "exact")
+        ),
+        "",
+        f"The exact opening is narrower than the SVD one for "
+        f"{card['inverse']['exact_narrower_share']:.1%} of the configurations (median excess "
+        f"of SVD {card['inverse']['svd_excess_median']:.2%} of the nominal minimum width).",
+        "",
+        "![inverse-fitting widths](inverse_widths.png)",
+        "",
+    ]
+    step("inverse fitting")
+
+    # Direct fitting -------------------------------------------------------------------------
+    t0 = time.perf_counter()
+    labels = label_openings(pool, sizes.openings, seed=seed + 1, clearance=CLEARANCE,
+                            progress=progress)  # fmt: skip
+    t_labels = time.perf_counter() - t0
+    labels.write(out / "openings.parquet", overwrite=True)
+    arrays = training_arrays(labels, pool)
+    slack = difficulty(structure, labels.directions, labels.widths)["slack"]
+    card["openings"] = {
+        "openings": labels.counts["openings"],
+        "fitted": labels.counts["fitted"],
+        "fitted_share": labels.counts["fitted"] / labels.counts["openings"],
+        "labels": int(len(np.unique(arrays["sample_id"]))),
+        "need_morphing": float(np.mean(slack < 1)),
+        "slack": _stats(slack),
+        "seconds": t_labels,
+    }
+    o = card["openings"]
+    lines += [
+        "## Direct-fitting openings (tight distribution)",
+        "",
+        f"- {o['openings']} openings, directions uniform on the sphere, widths between the "
+        f"pool's narrowest width along the direction and the nominal width (slack h / "
+        f"w_nominal {_fmt(o['slack'], 3)}; {o['need_morphing']:.1%} need morphing)",
+        f"- labelled with the best configuration fitting (1 - {CLEARANCE}) h: {o['fitted']} "
+        f"fitted ({o['fitted_share']:.2%}), {o['labels']} distinct label configurations "
+        f"({t_labels:.2f} s)",
+        "",
+    ]
+    step("direct fitting")
+
+    # Training -------------------------------------------------------------------------------
+    arrays["tightest_width"] = narrowest_along(pool.positions, arrays["directions"], pool.usable)
+    profile = get_profile("default", epochs=sizes.epochs, repeats=sizes.repeats,
+                          patience=sizes.patience, seed=seed)  # fmt: skip
+    provenance = {"distribution": "tight", "clearance": CLEARANCE, "spread": sizes.spread}
+    res = train_layout(structure, arrays, LAYOUT, profile, progress=progress,
+                       provenance=provenance)  # fmt: skip
+    runs = pl.concat([evaluate([res], arrays, "card"), baseline_runs(res, arrays, "card")])
+    history = history_frame([res], "card")
+    write_results(runs, history, out / "training")
+    plot_learning_curves(history, [res.layout], out / "learning_curves.png")
+    predictor = res.predictor()
+    predictor.save(out / "predictor")
+    nets = runs.filter(pl.col("method") == "network")
+    baselines = runs.filter(pl.col("method") != "network")
+    card["training"] = {
+        "layout": LAYOUT,
+        "accuracy": float(nets["accuracy"].mean()),
+        "accuracy_best": float(nets["accuracy"].max()),
+        "accuracy_morphing": float(nets["accuracy_morphing"].mean()),
+        "baselines": dict(zip(baselines["method"], baselines["accuracy"].cast(float))),
+        "report_openings": len(res.split.report),
+        "epochs_run": float(nets["epochs_run"].mean()),
+        "seconds": res.seconds,
+    }
+    tr_ = card["training"]
+    lines += [
+        "## Predictor (FK-verified accuracy on the held-out test split)",
+        "",
+        f"Our default protocol (sign-invariant input, one class per label configuration, "
+        f"{CLEARANCE:.0%} clearance labels, early stopping on FK-verified validation accuracy)"
+        f" on [{LAYOUT.replace('-', ' ')}], {sizes.epochs} epochs at most, {sizes.repeats} "
+        f"repeats, {res.seconds:.0f} s: accuracy {tr_['accuracy']:.2%} (best repeat "
+        f"{tr_['accuracy_best']:.2%}) on {tr_['report_openings']} openings; always-nominal "
+        f"{tr_['baselines']['nominal']:.2%}, nearest neighbour "
+        f"{tr_['baselines']['nearest']:.2%}, the label itself {tr_['baselines']['label']:.2%}.",
+        "",
+        table1(runs),
+        "",
+        "Accuracy (%) by slack h / w_nominal (below 1 the opening needs morphing):",
+        "",
+        difficulty_table(runs, "slack", LAYOUT),
+        "",
+        "![learning curves](learning_curves.png)",
+        "",
+    ]
+    step("training")
+
+    # Certified morphing ---------------------------------------------------------------------
+    test = res.split.report
+    a, h = arrays["directions"][test], arrays["widths"][test]
+    t0 = time.perf_counter()
+    morph = predictor.morph(a, h, pool=pool, bounds=sizes.bounds)
+    per_opening = (time.perf_counter() - t0) / len(h)
+    steps = np.cumsum([0, *(len(p) for p in morph.path)])  # certificate i: rows steps[i]:[i+1]
+    np.savez(out / "morph.npz", directions=a, widths=h, rest_lengths=morph.rest_lengths,
+             fitted=morph.fitted, source=morph.source, bounds=np.array(sizes.bounds),
+             paths=np.concatenate(morph.path), path_starts=steps)  # fmt: skip
+    names, numbers = np.unique(morph.source, return_counts=True)
+    clear = morph.clearance[morph.fitted]
+    card["morph"] = {
+        "openings": len(h),
+        "network_alone": float(np.mean(morph.source == "proposal")),
+        "certified": float(morph.fitted.mean()),
+        "sources": dict(zip(names.tolist(), numbers.tolist())),
+        "ms_per_opening": 1e3 * per_opening,
+        "clearance_min": float(clear.min()) if clear.size else None,
+    }
+    m = card["morph"]
+    lines += [
+        "## Certified morphing (held-out openings that the pool can fit)",
+        "",
+        f"- {m['openings']} openings, actuator range [{sizes.bounds[0]:.4g}, "
+        f"{sizes.bounds[1]:.4g}], pool as the fallback: network alone {m['network_alone']:.2%},"
+        f" certified {m['certified']:.2%}; sources: "
+        + ", ".join(f"{k}: {v}" for k, v in m["sources"].items()),
+        f"- {m['ms_per_opening']:.3f} ms per opening (batched, including the network)",
+        "",
+    ]
+    step("morphing")
+
+    # A short course -------------------------------------------------------------------------
+    course = random_course(structure, sizes.course, seed)
+    result = run_course(structure, course, predictor_proposer(predictor),
+                        fallbacks=pool_proposer(pool), steps=sizes.steps, bounds=sizes.bounds,
+                        frames_per_segment=sizes.frames)  # fmt: skip
+    plot_course(result, out / "course.png")
+    card["course"] = {
+        "name": course.name,
+        "openings": len(course.openings),
+        "passed": result.passed,
+        "fitted": sum(r.fitted for r in result.openings),
+    }
+    lines += [
+        f"## Obstacle course {course.name}: passed={result.passed}",
+        "",
+        "Gaps 82-97% of the nominal width along random normals about the path; openings "
+        "spaced and plates sized in multiples of the robot's nominal diameter.",
+        "",
+        result.table(),
+        "",
+        "![course](course.png)",
+        "",
+    ]
+    step("course")
+    bar.close()
+
+    card["seconds"] = time.perf_counter() - clock
+    card["figures"] = list(_FIGURES)
+    lines += [f"Total time {card['seconds']:.0f} s (seed {seed}, size {size}).", ""]
+    (out / "card.json").write_text(json.dumps(card, indent=1) + "\n")
+    path = out / "card.md"
+    path.write_text("\n".join(lines))
+    return path
+
+
+def _describe(structure: Structure) -> dict[str, Any]:
+    rods = int(structure.is_rod.sum())
+    return {
+        "nodes": structure.num_nodes,
+        "members": structure.num_members,
+        "rods": rods,
+        "cables": structure.num_members - rods,
+        "actuated": len(structure.actuated_indices),
+        "digest": structure.digest,
+    }
+
+
+# The comparison page ----------------------------------------------------------------------
+_ROWS: tuple[tuple[str, str, Any], ...] = (
+    ("nodes / rods / cables / actuated", "structure",
+     lambda s: f"{s['nodes']} / {s['rods']} / {s['cables']} / {s['actuated']}"),
+    ("nominal: converged, stable", "nominal", lambda n: f"{n['converged']}, {n['stable']}"),
+    ("stability margin (smallest nonzero Hessian eigenvalue)", "nominal",
+     lambda n: f"{n['stability_margin']:.4g}"),
+    ("cable lengths (median)", "nominal", lambda n: f"{n['cable_lengths']['median']:.4f}"),
+    ("rod lengths (median)", "nominal", lambda n: f"{n['rod_lengths']['median']:.4f}"),
+    ("nominal width: exact min to max", "nominal",
+     lambda n: f"{n['min_width']:.4f} to {n['max_width']:.4f}"),
+    ("spread (fraction of smallest actuated rest length)", "sizes",
+     lambda s: f"+/- {s['spread']:.4g} ({s['fraction']:.0%})"),
+    ("actuator range", "sizes", lambda s: f"[{s['bounds'][0]:.4g}, {s['bounds'][1]:.4g}]"),
+    ("pool: samples, usable share", "pool", lambda p: f"{p['samples']}, {p['usable']:.2%}"),
+    ("inverse widths / nominal min (median): svd, exact", "inverse",
+     lambda i: f"{i['svd']['median']:.3f}, {i['exact']['median']:.3f}"),
+    ("openings: fitted share, label configurations", "openings",
+     lambda o: f"{o['fitted_share']:.2%}, {o['labels']}"),
+    ("openings that need morphing", "openings", lambda o: f"{o['need_morphing']:.1%}"),
+    ("predictor accuracy (FK-verified, mean of repeats)", "training",
+     lambda t: f"{t['accuracy']:.2%}"),
+    ("predictor on openings that need morphing", "training",
+     lambda t: f"{t['accuracy_morphing']:.2%}"),
+    ("baselines: nominal / nearest / label", "training",
+     lambda t: " / ".join(f"{t['baselines'][k]:.1%}" for k in ("nominal", "nearest", "label"))),
+    ("certified morphing: network alone, certified", "morph",
+     lambda m: f"{m['network_alone']:.2%}, {m['certified']:.2%}"),
+    ("morphing time (ms per opening)", "morph", lambda m: f"{m['ms_per_opening']:.3f}"),
+    ("course: passed (openings fitted)", "course",
+     lambda c: f"{c['passed']} ({c['fitted']} of {c['openings']})"),
+    ("card time (s)", "seconds", lambda s: f"{s:.0f}"),
+)  # fmt: skip
+_COMPARED_FIGURES = ("nominal.png", "course.png")
+
+
+def compare(cards: Sequence[str | Path], out: str | Path) -> Path:
+    """A markdown page comparing cards side by side (one column per card folder, as written
+    by :func:`robot_card`): the headline numbers of every ``card.json`` and the nominal and
+    course figures, copied into ``figures/robots/`` beside ``out``. Returns ``out``.
+
+    Example:
+        >>> import tempfile, pathlib, tensegrity_rs as tr
+        >>> d = pathlib.Path(tempfile.mkdtemp())
+        >>> _ = robot_card(tr.prism(3), d / "prism-3", size="tiny", progress=False)
+        >>> page = compare([d / "prism-3"], d / "docs" / "robots.md")
+        >>> page.read_text().splitlines()[2].startswith("| | prism-3 |")
+        True
+    """
+    folders = [Path(c) for c in cards]
+    if not folders:
+        raise _core.TensegrityInputError("cards: give at least one card folder")
+    loaded = []
+    for folder in folders:
+        file = folder / "card.json"
+        try:
+            loaded.append(json.loads(file.read_text()))
+        except (OSError, ValueError) as e:
+            raise _core.TensegrityInputError(f"cards: {file} is not a readable card ({e})") from e
+    out = Path(out)
+    figures = out.parent / "figures" / "robots"
+    figures.mkdir(parents=True, exist_ok=True)
+    names = [c["name"] for c in loaded]
+    lines = [
+        "# Robots side by side",
+        "",
+        "| | " + " | ".join(names) + " |",
+        "|---|" + "---|" * len(names),
+    ]
+    for label, key, show in _ROWS:
+        lines.append(f"| {label} | " + " | ".join(show(c[key]) for c in loaded) + " |")
+    lines += [""]
+    for figure in _COMPARED_FIGURES:
+        cells = []
+        for folder, name in zip(folders, names):
+            target = figures / f"{name}-{figure}"
+            shutil.copyfile(folder / figure, target)
+            cells.append(f"![{name}]({target.relative_to(out.parent).as_posix()})")
+        lines += ["| " + " | ".join(names) + " |", "|" + "---|" * len(names),
+                  "| " + " | ".join(cells) + " |", ""]  # fmt: skip
+    sizes = {c["sizes"]["size"] for c in loaded}
+    lines += [
+        f"Cards of size {', '.join(sorted(sizes))}, each from `tensegrity card --structure SPEC "
+        "--out runs/cards/NAME` (`make cards` runs them and this page); each card's own page "
+        "is `runs/cards/NAME/card.md`. Sizes are derived from each structure: see "
+        "[the robot card](../README.md#robot-card).",
+        "",
+    ]
+    out.write_text("\n".join(lines))
+    return out
+
+
+def add_card(subparsers: argparse._SubParsersAction) -> None:
+    """``tensegrity card``: the robot card of one structure.
+
+    Example:
+        >>> p = argparse.ArgumentParser(); add_card(p.add_subparsers())
+        >>> p.parse_args(["card", "--out", "runs/x", "--size", "tiny"]).size
+        'tiny'
+    """
+    card = subparsers.add_parser(
+        "card",
+        help="one robot from its structure to a trained, certified predictor: card.md",
+        description="Run the robot card of a structure: nominal equilibrium and stability, a "
+        "pool, inverse- and direct-fitting openings, a trained predictor with FK-verified "
+        "accuracy, certified morphing and a short course; writes OUT/card.md, OUT/card.json "
+        "and the figures. Sizes are derived from the structure.",
+    )
+    card.add_argument("--structure", default="six-bar", help="six-bar, prism-P or a structure file")
+    card.add_argument("--out", type=Path, required=True, help="output folder (runs/NAME)")
+    card.add_argument("--size", choices=sorted(SIZES), default="default",
+                      help="default (minutes on 2 cores) or tiny (seconds)")  # fmt: skip
+    card.add_argument("--seed", type=int, default=0, help="seed of every job (default: 0)")
+    card.add_argument("--quiet", action="store_true", help="no progress bars")
+    card.set_defaults(run=_run_card)
+
+
+def _run_card(args: argparse.Namespace) -> int:
+    from tensegrity_rs.cli import _check_out, _structure
+
+    _check_out(args, folder=True)
+    structure = _structure(args.structure)
+    path = robot_card(structure, args.out, size=args.size, seed=args.seed,
+                      progress=not args.quiet)  # fmt: skip
+    print(f"wrote {path}", file=sys.stderr)
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m tensegrity_rs.card compare CARD_DIR... --out docs/robots.md``."""
+    parser = argparse.ArgumentParser(prog="python -m tensegrity_rs.card")
+    commands = parser.add_subparsers(dest="command", required=True)
+    cmp = commands.add_parser("compare", help="the side-by-side page of several cards")
+    cmp.add_argument("cards", nargs="+", type=Path, help="card folders")
+    cmp.add_argument("--out", type=Path, default=Path("docs/robots.md"))
+    args = parser.parse_args(argv)
+    try:
+        print(f"wrote {compare(args.cards, args.out)}", file=sys.stderr)
+    except (_core.TensegrityInputError, OSError) as e:
+        print(f"{parser.prog}: error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
