@@ -7,7 +7,7 @@ STAMP := $(VENV)/.deps-installed
 EXT_STAMP := $(VENV)/.ext-built
 RUST_SOURCES := $(shell find rust -name '*.rs') rust/Cargo.toml Cargo.toml Cargo.lock
 
-.PHONY: install test demo bench lint clean
+.PHONY: install test demo cards bench lint clean
 
 install: $(EXT_STAMP)
 
@@ -36,6 +36,16 @@ test: install
 
 demo: install
 	$(PY) -m tensegrity_rs.demo
+
+# Robot cards of three robots (minutes each on 2 cores) and their side-by-side page.
+CARDS := runs/cards
+cards: install
+	$(PY) -m tensegrity_rs.cli card --structure six-bar --out $(CARDS)/six-bar
+	$(PY) -m tensegrity_rs.cli card --structure tests/data/robots/three_prism.json \
+		--out $(CARDS)/three-prism
+	$(PY) -m tensegrity_rs.cli card --structure prism:4 --out $(CARDS)/prism-4
+	$(PY) -m tensegrity_rs.card compare $(CARDS)/six-bar $(CARDS)/three-prism \
+		$(CARDS)/prism-4 --out docs/robots.md
 
 bench: install
 	$(PY) bench/fk.py

@@ -16,8 +16,11 @@ Sizes come from the structure, never from six-bar constants (:func:`card_sizes`)
 - actuator range of morphing and the course: smallest actuated nominal rest length minus
   the spread to the largest plus the spread (one scalar range for every actuator);
 - pool: 400 samples per actuated member, at least 2,000 and at most 10,000; openings:
-  twice the pool; widths and course gaps relative to the robot's nominal widths, course
-  distances and plates in multiples of its nominal diameter.
+  twice the pool; widths relative to the robot's nominal widths;
+- label clearance: our 3%, or a quarter of the pool's median reach (how much narrower
+  than nominal it gets along a direction) where that is less;
+- course: gaps 25% to 90% of the way from the pool's narrowest width along the normal
+  to the nominal width; distances and plates in multiples of the nominal diameter.
 
 Command line: ``tensegrity card --structure SPEC --out runs/NAME [--size tiny|default]``;
 ``python -m tensegrity_rs.card compare CARD_DIR... --out docs/robots.md`` builds the
@@ -39,13 +42,16 @@ import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
 from tensegrity_rs import _core
 from tensegrity_rs._checks import SEED_MAX, integer
 from tensegrity_rs.structure import Structure
+
+if TYPE_CHECKING:
+    from tensegrity_rs.datasets import Pool
 
 Size = Literal["default", "tiny"]
 
@@ -88,7 +94,11 @@ USABLE_TARGET = 0.95
 PROBE_HALVINGS = 6
 """How often the spread rule halves the fraction before it gives up (40% down to 1.25%)."""
 CLEARANCE = 0.03
-"""Label clearance of our protocol (labels fit ``(1 - 0.03) h``)."""
+"""Label clearance of our protocol (labels fit ``(1 - 0.03) h``), at most; a robot that
+deforms less gets less (:func:`label_clearance`)."""
+COURSE_FRACTION = (0.25, 0.9)
+"""Course gaps: this share of the way from the narrowest width the pool reaches along the
+normal (0) to the nominal width (1)."""
 LAYOUT = "80-80-60-50"
 """The hidden layout trained (the paper's best of Table 1)."""
 _PROBE_SEED_OFFSET = 7_919  # the probe draws other samples than the pool
@@ -203,6 +213,29 @@ def card_sizes(structure: Structure, size: Size = "default", *, seed: int = 0) -
         steps=rule["steps"],
         frames=rule["frames"],
     )
+
+
+def label_clearance(pool: Pool, count: int = 512, *, seed: int = 0) -> tuple[float, float]:
+    """The label clearance of the card: our protocol's 3%, or a quarter of the robot's
+    median reach where that is less. The reach along a direction is ``1 - w_narrowest /
+    w_nominal``, how much narrower than nominal the pool gets along it (median over
+    ``count`` random directions); a clearance beyond it would leave most openings without
+    a label. Returns the clearance and the median reach.
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> clearance, reach = label_clearance(tr.generate_pool(tr.six_bar(), 200, spread=0.1,
+        ...                                                      progress=False))
+        >>> clearance, reach > 0.2
+        (0.03, True)
+    """
+    from tensegrity_rs.openings import narrowest_along, unit_directions, width
+
+    rng = np.random.default_rng(integer(seed, "seed", 0, SEED_MAX))
+    a = unit_directions(rng.standard_normal((integer(count, "count", 1), 3)))
+    narrow = narrowest_along(pool.positions, a, pool.usable)
+    reach = float(np.median(1 - narrow / width(pool.structure.nominal_positions, a)))
+    return min(CLEARANCE, reach / 4), reach
 
 
 def _stats(values: np.ndarray) -> dict[str, float]:
@@ -423,8 +456,9 @@ def robot_card(
     step("inverse fitting")
 
     # Direct fitting -------------------------------------------------------------------------
+    clearance, reach = label_clearance(pool, seed=seed + 2)
     t0 = time.perf_counter()
-    labels = label_openings(pool, sizes.openings, seed=seed + 1, clearance=CLEARANCE,
+    labels = label_openings(pool, sizes.openings, seed=seed + 1, clearance=clearance,
                             progress=progress)  # fmt: skip
     t_labels = time.perf_counter() - t0
     labels.write(out / "openings.parquet", overwrite=True)
@@ -435,6 +469,8 @@ def robot_card(
         "fitted": labels.counts["fitted"],
         "fitted_share": labels.counts["fitted"] / labels.counts["openings"],
         "labels": int(len(np.unique(arrays["sample_id"]))),
+        "clearance": clearance,
+        "reach_median": reach,
         "need_morphing": float(np.mean(slack < 1)),
         "slack": _stats(slack),
         "seconds": t_labels,
@@ -446,7 +482,10 @@ def robot_card(
         f"- {o['openings']} openings, directions uniform on the sphere, widths between the "
         f"pool's narrowest width along the direction and the nominal width (slack h / "
         f"w_nominal {_fmt(o['slack'], 3)}; {o['need_morphing']:.1%} need morphing)",
-        f"- labelled with the best configuration fitting (1 - {CLEARANCE}) h: {o['fitted']} "
+        f"- the pool's median reach (1 - narrowest / nominal width along a direction) is "
+        f"{reach:.2%}, so labels get clearance {clearance:.2%} (3%, or a quarter of the reach "
+        "where that is less)",
+        f"- labelled with the best configuration fitting (1 - {clearance:.4f}) h: {o['fitted']} "
         f"fitted ({o['fitted_share']:.2%}), {o['labels']} distinct label configurations "
         f"({t_labels:.2f} s)",
         "",
@@ -457,7 +496,7 @@ def robot_card(
     arrays["tightest_width"] = narrowest_along(pool.positions, arrays["directions"], pool.usable)
     profile = get_profile("default", epochs=sizes.epochs, repeats=sizes.repeats,
                           patience=sizes.patience, seed=seed)  # fmt: skip
-    provenance = {"distribution": "tight", "clearance": CLEARANCE, "spread": sizes.spread}
+    provenance = {"distribution": "tight", "clearance": clearance, "spread": sizes.spread}
     res = train_layout(structure, arrays, LAYOUT, profile, progress=progress,
                        provenance=provenance)  # fmt: skip
     runs = pl.concat([evaluate([res], arrays, "card"), baseline_runs(res, arrays, "card")])
@@ -483,7 +522,7 @@ def robot_card(
         "## Predictor (FK-verified accuracy on the held-out test split)",
         "",
         f"Our default protocol (sign-invariant input, one class per label configuration, "
-        f"{CLEARANCE:.0%} clearance labels, early stopping on FK-verified validation accuracy)"
+        f"{clearance:.2%} clearance labels, early stopping on FK-verified validation accuracy)"
         f" on [{LAYOUT.replace('-', ' ')}], {sizes.epochs} epochs at most, {sizes.repeats} "
         f"repeats, {res.seconds:.0f} s: accuracy {tr_['accuracy']:.2%} (best repeat "
         f"{tr_['accuracy_best']:.2%}) on {tr_['report_openings']} openings; always-nominal "
@@ -535,7 +574,10 @@ def robot_card(
     step("morphing")
 
     # A short course -------------------------------------------------------------------------
-    course = random_course(structure, sizes.course, seed)
+    def narrowest(a: np.ndarray) -> np.ndarray:
+        return narrowest_along(pool.positions, a, pool.usable)
+
+    course = random_course(structure, sizes.course, seed, COURSE_FRACTION, narrowest=narrowest)
     result = run_course(structure, course, predictor_proposer(predictor),
                         fallbacks=pool_proposer(pool), steps=sizes.steps, bounds=sizes.bounds,
                         frames_per_segment=sizes.frames)  # fmt: skip
@@ -549,8 +591,10 @@ def robot_card(
     lines += [
         f"## Obstacle course {course.name}: passed={result.passed}",
         "",
-        "Gaps 82-97% of the nominal width along random normals about the path; openings "
-        "spaced and plates sized in multiples of the robot's nominal diameter.",
+        f"Random normals about the path; each gap {COURSE_FRACTION[0]:.0%} to "
+        f"{COURSE_FRACTION[1]:.0%} of the way from the narrowest width the pool reaches along "
+        "its normal to the nominal width; openings spaced and plates sized in multiples of "
+        "the robot's nominal diameter.",
         "",
         result.table(),
         "",
@@ -600,7 +644,8 @@ _ROWS: tuple[tuple[str, str, Any], ...] = (
      lambda i: f"{i['svd']['median']:.3f}, {i['exact']['median']:.3f}"),
     ("openings: fitted share, label configurations", "openings",
      lambda o: f"{o['fitted_share']:.2%}, {o['labels']}"),
-    ("openings that need morphing", "openings", lambda o: f"{o['need_morphing']:.1%}"),
+    ("median reach (1 - narrowest / nominal width), label clearance", "openings",
+     lambda o: f"{o['reach_median']:.1%}, {o['clearance']:.2%}"),
     ("predictor accuracy (FK-verified, mean of repeats)", "training",
      lambda t: f"{t['accuracy']:.2%}"),
     ("predictor on openings that need morphing", "training",

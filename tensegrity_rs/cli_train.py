@@ -68,7 +68,11 @@ def _data_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--pool-size", type=int, default=20_000, help="pool size (default: 20000)")
     p.add_argument("--openings", type=int, default=40_000, help="openings (default: 40000)")
     p.add_argument(
-        "--spread", type=float, default=0.1, help="cables 0.25 +/- spread (default: 0.1)"
+        "--spread",
+        type=float,
+        default=None,
+        help="actuated rest lengths uniform in nominal +/- spread (default: 40%% of the "
+        "smallest actuated nominal rest length, 0.1 for the six-bar)",
     )
     p.add_argument(
         "--clearance",
@@ -110,12 +114,14 @@ def load_arrays(args: argparse.Namespace, structure: Structure) -> tuple[dict, d
             raise _core.TensegrityInputError(f"arrays: {path} is not a readable .npz ({e})") from e
         return arrays, {"source": str(path), "distribution": "given"}
     from tensegrity_rs import datasets
+    from tensegrity_rs.morphing import default_spread
     from tensegrity_rs.openings import narrowest_along
 
     progress = not args.no_progress
     width_range = None if args.width_range is None else _core.parse_width_range(args.width_range)
+    spread = default_spread(structure) if args.spread is None else args.spread
     pool = datasets.generate_pool(
-        structure, args.pool_size, spread=args.spread, seed=args.seed, progress=progress
+        structure, args.pool_size, spread=spread, seed=args.seed, progress=progress
     )
     openings = datasets.label_openings(
         pool,
@@ -129,7 +135,7 @@ def load_arrays(args: argparse.Namespace, structure: Structure) -> tuple[dict, d
     provenance = {
         "pool_size": args.pool_size,
         "openings": args.openings,
-        "spread": args.spread,
+        "spread": spread,
         "clearance": args.clearance,
         "seed": args.seed,
         "distribution": args.distribution,

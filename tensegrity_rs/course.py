@@ -12,6 +12,7 @@ certificate's own path, and a failure is reported).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -371,28 +372,40 @@ def run_course(
         )
         s = x_to @ o.normal
         place = o.position - o.normal * (s.max() + s.min()) / 2
-        segment = _travel(course, place_prev, place, transition.positions, frames_per_segment)
+        leave = k - 1 if k else None
+        segment = _travel(course, place_prev, place, transition.positions, frames_per_segment,
+                          leave, k)  # fmt: skip
         frames.extend(segment)
         collisions = sum(_collides(structure, course, f) for f in [*segment, x_to + place])
         results.append(OpeningResult(k, one, transition, place, collisions))
         rest, x, place_prev = one.rest_lengths[0], x_to, place
     end = course.end - x.mean(axis=0)
-    frames.extend(_travel(course, place_prev, end, x[None], frames_per_segment))
+    last = len(course.openings) - 1
+    frames.extend(_travel(course, place_prev, end, x[None], frames_per_segment, last))
     return CourseResult(course, structure, results, np.array(frames))
 
 
-def _travel(course, p0, p1, shapes, count):
-    """World frames from placement p0 to p1: hold the old shape until the robot is clear of
-    the plates behind it, morph through ``shapes`` in the free stretch, then hold the new one.
+def _travel(course, p0, p1, shapes, count, leave=None, enter=None):
+    """World frames from placement p0 to p1: leave opening ``leave`` (None: the start)
+    straight along its plates holding the old shape until clear of them, morph through
+    ``shapes`` on the way, then enter opening ``enter`` (None: the end) straight along its
+    plates holding the new one. Straight along the plates is the travel direction projected
+    onto them, so a robot whose placements differ across the gaps (an elongated one) does
+    not cut through a plate on the diagonal between them.
     """
-    length = max(float(np.linalg.norm(p1 - p0)), 1e-12)
     reach = course.plate_size / 2 + np.linalg.norm(shapes, axis=-1).max()
-    t_exit, t_enter = min(reach / length, 0.5), max(1 - reach / length, 0.5)
+    along = lambda k: course.plates(k)[0][1][1]  # noqa: E731  (in-plane travel axis)
+    a = p0 if leave is None else p0 + reach * along(leave)
+    b = p1 if enter is None else p1 - reach * along(enter)
+    points = np.array([p0, a, b, p1])
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
     out = []
-    for t in np.linspace(0, 1, count, endpoint=False):
-        m = np.clip((t - t_exit) / max(t_enter - t_exit, 1e-12), 0, 1)
+    for t in np.linspace(0, arc[-1], count, endpoint=False):
+        leg = min(int(np.searchsorted(arc, t, side="right")) - 1, 2)
+        f = (t - arc[leg]) / max(arc[leg + 1] - arc[leg], 1e-12)
+        m = np.clip((t - arc[1]) / max(arc[2] - arc[1], 1e-12), 0, 1)
         shape = shapes[int(round(m * (len(shapes) - 1)))]
-        out.append(shape + (1 - t) * p0 + t * p1)
+        out.append(shape + (1 - f) * points[leg] + f * points[leg + 1])
     return out
 
 
@@ -452,19 +465,39 @@ def preset_course(structure: Structure, name: str = "slots") -> Course:
     return _scene(structure, unit_directions(normals), np.array(fractions), name)
 
 
-def random_course(structure: Structure, count: int = 6, seed: int = 0,
-                  fraction: tuple[float, float] = (0.82, 0.97)) -> Course:  # fmt: skip
+def random_course(
+    structure: Structure,
+    count: int = 6,
+    seed: int = 0,
+    fraction: tuple[float, float] = (0.82, 0.97),
+    *,
+    narrowest: Callable[[NDArray[np.float64]], NDArray[np.float64]] | None = None,
+) -> Course:
     """Openings along x, normals at random angles about the path (perpendicular to it, so the
     robot travels within each gap), widths a random fraction of the robot's nominal width;
     distances and plates as in :func:`preset_course`.
+
+    With ``narrowest`` (normals (K, 3) -> the narrowest width the robot reaches along each,
+    e.g. :func:`~tensegrity_rs.openings.narrowest_along` over a pool) the widths lie
+    instead a random ``fraction`` of the way from that narrowest width (0) to the nominal
+    width (1), so the scene asks of every robot what it can do, however far it deforms.
 
     Example:
         >>> import tensegrity_rs as tr
         >>> len(random_course(tr.six_bar(), count=3).openings)
         3
+        >>> c = random_course(tr.prism(4), 2, narrowest=lambda a: np.ones(len(a)),
+        ...                   fraction=(0.0, 0.0))
+        >>> [o.width for o in c.openings]
+        [1.0, 1.0]
     """
     count, seed = integer(count, "count", 1), integer(seed, "seed", 0, SEED_MAX)
     rng = np.random.default_rng(seed)
     angle = rng.uniform(0, np.pi, count)
     a = unit_directions(np.stack([np.zeros(count), np.cos(angle), np.sin(angle)], axis=1))
-    return _scene(structure, a, rng.uniform(*fraction, count), f"random-{seed}")
+    u = rng.uniform(*fraction, count)
+    if narrowest is not None:
+        nominal = width(structure.nominal_positions, a)
+        low = floats(narrowest(a), "narrowest")
+        u = (low + u * (nominal - low)) / nominal
+    return _scene(structure, a, u, f"random-{seed}")

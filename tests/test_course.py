@@ -147,3 +147,27 @@ def test_a_path_with_one_point_is_an_error() -> None:
         Course.from_arrays([[0, 0, 0]], [[0, 0, 1]], [0.4], lead=0.0)
     with pytest.raises(tr.TensegrityInputError, match="name"):
         preset_course(tr.six_bar(), "nowhere")
+
+
+def test_an_elongated_robot_enters_and_leaves_along_the_plates() -> None:
+    # The three-prism is three times longer than its narrowest width: its placements differ
+    # across the gaps, and travelling straight between them used to cut through the plates.
+    from conftest import three_prism
+    from tensegrity_rs.morphing import actuator_bounds, pool_proposer
+
+    prism = three_prism()
+    pool = tr.generate_pool(prism, 300, spread=0.2, progress=False)
+
+    def narrowest(a: np.ndarray) -> np.ndarray:
+        return tr.narrowest_along(pool.positions, a, pool.usable)
+
+    course = random_course(prism, 4, 0, (0.25, 0.9), narrowest=narrowest)
+    result = run_course(prism, course, pool_proposer(pool), steps=6, frames_per_segment=12,
+                        bounds=actuator_bounds(prism, 0.2))  # fmt: skip
+    assert result.passed
+    boxes = [b for k in range(len(course.openings)) for b in course.plates(k)]
+    points = np.linspace(0, 1, 7)[:, None, None]
+    i, j = prism.members[:, 0], prism.members[:, 1]
+    for frame in result.frames:
+        along = ((1 - points) * frame[i] + points * frame[j]).reshape(-1, 3)
+        assert not any(points_in_box(along, box).any() for box in boxes)
