@@ -17,6 +17,8 @@ Sizes come from the structure, never from six-bar constants (:func:`card_sizes`)
   the spread to the largest plus the spread (one scalar range for every actuator);
 - pool: 400 samples per actuated member, at least 2,000 and at most 10,000; openings:
   twice the pool; widths relative to the robot's nominal widths;
+- training: the same work for every robot, 2.4 million opening-epochs (120 epochs of the
+  largest data set), at most 300 epochs (the default profile's); patience a quarter;
 - label clearance: our 3%, or a quarter of the pool's median reach (how much narrower
   than nominal it gets along a direction) where that is less;
 - course: gaps 25% to 90% of the way from the pool's narrowest width along the normal
@@ -61,9 +63,9 @@ SIZES: dict[str, dict[str, int]] = {
         "pool_per_actuated": 400,
         "pool_min": 2_000,
         "pool_max": 10_000,
-        "epochs": 120,
+        "epochs_max": 300,
+        "opening_epochs": 2_400_000,
         "repeats": 3,
-        "patience": 30,
         "course": 6,
         "steps": 20,
         "frames": 24,
@@ -74,18 +76,19 @@ SIZES: dict[str, dict[str, int]] = {
         "pool_per_actuated": 10,
         "pool_min": 100,
         "pool_max": 300,
-        "epochs": 3,
+        "epochs_max": 3,
+        "opening_epochs": 1_800,
         "repeats": 1,
-        "patience": 3,
         "course": 2,
         "steps": 4,
         "frames": 4,
         "probe": 64,
     },
 }
-"""Per card size: pool samples per actuated member and the pool's bounds, training epochs,
-repeats and early-stopping patience, course openings, morphing steps and frames between
-openings, and the probe pool of the spread rule."""
+"""Per card size: pool samples per actuated member and the pool's bounds; training epochs
+(``opening_epochs`` / openings, at most ``epochs_max``: the same training work for every
+robot, 120 epochs of the largest data set, more epochs for smaller ones) and repeats; course
+openings, morphing steps and frames between openings; the probe pool of the spread rule."""
 
 OPENINGS_PER_SAMPLE = 2
 """Direct-fitting openings per pool sample."""
@@ -197,6 +200,7 @@ def card_sizes(structure: Structure, size: Size = "default", *, seed: int = 0) -
     k = len(structure.actuated_indices)
     fraction, spread, shares = probe_spread(structure, rule["probe"], seed=seed)
     pool = int(np.clip(rule["pool_per_actuated"] * k, rule["pool_min"], rule["pool_max"]))
+    epochs = max(1, min(rule["epochs_max"], rule["opening_epochs"] // (OPENINGS_PER_SAMPLE * pool)))
     return CardSizes(
         size=size,
         actuated=k,
@@ -206,9 +210,9 @@ def card_sizes(structure: Structure, size: Size = "default", *, seed: int = 0) -
         bounds=actuator_bounds(structure, spread),
         pool=pool,
         openings=OPENINGS_PER_SAMPLE * pool,
-        epochs=rule["epochs"],
+        epochs=epochs,
         repeats=rule["repeats"],
-        patience=rule["patience"],
+        patience=max(3, epochs // 4),
         course=rule["course"],
         steps=rule["steps"],
         frames=rule["frames"],
@@ -734,7 +738,12 @@ def add_card(subparsers: argparse._SubParsersAction) -> None:
         "accuracy, certified morphing and a short course; writes OUT/card.md, OUT/card.json "
         "and the figures. Sizes are derived from the structure.",
     )
-    card.add_argument("--structure", default="six-bar", help="six-bar, prism-P or a structure file")
+    card.add_argument(
+        "--structure",
+        default="six-bar",
+        help="the robot, as for the other commands: a preset (six-bar, prism P) or a "
+        "structure file (default: six-bar)",
+    )
     card.add_argument("--out", type=Path, required=True, help="output folder (runs/NAME)")
     card.add_argument("--size", choices=sorted(SIZES), default="default",
                       help="default (minutes on 2 cores) or tiny (seconds)")  # fmt: skip
