@@ -424,9 +424,10 @@ def robot_card(
     inverse = {}
     for method in ("svd", "exact"):
         t0 = time.perf_counter()
-        widths = inverse_openings(pool, method, progress=progress).widths
+        labelled = inverse_openings(pool, method, progress=progress)
+        widths = labelled.widths[np.argsort(labelled.frame["sample_id"].to_numpy())]
         inverse[method] = {**_stats(widths / w_min), "seconds": time.perf_counter() - t0}
-        inverse[method]["widths"] = widths
+        inverse[method]["widths"] = widths  # by sample id: the methods compared per sample
     gap = inverse["svd"]["widths"] - inverse["exact"]["widths"]
     plot_histograms(
         {m: inverse[m].pop("widths") / w_min for m in ("svd", "exact")},
@@ -652,8 +653,6 @@ _ROWS: tuple[tuple[str, str, Any], ...] = (
      lambda o: f"{o['reach_median']:.1%}, {o['clearance']:.2%}"),
     ("predictor accuracy (FK-verified, mean of repeats)", "training",
      lambda t: f"{t['accuracy']:.2%}"),
-    ("predictor on openings that need morphing", "training",
-     lambda t: f"{t['accuracy_morphing']:.2%}"),
     ("baselines: nominal / nearest / label", "training",
      lambda t: " / ".join(f"{t['baselines'][k]:.1%}" for k in ("nominal", "nearest", "label"))),
     ("certified morphing: network alone, certified", "morph",
@@ -715,7 +714,8 @@ def compare(cards: Sequence[str | Path], out: str | Path) -> Path:
         f"Cards of size {', '.join(sorted(sizes))}, each from `tensegrity card --structure SPEC "
         "--out runs/cards/NAME` (`make cards` runs them and this page); each card's own page "
         "is `runs/cards/NAME/card.md`. Sizes are derived from each structure: see "
-        "[the robot card](../README.md#robot-card).",
+        "[the robot card](../README.md#robot-card). Times are wall-clock on the machine that "
+        "ran the cards (here 2 cores shared with other work, so they vary several-fold).",
         "",
     ]
     out.write_text("\n".join(lines))
