@@ -715,7 +715,7 @@ def compare(cards: Sequence[str | Path], out: str | Path) -> Path:
         "--out runs/cards/NAME` (`make cards` runs them and this page); each card's own page "
         "is `runs/cards/NAME/card.md`. Sizes are derived from each structure: see "
         "[the robot card](../README.md#robot-card). Times are wall-clock on the machine that "
-        "ran the cards (here 2 cores shared with other work, so they vary several-fold).",
+        "ran the cards; where other work shares its cores they vary several-fold.",
         "",
     ]
     out.write_text("\n".join(lines))
