@@ -361,14 +361,7 @@ def robot_card(
         label_openings,
         training_arrays,
     )
-    from tensegrity_rs.evaluation import (
-        baseline_runs,
-        difficulty_table,
-        evaluate,
-        history_frame,
-        table1,
-        write_results,
-    )
+    from tensegrity_rs.evaluation import difficulty_table, result_tables, table1, write_results
     from tensegrity_rs.morphing import pool_proposer, predictor_proposer
     from tensegrity_rs.openings import narrowest_along
     from tensegrity_rs.plotting import plot_course, plot_histograms, plot_learning_curves
@@ -504,8 +497,7 @@ def robot_card(
     provenance = {"distribution": "tight", "clearance": clearance, "spread": sizes.spread}
     res = train_layout(structure, arrays, LAYOUT, profile, progress=progress,
                        provenance=provenance)  # fmt: skip
-    runs = pl.concat([evaluate([res], arrays, "card"), baseline_runs(res, arrays, "card")])
-    history = history_frame([res], "card")
+    runs, history = result_tables(res, arrays, "card")
     write_results(runs, history, out / "training")
     plot_learning_curves(history, [res.layout], out / "learning_curves.png")
     predictor = res.predictor()
@@ -631,37 +623,35 @@ def _describe(structure: Structure) -> dict[str, Any]:
 
 
 # The comparison page ----------------------------------------------------------------------
-_ROWS: tuple[tuple[str, str, Any], ...] = (
-    ("nodes / rods / cables / actuated", "structure",
-     lambda s: f"{s['nodes']} / {s['rods']} / {s['cables']} / {s['actuated']}"),
-    ("nominal: converged, stable", "nominal", lambda n: f"{n['converged']}, {n['stable']}"),
-    ("stability margin (smallest nonzero Hessian eigenvalue)", "nominal",
-     lambda n: f"{n['stability_margin']:.4g}"),
-    ("cable lengths (median)", "nominal", lambda n: f"{n['cable_lengths']['median']:.4f}"),
-    ("rod lengths (median)", "nominal", lambda n: f"{n['rod_lengths']['median']:.4f}"),
-    ("nominal width: exact min to max", "nominal",
-     lambda n: f"{n['min_width']:.4f} to {n['max_width']:.4f}"),
-    ("spread (fraction of smallest actuated rest length)", "sizes",
-     lambda s: f"+/- {s['spread']:.4g} ({s['fraction']:.0%})"),
-    ("actuator range", "sizes", lambda s: f"[{s['bounds'][0]:.4g}, {s['bounds'][1]:.4g}]"),
-    ("pool: samples, usable share", "pool", lambda p: f"{p['samples']}, {p['usable']:.2%}"),
-    ("inverse widths / nominal min (median): svd, exact", "inverse",
-     lambda i: f"{i['svd']['median']:.3f}, {i['exact']['median']:.3f}"),
-    ("openings: fitted share, label configurations", "openings",
-     lambda o: f"{o['fitted_share']:.2%}, {o['labels']}"),
-    ("median reach (1 - narrowest / nominal width), label clearance", "openings",
-     lambda o: f"{o['reach_median']:.1%}, {o['clearance']:.2%}"),
-    ("predictor accuracy (FK-verified, mean of repeats)", "training",
-     lambda t: f"{t['accuracy']:.2%}"),
-    ("baselines: nominal / nearest / label", "training",
-     lambda t: " / ".join(f"{t['baselines'][k]:.1%}" for k in ("nominal", "nearest", "label"))),
-    ("certified morphing: network alone, certified", "morph",
-     lambda m: f"{m['network_alone']:.2%}, {m['certified']:.2%}"),
-    ("morphing time (ms per opening)", "morph", lambda m: f"{m['ms_per_opening']:.3f}"),
-    ("course: passed (openings fitted)", "course",
-     lambda c: f"{c['passed']} ({c['fitted']} of {c['openings']})"),
-    ("card time (s)", "seconds", lambda s: f"{s:.0f}"),
-)  # fmt: skip
+_ROWS: dict[str, str] = {
+    # label: template filled from card.json (str.format_map)
+    "nodes / rods / cables / actuated":
+        "{structure[nodes]} / {structure[rods]} / {structure[cables]} / {structure[actuated]}",
+    "nominal: converged, stable": "{nominal[converged]}, {nominal[stable]}",
+    "stability margin (smallest nonzero Hessian eigenvalue)": "{nominal[stability_margin]:.4g}",
+    "cable lengths (median)": "{nominal[cable_lengths][median]:.4f}",
+    "rod lengths (median)": "{nominal[rod_lengths][median]:.4f}",
+    "nominal width: exact min to max": "{nominal[min_width]:.4f} to {nominal[max_width]:.4f}",
+    "spread (fraction of smallest actuated rest length)":
+        "+/- {sizes[spread]:.4g} ({sizes[fraction]:.0%})",
+    "actuator range": "[{sizes[bounds][0]:.4g}, {sizes[bounds][1]:.4g}]",
+    "pool: samples, usable share": "{pool[samples]}, {pool[usable]:.2%}",
+    "inverse widths / nominal min (median): svd, exact":
+        "{inverse[svd][median]:.3f}, {inverse[exact][median]:.3f}",
+    "openings: fitted share, label configurations":
+        "{openings[fitted_share]:.2%}, {openings[labels]}",
+    "median reach (1 - narrowest / nominal width), label clearance":
+        "{openings[reach_median]:.1%}, {openings[clearance]:.2%}",
+    "predictor accuracy (FK-verified, mean of repeats)": "{training[accuracy]:.2%}",
+    "baselines: nominal / nearest / label": "{training[baselines][nominal]:.1%} / "
+        "{training[baselines][nearest]:.1%} / {training[baselines][label]:.1%}",
+    "certified morphing: network alone, certified":
+        "{morph[network_alone]:.2%}, {morph[certified]:.2%}",
+    "morphing time (ms per opening)": "{morph[ms_per_opening]:.3f}",
+    "course: passed (openings fitted)":
+        "{course[passed]} ({course[fitted]} of {course[openings]})",
+    "card time (s)": "{seconds:.0f}",
+}  # fmt: skip
 _COMPARED_FIGURES = ("nominal.png", "course.png")
 
 
@@ -698,8 +688,9 @@ def compare(cards: Sequence[str | Path], out: str | Path) -> Path:
         "| | " + " | ".join(names) + " |",
         "|---|" + "---|" * len(names),
     ]
-    for label, key, show in _ROWS:
-        lines.append(f"| {label} | " + " | ".join(show(c[key]) for c in loaded) + " |")
+    for label, template in _ROWS.items():
+        cells = " | ".join(template.format_map(c) for c in loaded)
+        lines.append(f"| {label} | {cells} |")
     lines += [""]
     for figure in _COMPARED_FIGURES:
         cells = []

@@ -72,14 +72,7 @@ def main(argv: list[str] | None = None) -> Path:
     progress = not args.quiet
     clock = time.perf_counter()
 
-    from tensegrity_rs.evaluation import (
-        baseline_runs,
-        difficulty_table,
-        evaluate,
-        history_frame,
-        table1,
-        write_results,
-    )
+    from tensegrity_rs.evaluation import difficulty_table, result_tables, table1, write_results
     from tensegrity_rs.plotting import (
         animate_course,
         plot_accuracy_per_layout,
@@ -137,8 +130,9 @@ def main(argv: list[str] | None = None) -> Path:
         res = train_layout(robot, arrays, args.layout, profile, progress=progress,
                            provenance=provenance)  # fmt: skip
         results[label] = (res, arrays)
-        runs += [evaluate([res], arrays, label), baseline_runs(res, arrays, label)]
-        history.append(history_frame([res], label))
+        rows, curves = result_tables(res, arrays, label)
+        runs.append(rows)
+        history.append(curves)
     import polars as pl
 
     all_runs, all_history = pl.concat(runs), pl.concat(history)

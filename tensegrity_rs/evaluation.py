@@ -233,6 +233,19 @@ def history_frame(results: Sequence[LayoutResult], label: str | None = None) -> 
     return pl.concat(frames).filter(pl.col("val_mse").is_not_nan())
 
 
+def result_tables(
+    res: LayoutResult, arrays: dict[str, NDArray], label: str | None = None
+) -> tuple[pl.DataFrame, pl.DataFrame]:
+    """One trained layout's result rows beside its baselines (:func:`evaluate`, then
+    :func:`baseline_runs`) and its per-epoch history (:func:`history_frame`), under the
+    protocol name ``label``.
+
+    Example: see ``tests/test_card.py`` (the robot card's training section).
+    """
+    runs = pl.concat([evaluate([res], arrays, label), baseline_runs(res, arrays, label)])
+    return runs, history_frame([res], label)
+
+
 _OPTIONAL = {"method": "network", "distribution": "given", "mse_raw": None,
              "accuracy_morphing": None, "n_morphing": None}  # fmt: skip
 
