@@ -54,6 +54,8 @@ from tensegrity_rs.structure import Structure
 
 if TYPE_CHECKING:
     from tensegrity_rs.datasets import Pool
+    from tensegrity_rs.predictor import Predictor
+    from tensegrity_rs.training import LayoutResult
 
 Size = Literal["default", "tiny"]
 
@@ -351,22 +353,7 @@ def robot_card(
         >>> card.name, (card.parent / "card.json").exists()
         ('card.md', True)
     """
-    import polars as pl
     from tqdm.auto import tqdm
-
-    from tensegrity_rs.course import random_course, run_course
-    from tensegrity_rs.datasets import (
-        generate_pool,
-        inverse_openings,
-        label_openings,
-        training_arrays,
-    )
-    from tensegrity_rs.evaluation import difficulty_table, result_tables, table1, write_results
-    from tensegrity_rs.morphing import pool_proposer, predictor_proposer
-    from tensegrity_rs.openings import narrowest_along
-    from tensegrity_rs.plotting import plot_course, plot_histograms, plot_learning_curves
-    from tensegrity_rs.training import get_profile, train_layout
-    from tensegrity_rs.verification import difficulty
 
     clock = time.perf_counter()
     seed = integer(seed, "seed", 0, SEED_MAX - _PROBE_SEED_OFFSET)
@@ -375,63 +362,110 @@ def robot_card(
     out = Path(out)
     name = out.name if name is None else str(name)
     out.mkdir(parents=True, exist_ok=True)
-    bar = tqdm(total=7, desc=f"card {name}", disable=not progress)
+    with tqdm(total=7, desc=f"card {name}", disable=not progress) as bar:
 
-    def step(section: str) -> None:
-        bar.set_postfix_str(section)
-        bar.update(1)
+        def step(section: str) -> None:
+            bar.set_postfix_str(section)
+            bar.update(1)
 
-    lines, nominal = _nominal(structure, out, name)
-    lines = [f"# Robot card: {name}", "", *_sizes_section(sizes, structure), *lines]
-    card: dict[str, Any] = {"name": name, "structure": _describe(structure),
-                            "sizes": asdict(sizes), "seed": seed, "nominal": nominal}  # fmt: skip
-    card["sizes"]["probe"] = {str(k): v for k, v in sizes.probe.items()}
-    step("nominal")
+        lines, nominal = _nominal(structure, out, name)
+        numbers = {"name": name, "structure": _describe(structure), "seed": seed,
+                   "sizes": {**asdict(sizes), "probe": {str(k): v for k, v in sizes.probe.items()}},
+                   "nominal": nominal}  # fmt: skip
+        head = [f"# Robot card: {name}", "", *_sizes_section(sizes, structure)]
+        run = _Run(structure, sizes, out, name, seed, progress, [*head, *lines], numbers)
+        step("nominal")
+        pool = _pool_section(run)
+        step("pool")
+        _inverse_section(run, pool)
+        step("inverse fitting")
+        arrays, clearance = _openings_section(run, pool)
+        step("direct fitting")
+        res = _training_section(run, pool, arrays, clearance)
+        predictor = res.predictor()
+        predictor.save(out / "predictor")
+        step("training")
+        test = res.split.report  # held out
+        _morph_section(run, pool, arrays["directions"][test], arrays["widths"][test], predictor)
+        step("morphing")
+        _course_section(run, pool, predictor)
+        step("course")
+    numbers["seconds"] = time.perf_counter() - clock
+    numbers["figures"] = list(_FIGURES)
+    run.lines += [f"Total time {numbers['seconds']:.0f} s (seed {seed}, size {size}).", ""]
+    (out / "card.json").write_text(json.dumps(numbers, indent=1) + "\n")
+    path = out / "card.md"
+    path.write_text("\n".join(run.lines))
+    return path
 
-    # Pool -----------------------------------------------------------------------------------
+
+@dataclass
+class _Run:
+    """A card in the making: what its sections read, and the page lines and numbers they
+    add (:meth:`add`)."""
+
+    structure: Structure
+    sizes: CardSizes
+    out: Path
+    name: str
+    seed: int
+    progress: bool
+    lines: list[str]
+    numbers: dict[str, Any]
+
+    def add(self, key: str, numbers: dict[str, Any], lines: list[str]) -> dict[str, Any]:
+        self.numbers[key] = numbers
+        self.lines += lines
+        return numbers
+
+
+def _pool_section(run: _Run) -> Pool:
+    """The pool of equilibria (written to ``pool.parquet``) and its shares."""
+    from tensegrity_rs.datasets import generate_pool
+
     t0 = time.perf_counter()
-    pool = generate_pool(structure, sizes.pool, spread=sizes.spread, seed=seed, progress=progress)
-    t_pool = time.perf_counter() - t0
-    pool.write(out / "pool.parquet", overwrite=True)
+    pool = generate_pool(run.structure, run.sizes.pool, spread=run.sizes.spread, seed=run.seed,
+                         progress=run.progress)  # fmt: skip
+    seconds = time.perf_counter() - t0
+    pool.write(run.out / "pool.parquet", overwrite=True)
     c = pool.counts
-    card["pool"] = {
-        "samples": c["samples"],
-        "converged": c["converged"] / c["samples"],
-        "stable": c["stable"] / c["samples"],
-        "usable": c["usable"] / c["samples"],
-        "seconds": t_pool,
-    }
-    lines += [
+    shares = {k: c[k] / c["samples"] for k in ("converged", "stable", "usable")}
+    run.add("pool", {"samples": c["samples"], **shares, "seconds": seconds}, [
         "## Pool of equilibria",
         "",
         f"- {c['samples']} samples, actuated rest lengths uniform in nominal +/- "
-        f"{sizes.spread:.4g}: converged {card['pool']['converged']:.2%}, stable "
-        f"{card['pool']['stable']:.2%}, usable (both) {card['pool']['usable']:.2%} "
-        f"({t_pool:.2f} s, {c['samples'] / t_pool:,.0f} solves/s)",
+        f"{run.sizes.spread:.4g}: converged {shares['converged']:.2%}, stable "
+        f"{shares['stable']:.2%}, usable (both) {shares['usable']:.2%} "
+        f"({seconds:.2f} s, {c['samples'] / seconds:,.0f} solves/s)",
         "",
-    ]
-    step("pool")
+    ])  # fmt: skip
+    return pool
 
-    # Inverse fitting ------------------------------------------------------------------------
-    w_min = nominal["min_width"]
-    inverse = {}
+
+def _inverse_section(run: _Run, pool: Pool) -> None:
+    """Inverse fitting by SVD and exact: widths relative to the nominal minimum width."""
+    from tensegrity_rs.datasets import inverse_openings
+    from tensegrity_rs.plotting import plot_histograms
+
+    w_min = run.numbers["nominal"]["min_width"]
+    inverse, widths = {}, {}
     for method in ("svd", "exact"):
         t0 = time.perf_counter()
-        labelled = inverse_openings(pool, method, progress=progress)
-        widths = labelled.widths[np.argsort(labelled.frame["sample_id"].to_numpy())]
-        inverse[method] = {**_stats(widths / w_min), "seconds": time.perf_counter() - t0}
-        inverse[method]["widths"] = widths  # by sample id: the methods compared per sample
-    gap = inverse["svd"]["widths"] - inverse["exact"]["widths"]
+        labelled = inverse_openings(pool, method, progress=run.progress)
+        # by sample id: the methods compared per configuration
+        widths[method] = labelled.widths[np.argsort(labelled.frame["sample_id"].to_numpy())]
+        inverse[method] = {**_stats(widths[method] / w_min), "seconds": time.perf_counter() - t0}
+    gap = widths["svd"] - widths["exact"]
     plot_histograms(
-        {m: inverse[m].pop("widths") / w_min for m in ("svd", "exact")},
-        out / "inverse_widths.png",
+        {m: w / w_min for m, w in widths.items()},
+        run.out / "inverse_widths.png",
         xlabel="tightest opening width / nominal minimum width",
-        title=f"{name}: inverse fitting, each usable pool configuration",
+        title=f"{run.name}: inverse fitting, each usable pool configuration",
         marks={"nominal minimum width": 1.0},
     )
-    card["inverse"] = {**inverse, "exact_narrower_share": float(np.mean(gap > 1e-12)),
-                       "svd_excess_median": float(np.median(gap) / w_min)}  # fmt: skip
-    lines += [
+    inverse["exact_narrower_share"] = float(np.mean(gap > 1e-12))
+    inverse["svd_excess_median"] = float(np.median(gap) / w_min)
+    run.add("inverse", inverse, [
         "## Inverse fitting (each usable configuration with its tightest opening)",
         "",
         f"Widths relative to the nominal exact minimum width {w_min:.4f}:",
@@ -445,36 +479,43 @@ def robot_card(
         ),
         "",
         f"The exact opening is narrower than the SVD one for "
-        f"{card['inverse']['exact_narrower_share']:.1%} of the configurations (median excess "
-        f"of SVD {card['inverse']['svd_excess_median']:.2%} of the nominal minimum width).",
+        f"{inverse['exact_narrower_share']:.1%} of the configurations (median excess "
+        f"of SVD {inverse['svd_excess_median']:.2%} of the nominal minimum width).",
         "",
         "![inverse-fitting widths](inverse_widths.png)",
         "",
-    ]
-    step("inverse fitting")
+    ])  # fmt: skip
 
-    # Direct fitting -------------------------------------------------------------------------
-    clearance, reach = label_clearance(pool, seed=seed + 2)
+
+def _openings_section(run: _Run, pool: Pool) -> tuple[dict[str, np.ndarray], float]:
+    """Direct-fitting openings (``openings.parquet``); returns the training arrays (with
+    ``tightest_width``) and the label clearance."""
+    from tensegrity_rs.datasets import label_openings, training_arrays
+    from tensegrity_rs.openings import narrowest_along
+    from tensegrity_rs.verification import difficulty
+
+    clearance, reach = label_clearance(pool, seed=run.seed + 2)
     t0 = time.perf_counter()
-    labels = label_openings(pool, sizes.openings, seed=seed + 1, clearance=clearance,
-                            progress=progress)  # fmt: skip
-    t_labels = time.perf_counter() - t0
-    labels.write(out / "openings.parquet", overwrite=True)
+    labels = label_openings(pool, run.sizes.openings, seed=run.seed + 1, clearance=clearance,
+                            progress=run.progress)  # fmt: skip
+    seconds = time.perf_counter() - t0
+    labels.write(run.out / "openings.parquet", overwrite=True)
     arrays = training_arrays(labels, pool)
-    slack = difficulty(structure, labels.directions, labels.widths)["slack"]
-    card["openings"] = {
-        "openings": labels.counts["openings"],
-        "fitted": labels.counts["fitted"],
-        "fitted_share": labels.counts["fitted"] / labels.counts["openings"],
+    arrays["tightest_width"] = narrowest_along(pool.positions, arrays["directions"], pool.usable)
+    slack = difficulty(run.structure, labels.directions, labels.widths)["slack"]
+    c = labels.counts
+    o = run.add("openings", {
+        "openings": c["openings"],
+        "fitted": c["fitted"],
+        "fitted_share": c["fitted"] / c["openings"],
         "labels": int(len(np.unique(arrays["sample_id"]))),
         "clearance": clearance,
         "reach_median": reach,
         "need_morphing": float(np.mean(slack < 1)),
         "slack": _stats(slack),
-        "seconds": t_labels,
-    }
-    o = card["openings"]
-    lines += [
+        "seconds": seconds,
+    }, [])  # fmt: skip
+    run.lines += [
         "## Direct-fitting openings (tight distribution)",
         "",
         f"- {o['openings']} openings, directions uniform on the sphere, widths between the "
@@ -485,26 +526,34 @@ def robot_card(
         "where that is less)",
         f"- labelled with the best configuration fitting (1 - {clearance:.4f}) h: {o['fitted']} "
         f"fitted ({o['fitted_share']:.2%}), {o['labels']} distinct label configurations "
-        f"({t_labels:.2f} s)",
+        f"({seconds:.2f} s)",
         "",
     ]
-    step("direct fitting")
+    return arrays, clearance
 
-    # Training -------------------------------------------------------------------------------
-    arrays["tightest_width"] = narrowest_along(pool.positions, arrays["directions"], pool.usable)
+
+def _training_section(
+    run: _Run, pool: Pool, arrays: dict[str, np.ndarray], clearance: float
+) -> LayoutResult:
+    """Our default protocol, sized by the card; FK-verified rows beside the baselines."""
+    import polars as pl
+
+    from tensegrity_rs.evaluation import difficulty_table, result_tables, table1, write_results
+    from tensegrity_rs.plotting import plot_learning_curves
+    from tensegrity_rs.training import get_profile, train_layout
+
+    sizes = run.sizes
     profile = get_profile("default", epochs=sizes.epochs, repeats=sizes.repeats,
-                          patience=sizes.patience, seed=seed)  # fmt: skip
+                          patience=sizes.patience, seed=run.seed)  # fmt: skip
     provenance = {"distribution": "tight", "clearance": clearance, "spread": sizes.spread}
-    res = train_layout(structure, arrays, LAYOUT, profile, progress=progress,
+    res = train_layout(run.structure, arrays, LAYOUT, profile, progress=run.progress,
                        provenance=provenance)  # fmt: skip
     runs, history = result_tables(res, arrays, "card")
-    write_results(runs, history, out / "training")
-    plot_learning_curves(history, [res.layout], out / "learning_curves.png")
-    predictor = res.predictor()
-    predictor.save(out / "predictor")
+    write_results(runs, history, run.out / "training")
+    plot_learning_curves(history, [res.layout], run.out / "learning_curves.png")
     nets = runs.filter(pl.col("method") == "network")
     baselines = runs.filter(pl.col("method") != "network")
-    card["training"] = {
+    t = run.add("training", {
         "layout": LAYOUT,
         "accuracy": float(nets["accuracy"].mean()),
         "accuracy_best": float(nets["accuracy"].max()),
@@ -513,18 +562,17 @@ def robot_card(
         "report_openings": len(res.split.report),
         "epochs_run": float(nets["epochs_run"].mean()),
         "seconds": res.seconds,
-    }
-    tr_ = card["training"]
-    lines += [
+    }, [])  # fmt: skip
+    run.lines += [
         "## Predictor (FK-verified accuracy on the held-out test split)",
         "",
         f"Our default protocol (sign-invariant input, one class per label configuration, "
         f"{clearance:.2%} clearance labels, early stopping on FK-verified validation accuracy)"
         f" on [{LAYOUT.replace('-', ' ')}], {sizes.epochs} epochs at most, {sizes.repeats} "
-        f"repeats, {res.seconds:.0f} s: accuracy {tr_['accuracy']:.2%} (best repeat "
-        f"{tr_['accuracy_best']:.2%}) on {tr_['report_openings']} openings; always-nominal "
-        f"{tr_['baselines']['nominal']:.2%}, nearest neighbour "
-        f"{tr_['baselines']['nearest']:.2%}, the label itself {tr_['baselines']['label']:.2%}.",
+        f"repeats, {res.seconds:.0f} s: accuracy {t['accuracy']:.2%} (best repeat "
+        f"{t['accuracy_best']:.2%}) on {t['report_openings']} openings; always-nominal "
+        f"{t['baselines']['nominal']:.2%}, nearest neighbour "
+        f"{t['baselines']['nearest']:.2%}, the label itself {t['baselines']['label']:.2%}.",
         "",
         table1(runs),
         "",
@@ -535,57 +583,66 @@ def robot_card(
         "![learning curves](learning_curves.png)",
         "",
     ]
-    step("training")
+    return res
 
-    # Certified morphing ---------------------------------------------------------------------
-    test = res.split.report
-    a, h = arrays["directions"][test], arrays["widths"][test]
+
+def _morph_section(
+    run: _Run, pool: Pool, a: np.ndarray, h: np.ndarray, predictor: Predictor
+) -> None:
+    """Certified morphing of the held-out openings (``morph.npz``)."""
+    bounds = run.sizes.bounds
     t0 = time.perf_counter()
-    morph = predictor.morph(a, h, pool=pool, bounds=sizes.bounds)
+    morph = predictor.morph(a, h, pool=pool, bounds=bounds)
     per_opening = (time.perf_counter() - t0) / len(h)
     steps = np.cumsum([0, *(len(p) for p in morph.path)])  # certificate i: rows steps[i]:[i+1]
-    np.savez(out / "morph.npz", directions=a, widths=h, rest_lengths=morph.rest_lengths,
-             fitted=morph.fitted, source=morph.source, bounds=np.array(sizes.bounds),
+    np.savez(run.out / "morph.npz", directions=a, widths=h, rest_lengths=morph.rest_lengths,
+             fitted=morph.fitted, source=morph.source, bounds=np.array(bounds),
              paths=np.concatenate(morph.path), path_starts=steps)  # fmt: skip
-    names, numbers = np.unique(morph.source, return_counts=True)
+    names, counts = np.unique(morph.source, return_counts=True)
     clear = morph.clearance[morph.fitted]
-    card["morph"] = {
+    m = run.add("morph", {
         "openings": len(h),
         "network_alone": float(np.mean(morph.source == "proposal")),
         "certified": float(morph.fitted.mean()),
-        "sources": dict(zip(names.tolist(), numbers.tolist())),
+        "sources": dict(zip(names.tolist(), counts.tolist())),
         "ms_per_opening": 1e3 * per_opening,
         "clearance_min": float(clear.min()) if clear.size else None,
-    }
-    m = card["morph"]
-    lines += [
+    }, [])  # fmt: skip
+    run.lines += [
         "## Certified morphing (held-out openings that the pool can fit)",
         "",
-        f"- {m['openings']} openings, actuator range [{sizes.bounds[0]:.4g}, "
-        f"{sizes.bounds[1]:.4g}], pool as the fallback: network alone {m['network_alone']:.2%},"
-        f" certified {m['certified']:.2%}; sources: "
+        f"- {m['openings']} openings, actuator range [{bounds[0]:.4g}, {bounds[1]:.4g}], pool "
+        f"as the fallback: network alone {m['network_alone']:.2%}, certified "
+        f"{m['certified']:.2%}; sources: "
         + ", ".join(f"{k}: {v}" for k, v in m["sources"].items()),
         f"- {m['ms_per_opening']:.3f} ms per opening (batched, including the network)",
         "",
     ]
-    step("morphing")
 
-    # A short course -------------------------------------------------------------------------
+
+def _course_section(run: _Run, pool: Pool, predictor: Predictor) -> None:
+    """A short random course between what the pool reaches and nominal (``course.png``)."""
+    from tensegrity_rs.course import random_course, run_course
+    from tensegrity_rs.morphing import pool_proposer, predictor_proposer
+    from tensegrity_rs.openings import narrowest_along
+    from tensegrity_rs.plotting import plot_course
+
     def narrowest(a: np.ndarray) -> np.ndarray:
         return narrowest_along(pool.positions, a, pool.usable)
 
-    course = random_course(structure, sizes.course, seed, COURSE_FRACTION, narrowest=narrowest)
-    result = run_course(structure, course, predictor_proposer(predictor),
+    sizes = run.sizes
+    course = random_course(run.structure, sizes.course, run.seed, COURSE_FRACTION,
+                           narrowest=narrowest)  # fmt: skip
+    result = run_course(run.structure, course, predictor_proposer(predictor),
                         fallbacks=pool_proposer(pool), steps=sizes.steps, bounds=sizes.bounds,
                         frames_per_segment=sizes.frames)  # fmt: skip
-    plot_course(result, out / "course.png")
-    card["course"] = {
+    plot_course(result, run.out / "course.png")
+    run.add("course", {
         "name": course.name,
         "openings": len(course.openings),
         "passed": result.passed,
         "fitted": sum(r.fitted for r in result.openings),
-    }
-    lines += [
+    }, [
         f"## Obstacle course {course.name}: passed={result.passed}",
         "",
         f"Random normals about the path; each gap {COURSE_FRACTION[0]:.0%} to "
@@ -597,17 +654,7 @@ def robot_card(
         "",
         "![course](course.png)",
         "",
-    ]
-    step("course")
-    bar.close()
-
-    card["seconds"] = time.perf_counter() - clock
-    card["figures"] = list(_FIGURES)
-    lines += [f"Total time {card['seconds']:.0f} s (seed {seed}, size {size}).", ""]
-    (out / "card.json").write_text(json.dumps(card, indent=1) + "\n")
-    path = out / "card.md"
-    path.write_text("\n".join(lines))
-    return path
+    ])  # fmt: skip
 
 
 def _describe(structure: Structure) -> dict[str, Any]:
