@@ -779,7 +779,7 @@ def add_card(subparsers: argparse._SubParsersAction) -> None:
     card.add_argument(
         "--structure",
         default="six-bar",
-        help="the robot, as for the other commands: a preset (six-bar, prism P) or a "
+        help="the robot, as for the other commands: a preset (six-bar, prism:P) or a "
         "structure file (default: six-bar)",
     )
     card.add_argument("--out", type=Path, required=True, help="output folder (runs/NAME)")
