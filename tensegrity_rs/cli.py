@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING
 
 from tensegrity_rs import _core
 from tensegrity_rs._checks import DEFAULTS
+from tensegrity_rs.card import add_card
 from tensegrity_rs.cli_train import add_subcommands as add_train_commands
 
 if TYPE_CHECKING:
@@ -274,7 +275,7 @@ def add_generate(subparsers: argparse._SubParsersAction) -> None:
 def _run_course(args: argparse.Namespace) -> int:
     from tensegrity_rs.course import preset_course, random_course, run_course
     from tensegrity_rs.datasets import Pool
-    from tensegrity_rs.morphing import pool_proposer
+    from tensegrity_rs.morphing import actuator_bounds, pool_proposer, predictor_proposer
     from tensegrity_rs.plotting import animate_course, plot_course, plot_opening
 
     _check_out(args, folder=True)
@@ -286,6 +287,7 @@ def _run_course(args: argparse.Namespace) -> int:
         except ImportError as e:
             raise _core.TensegrityInputError(f"--html: {e}") from None
     structure = _structure(args.structure)
+    bounds = actuator_bounds(structure, args.spread)  # bad --spread: refused before any work
     course = (
         random_course(structure, args.count, args.seed)
         if args.scene == "random"
@@ -297,10 +299,9 @@ def _run_course(args: argparse.Namespace) -> int:
 
         predictor = Predictor.load(args.predictor)
         predictor.check_structure(structure)
-        proposer = lambda a, h: structure.full_rest_lengths(predictor.predict(a, h)[0])  # noqa: E731
+        proposer = predictor_proposer(predictor)
     if args.pool is not None:
         fallbacks = pool_proposer(Pool.read(args.pool, structure))
-    bounds = (0.25 - args.spread, 0.25 + args.spread)
     result = run_course(structure, course, proposer, fallbacks=fallbacks, bounds=bounds)
     args.out.mkdir(exist_ok=True)
     print(result.table())
@@ -335,8 +336,10 @@ def add_course(subparsers: argparse._SubParsersAction) -> None:
     course.add_argument(
         "--spread",
         type=float,
-        default=0.1,
-        help="actuator range: cable rest lengths within 0.25 +/- spread (default: 0.1)",
+        default=None,
+        help="actuator range: every actuated rest length within [smallest actuated nominal "
+        "rest length - spread, largest + spread] (default: 40%% of the smallest actuated "
+        "nominal rest length, 0.1 for the six-bar)",
     )
     course.add_argument("--no-animation", action="store_true", help="skip the GIF")
     course.add_argument(
@@ -349,34 +352,27 @@ def add_course(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _run_structure(args: argparse.Namespace) -> int:
-    import numpy as np
-
-    from tensegrity_rs.equilibrium import solve_equilibrium, stiffness_matrix
-    from tensegrity_rs.openings import min_width_opening, unit_directions, width
+    from tensegrity_rs.card import nominal_summary
 
     s = _structure(args.structure)
     if args.write is not None:
         _check_out(argparse.Namespace(out=args.write, force=args.force))
-    x = s.nominal_positions
-    eq = solve_equilibrium(s, s.rest_lengths, frame="solver")
-    # the smallest eigenvalue of the energy Hessian beyond the six rigid-body modes
-    margin = np.linalg.eigvalsh(stiffness_matrix(s, x, s.rest_lengths))[6]
-    lengths = np.linalg.norm(x[s.members[:, 0]] - x[s.members[:, 1]], axis=1)
-    dirs = unit_directions(np.random.default_rng(0).standard_normal((20_000, 3)))
-    widths = width(x, dirs)
+    n = nominal_summary(s)
     rods = int(s.is_rod.sum())
     print(f"{args.structure}: nodes {s.num_nodes}, rods {rods}, cables {s.num_members - rods}, "
           f"actuated {len(s.actuated_indices)}")  # fmt: skip
     print(f"  digest {s.digest}")
-    print(f"  nominal equilibrium: stable={bool(eq.stable)}, residual {float(eq.residual):.1e}, "
-          f"smallest non-rigid Hessian eigenvalue {margin:.3e}")  # fmt: skip
-    for kind, mask in (("rods", s.is_rod), ("cables", ~s.is_rod)):
+    print(f"  nominal equilibrium: stable={n['stable']}, residual {n['residual']:.1e}, "
+          f"stability margin {n['stability_margin']:.3e} (smallest non-rigid Hessian "
+          "eigenvalue)")  # fmt: skip
+    for kind in ("rods", "cables"):
+        mask = s.is_rod if kind == "rods" else ~s.is_rod
         if mask.any():
-            rest = s.rest_lengths[mask]
-            print(f"  {kind}: lengths {lengths[mask].min():.4f} .. {lengths[mask].max():.4f}, "
+            length, rest = n[f"{kind[:-1]}_lengths"], s.rest_lengths[mask]
+            print(f"  {kind}: lengths {length['min']:.4f} .. {length['max']:.4f}, "
                   f"rest lengths {rest.min():g} .. {rest.max():g}")  # fmt: skip
-    print(f"  width over directions {widths.min():.4f} .. {widths.max():.4f}; exact minimum "
-          f"{min_width_opening(x)[1]:.4f}")  # fmt: skip
+    print(f"  width: exact minimum {n['min_width']:.4f}, largest node distance "
+          f"{n['max_width']:.4f}")  # fmt: skip
     if args.write is not None:
         print(f"wrote {s.write(args.write, overwrite=args.force)}", file=sys.stderr)
     return 0
@@ -403,6 +399,7 @@ COMMANDS: list[Callable[..., None]] = [
     add_train_commands,
     add_course,
     add_structure,
+    add_card,
 ]
 """Subcommand registrars, in --help order."""
 

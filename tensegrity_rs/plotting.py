@@ -4,7 +4,7 @@ take the polars tables that :mod:`tensegrity_rs.evaluation` writes."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import matplotlib
@@ -149,9 +149,8 @@ def opening_figure(result, k: int) -> Figure:
         ax = fig.add_subplot(1, 2, view + 1, projection="3d")
         draw_plates(ax, result.course, [k])
         draw_configuration(ax, result.structure, world)
-        set_equal_3d(
-            ax, np.vstack([world, o.position + 0.45 * np.eye(3), o.position - 0.45 * np.eye(3)])
-        )
+        around = 0.45 * result.course.plate_size * np.eye(3)  # most of the plates in view
+        set_equal_3d(ax, np.vstack([world, o.position + around, o.position - around]))
         ax.view_init(elev=elev, azim=azim)
         for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
             axis.set_major_locator(MaxNLocator(4))
@@ -265,10 +264,10 @@ def animate_course(result, path: str | Path, *, fps: int = 12) -> Path:
         ax.cla()
         draw_plates(ax, course)
         draw_configuration(ax, result.structure, frames[f])
-        centre = frames[f].mean(axis=0)
-        ax.set_xlim(centre[0] - 1.5, centre[0] + 1.5)
-        ax.set_ylim(-0.75, 0.75)
-        ax.set_zlim(-0.75, 0.75)
+        centre, side = frames[f].mean(axis=0), course.plate_size  # the view scales with it
+        ax.set_xlim(centre[0] - 1.5 * side, centre[0] + 1.5 * side)
+        ax.set_ylim(-0.75 * side, 0.75 * side)
+        ax.set_zlim(-0.75 * side, 0.75 * side)
         ax.set_box_aspect((2, 1, 1))
         ax.view_init(elev=22, azim=-65)
         ax.set_title(f"{course.name}: frame {f + 1}/{len(frames)}", fontsize=9)
@@ -470,6 +469,39 @@ def plot_accuracy_by_difficulty(
             ax.grid(alpha=0.3)
             if ax.get_legend_handles_labels()[0]:
                 ax.legend(fontsize=6)
+    return _save(fig, path)
+
+
+def plot_histograms(
+    samples: Mapping[str, ArrayLike],
+    path: str | Path | None = None,
+    *,
+    xlabel: str = "",
+    title: str = "",
+    marks: Mapping[str, float] | None = None,
+    bins: int = 40,
+) -> Figure:
+    """Overlaid histograms of named samples on shared bins (e.g. the inverse-fitting widths
+    by SVD and exact), with dotted vertical lines at the named ``marks``.
+
+    Example:
+        >>> rng = np.random.default_rng(0)
+        >>> fig = plot_histograms({"a": rng.normal(size=50), "b": rng.normal(1, 1, 50)},
+        ...                       marks={"zero": 0.0})
+        >>> len(fig.axes)
+        1
+    """
+    data = {name: np.asarray(v, dtype=float).reshape(-1) for name, v in samples.items()}
+    values = np.concatenate([v[np.isfinite(v)] for v in data.values()])
+    edges = np.histogram_bin_edges(values if values.size else [0.0, 1.0], bins=bins)
+    fig, (ax,) = _figure(6, 3.4)
+    for name, v in data.items():
+        ax.hist(v[np.isfinite(v)], bins=edges, alpha=0.55, label=f"{name} ({v.size})")
+    for k, (name, x) in enumerate((marks or {}).items()):
+        ax.axvline(x, color=f"C{k + 2}", ls=":", lw=1.2, label=name)
+    ax.set(xlabel=xlabel, ylabel="count", title=title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
     return _save(fig, path)
 
 

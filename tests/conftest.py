@@ -36,6 +36,15 @@ def random_rest(robot: tr.Structure) -> np.ndarray:
     return robot.full_rest_lengths(rng.uniform(0.20, 0.30, (64, 24)))
 
 
+THREE_PRISM_FILE = Path(__file__).parent / "data" / "robots" / "three_prism.json"
+
+
+def three_prism() -> tr.Structure:
+    """The paper's authors' three-prism, read from its structure file (the same robot as
+    their data_robot_three_prism.mat: tests/test_structure_file.py)."""
+    return tr.Structure.from_file(THREE_PRISM_FILE)
+
+
 def numpy_energy(s: tr.Structure, x: np.ndarray, rest: np.ndarray) -> float:
     """Independent energy: sum 1/2 mu (l - rho)^2."""
     d = x[s.members[:, 0]] - x[s.members[:, 1]]
