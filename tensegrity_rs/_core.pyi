@@ -118,6 +118,7 @@ def solve_equilibrium(
     threads: int | None,
     frame: Literal["body", "solver"],
     dense_max_nodes: int,
+    method: Literal["lockstep", "reference"],
 ) -> dict[str, Any]: ...
 def default_settings() -> dict[str, dict[str, Any]]:
     """The Rust defaults of every settings struct, by struct and field."""

@@ -17,6 +17,7 @@ SOLVER_DEFAULTS: dict[str, Any] = DEFAULTS["solver"]
 """The solver's defaults, as the Rust core defines them (``tol``, ``max_iter``, ...)."""
 
 Frame = Literal["body", "solver"]
+Method = Literal["lockstep", "reference"]
 
 
 @dataclass(frozen=True)
@@ -52,6 +53,7 @@ def solve_equilibrium(
     threads: int | None = None,
     frame: Frame = SOLVER_DEFAULTS["frame"],
     dense_max_nodes: int = SOLVER_DEFAULTS["dense_max_nodes"],
+    method: Method = SOLVER_DEFAULTS["method"],
 ) -> Equilibrium:
     """Stable equilibria for full rest-length vectors (m,) or (B, m), in member order.
 
@@ -64,7 +66,10 @@ def solve_equilibrium(
     ``frame="solver"``. Structures with more than ``dense_max_nodes`` nodes use the sparse
     Cholesky; the dense one takes at most 2048 nodes. ``max_iter`` is in ``[1, 2**32 - 1]``
     and ``threads`` None or in ``[1, 1024]``. Ctrl-C stops a long solve within about 50 ms
-    (KeyboardInterrupt).
+    (KeyboardInterrupt). ``method`` picks the dense path's linear algebra: ``"lockstep"``
+    (the default) factors the samples of a batch four at a time, one per SIMD lane;
+    ``"reference"`` is the one-sample faer factorisation it replaced. Both run the same
+    Newton iteration and agree to round-off (positions within 1e-10, the same flags).
 
     Example:
         >>> import tensegrity_rs as tr
@@ -98,6 +103,7 @@ def solve_equilibrium(
         _threads(threads),
         frame,
         integer(dense_max_nodes, "dense_max_nodes"),
+        method,
     )
     out["status"] = np.array(out["status"])
     if not batched:

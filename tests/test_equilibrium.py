@@ -127,14 +127,42 @@ def test_batch_equals_single_solves(robot, random_rest) -> None:
     assert batch.positions.shape == (10, 12, 3) and batch.converged.shape == (10,)
 
 
-def test_thread_count_does_not_change_a_bit(robot, random_rest) -> None:
-    one = tr.solve_equilibrium(robot, random_rest, threads=1)
-    two = tr.solve_equilibrium(robot, random_rest, threads=2)
-    three = tr.solve_equilibrium(robot, random_rest, threads=3)
+@pytest.mark.parametrize("method", ["lockstep", "reference"])
+def test_thread_count_does_not_change_a_bit(robot, random_rest, method) -> None:
+    one = tr.solve_equilibrium(robot, random_rest, threads=1, method=method)
+    two = tr.solve_equilibrium(robot, random_rest, threads=2, method=method)
+    three = tr.solve_equilibrium(robot, random_rest, threads=3, method=method)
     for other in (two, three):
         np.testing.assert_array_equal(one.positions, other.positions)
         np.testing.assert_array_equal(one.residual, other.residual)
         np.testing.assert_array_equal(one.iterations, other.iterations)
+
+
+@pytest.mark.parametrize("spread", [0.05, 0.1])
+def test_lockstep_gives_the_reference_answers(robot, spread) -> None:
+    """The default (lock-step) and the reference solver: same shapes to 1e-10, same flags."""
+    assert tr._core.default_settings()["solver"]["method"] == "lockstep"
+    rng = np.random.default_rng(11)
+    rest = robot.full_rest_lengths(rng.uniform(0.25 - spread, 0.25 + spread, (300, 24)))
+    new = tr.solve_equilibrium(robot, rest)
+    old = tr.solve_equilibrium(robot, rest, method="reference")
+    np.testing.assert_array_equal(new.converged, old.converged)
+    np.testing.assert_array_equal(new.stable, old.stable)
+    assert np.abs(new.positions - old.positions).max() <= 1e-10
+    assert new.ok.all()
+    for p in (3, 10, 40):
+        s = tr.prism(p)
+        u = np.asarray(s.rest_lengths)[s.actuated_indices]
+        # Shortened verticals: a stable prestressed shape. Lengthened: for p = 40 a
+        # stress-free mechanism (unstable), whose equilibria form a continuum: positions
+        # are not determined there beyond round-off, so only the flags are compared.
+        rest = s.full_rest_lengths(np.stack([0.98 * u, 1.05 * u]))
+        new, old = (tr.solve_equilibrium(s, rest, method=m) for m in ("lockstep", "reference"))
+        np.testing.assert_array_equal(new.converged, old.converged)
+        np.testing.assert_array_equal(new.stable, old.stable)
+        assert new.stable[0] and not (p == 40 and new.stable[1])
+        gap = np.abs(new.positions - old.positions).max(axis=(1, 2))
+        assert (gap[new.stable] <= 1e-10).all(), (p, gap)
 
 
 def test_per_sample_initial_guesses(robot, random_rest) -> None:
@@ -192,6 +220,7 @@ def test_larger_structures_solve(robot) -> None:
         (dict(initial=np.zeros((12, 3))), "initial.*zero length"),
         (dict(initial=np.ones((3, 12, 3)) * np.arange(36).reshape(12, 3)), "initial.*3 config"),
         (dict(threads=0), "threads"),
+        (dict(method="fast"), r"method: must be one of lockstep, reference"),
         (dict(tol=-1.0), "tol"),
         (dict(tol=np.nan), "tol"),
         (dict(max_iter=0), "max_iter"),
@@ -288,7 +317,11 @@ def test_public_defaults_are_the_rust_defaults() -> None:
 
     rust = tr._core.default_settings()
     checks = [
-        (tr.solve_equilibrium, "solver", ["tol", "max_iter", "frame", "dense_max_nodes"]),
+        (
+            tr.solve_equilibrium,
+            "solver",
+            ["tol", "max_iter", "frame", "dense_max_nodes", "method"],
+        ),
         (tr.generate_pool, "solver", ["tol", "max_iter"]),
         (tr.inverse_kinematics, "ik", ["tol", "max_iter", "min_rest_length"]),
         (certify, "morph", ["margin", "max_iter"]),

@@ -1,6 +1,7 @@
 //! Deterministic fan-out over std threads (no rayon), thread counts and cancellation.
 
 use crate::error::{InputError, Result};
+use std::ops::Range;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
@@ -61,16 +62,41 @@ where
     I: Fn() -> W + Sync,
     F: Fn(&mut W, usize) -> R + Sync,
 {
-    let run = |lo: usize, hi: usize| -> Option<Vec<R>> {
-        let mut ws = init();
-        let mut out = Vec::with_capacity(hi - lo);
-        for i in lo..hi {
+    try_map_ranges(count, threads, init, |ws, range| {
+        let mut out = Vec::with_capacity(range.len());
+        for i in range {
             if cancel.is_cancelled() {
                 return None;
             }
-            out.push(f(&mut ws, i));
+            out.push(f(ws, i));
         }
         Some(out)
+    })
+}
+
+/// Maps `f` over contiguous ranges of `0..count`, one range and one workspace per thread;
+/// `f` returns one result per index of its range, in order. The ranges are those of
+/// [`map_batch`], so a computation whose items are independent of their range gives the
+/// same output for every thread count (the lock-step solver uses this to group samples).
+pub fn map_ranges<R, W, I, F>(count: usize, threads: usize, init: I, f: F) -> Vec<R>
+where
+    R: Send,
+    I: Fn() -> W + Sync,
+    F: Fn(&mut W, Range<usize>) -> Vec<R> + Sync,
+{
+    try_map_ranges(count, threads, init, |ws, range| Some(f(ws, range))).unwrap_or_default()
+}
+
+/// The fan-out itself: `f` over one contiguous range per thread, None if any range is.
+fn try_map_ranges<R, W, I, F>(count: usize, threads: usize, init: I, f: F) -> Option<Vec<R>>
+where
+    R: Send,
+    I: Fn() -> W + Sync,
+    F: Fn(&mut W, Range<usize>) -> Option<Vec<R>> + Sync,
+{
+    let run = |lo: usize, hi: usize| -> Option<Vec<R>> {
+        let mut ws = init();
+        f(&mut ws, lo..hi)
     };
     let threads = threads.clamp(1, count.clamp(1, MAX_THREADS));
     if threads == 1 {

@@ -54,6 +54,24 @@ pub enum Frame {
 
 crate::names::named_enum!(Frame, "frame", { Body => "body", Solver => "solver" });
 
+/// How the dense path factors the tangent systems of a solve.
+///
+/// Both run the same damped Newton iteration (gauge, Levenberg shift, line search,
+/// stability check); they differ in the linear algebra only, so their answers agree to
+/// round-off (positions within 1e-10, the same flags: tests compare them).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Method {
+    /// A batch's samples in lock-step, four to a SIMD register: one Cholesky instruction
+    /// stream serves four samples (`lockstep`), with the Hessian assembled straight into
+    /// its packed layout. Dense structures of at most
+    /// [`crate::lockstep::LOCKSTEP_MAX_NODES`] nodes; larger ones use `Reference`.
+    Lockstep,
+    /// One sample at a time, faer's dense Cholesky (the solver before the lock-step path).
+    Reference,
+}
+
+crate::names::named_enum!(Method, "method", { Lockstep => "lockstep", Reference => "reference" });
+
 /// Solver settings with the defaults users get from Python.
 #[derive(Clone, Debug)]
 pub struct SolverSettings {
@@ -64,6 +82,8 @@ pub struct SolverSettings {
     pub frame: Frame,
     /// Structures with more nodes than this use the sparse Cholesky.
     pub dense_max_nodes: usize,
+    /// How the dense path factors its tangent systems.
+    pub method: Method,
     /// Checked before every Newton iteration: once set, solves stop as `Cancelled`.
     pub cancel: Cancel,
 }
@@ -75,6 +95,7 @@ impl Default for SolverSettings {
             max_iter: 100,
             frame: Frame::Body,
             dense_max_nodes: 100,
+            method: Method::Lockstep,
             cancel: Cancel::default(),
         }
     }
@@ -142,10 +163,10 @@ pub struct SolveReport {
 
 /// Per-thread scratch space, so the Newton loop allocates nothing.
 pub struct Workspace {
-    grad: Vec<f64>,
-    step: Vec<f64>,
-    trial: Vec<f64>,
+    bufs: Buffers,
     pub(crate) tangent: Tangent,
+    /// The lock-step path's storage, made on its first use.
+    lanes: Option<Box<crate::lockstep::LaneWorkspace>>,
 }
 
 impl Workspace {
@@ -154,12 +175,10 @@ impl Workspace {
     }
 
     pub fn with_settings(structure: &Structure, settings: &SolverSettings) -> Self {
-        let dof = structure.dof();
         Self {
-            grad: vec![0.0; dof],
-            step: vec![0.0; dof],
-            trial: vec![0.0; dof],
+            bufs: Buffers::new(structure.dof()),
             tangent: Tangent::new(structure, structure.num_nodes() > settings.dense_max_nodes),
+            lanes: None,
         }
     }
 }
@@ -265,6 +284,278 @@ pub(crate) fn stiffness_scale(structure: &Structure) -> f64 {
     total / structure.dof() as f64
 }
 
+/// Which stage of a solve a [`Newton`] state is in.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Stage {
+    /// Damped Newton iterations: factorisations at the Levenberg shift.
+    Iterating,
+    /// The stability check: one factorisation at a slightly negative shift.
+    Stability,
+    Finished,
+}
+
+/// What a [`Newton`] state needs from its driver next.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Next {
+    /// Factor `H + shift I` at the current positions with `pins` (then call `factored`).
+    Factor,
+    /// Solve the last factor for `step` = -grad, pinned entries zero (then call `stepped`).
+    Solve,
+    /// Done: call `report`.
+    Finished,
+}
+
+/// Scratch vectors of one solve (3n each).
+pub(crate) struct Buffers {
+    pub(crate) grad: Vec<f64>,
+    pub(crate) step: Vec<f64>,
+    pub(crate) trial: Vec<f64>,
+}
+
+impl Buffers {
+    pub(crate) fn new(dof: usize) -> Self {
+        Self {
+            grad: vec![0.0; dof],
+            step: vec![0.0; dof],
+            trial: vec![0.0; dof],
+        }
+    }
+
+    /// The Newton right-hand side: `step = -grad` with the pinned coordinates at zero.
+    pub(crate) fn newton_rhs(&mut self, pins: &[usize; 6]) {
+        for (s, g) in self.step.iter_mut().zip(&self.grad) {
+            *s = -g;
+        }
+        for &p in pins {
+            self.step[p] = 0.0;
+        }
+    }
+}
+
+/// One sample's damped Newton solve as a state machine, so that a driver can factor the
+/// tangent systems of several samples together (the lock-step path) or one at a time (the
+/// reference path) with the same iteration logic. Between `Factor` and `Solve` requests it
+/// does everything else itself: gauge, Levenberg shift, line search, convergence tests.
+pub(crate) struct Newton<'a> {
+    structure: &'a Structure,
+    rest: &'a [f64],
+    settings: &'a SolverSettings,
+    pub(crate) pins: [usize; 6],
+    scale: f64,
+    min_shift: f64,
+    /// The Levenberg shift of the iteration in progress.
+    shift: f64,
+    status: Status,
+    iterations: usize,
+    e: f64,
+    residual: f64,
+    stable: bool,
+    stage: Stage,
+}
+
+impl<'a> Newton<'a> {
+    /// Starts a solve from `x`; returns the state and its first request.
+    pub(crate) fn start(
+        structure: &'a Structure,
+        rest: &'a [f64],
+        settings: &'a SolverSettings,
+        x: &[f64],
+        bufs: &mut Buffers,
+    ) -> (Self, Next) {
+        let scale = stiffness_scale(structure);
+        let mut state = Self {
+            structure,
+            rest,
+            settings,
+            pins: [0; 6],
+            scale,
+            min_shift: 1e-10 * scale,
+            shift: 0.0,
+            status: Status::MaxIterations,
+            iterations: 0,
+            e: f64::NAN,
+            residual: f64::NAN,
+            stable: false,
+            stage: Stage::Finished,
+        };
+        // Between the samples of a batch: a cancelled batch skips the rest at no cost.
+        if settings.cancel.is_cancelled() {
+            state.status = Status::Cancelled;
+            return (state, Next::Finished);
+        }
+        state.pins = gauge_pins(x);
+        state.e = energy_gradient(structure, x, rest, &mut bufs.grad);
+        state.residual = max_node_force(&bufs.grad);
+        state.stage = Stage::Iterating;
+        let next = state.head(x);
+        (state, next)
+    }
+
+    /// The shift of the factorisation requested.
+    pub(crate) fn factor_shift(&self) -> f64 {
+        if self.stage == Stage::Stability {
+            -1e-9 * self.scale
+        } else {
+            self.shift
+        }
+    }
+
+    /// The rest lengths being solved for.
+    pub(crate) fn rest(&self) -> &'a [f64] {
+        self.rest
+    }
+
+    /// The stiffness scale of the structure (the sparse path's gauge rows).
+    pub(crate) fn scale(&self) -> f64 {
+        self.scale
+    }
+
+    /// The top of a Newton iteration: stop, or refresh the gauge and ask for a factor.
+    fn head(&mut self, x: &[f64]) -> Next {
+        if self.iterations >= self.settings.max_iter {
+            return self.end_iterations(x);
+        }
+        if !(self.residual.is_finite() && self.e.is_finite()) {
+            self.status = Status::Diverged;
+            return self.end_iterations(x);
+        }
+        if self.residual <= self.settings.tol {
+            self.status = Status::Converged;
+            return self.end_iterations(x);
+        }
+        if self.settings.cancel.is_cancelled() {
+            self.status = Status::Cancelled;
+            self.stage = Stage::Finished;
+            return Next::Finished;
+        }
+        self.iterations += 1;
+        // Newton step on the pinned system, shifted until positive definite.
+        refresh_gauge(x, &mut self.pins);
+        Next::Factor
+    }
+
+    /// After the iterations: the stability check at the returned positions.
+    fn end_iterations(&mut self, x: &[f64]) -> Next {
+        if self.status == Status::MaxIterations && self.residual <= self.settings.tol {
+            self.status = Status::Converged;
+        }
+        refresh_gauge(x, &mut self.pins);
+        if self.residual.is_finite() {
+            self.stage = Stage::Stability;
+            Next::Factor
+        } else {
+            self.stage = Stage::Finished;
+            Next::Finished
+        }
+    }
+
+    /// The outcome of the requested factorisation: positive definite or not.
+    pub(crate) fn factored(&mut self, positive_definite: bool) -> Next {
+        if self.stage == Stage::Stability {
+            self.stable = positive_definite;
+            self.stage = Stage::Finished;
+            return Next::Finished;
+        }
+        if positive_definite {
+            return Next::Solve;
+        }
+        // Small shifts only regularise: find one fast. Large ones damp the step, whose
+        // length goes like 1 / (shift - |most negative eigenvalue|): overshooting the
+        // threshold tenfold would cut it tenfold, so approach it in factors of two.
+        let factor = if self.shift < 1e-2 * self.scale {
+            10.0
+        } else {
+            2.0
+        };
+        self.shift = (factor * self.shift).max(1e-6 * self.scale);
+        if self.shift > 1e12 * self.scale {
+            // Give up shifting: step with the last (failed) factor; the line search judges.
+            return Next::Solve;
+        }
+        Next::Factor
+    }
+
+    /// Takes the solved step (`bufs.step`): line search, update, next iteration.
+    pub(crate) fn stepped(&mut self, x: &mut [f64], bufs: &mut Buffers) -> Next {
+        let (structure, rest) = (self.structure, self.rest);
+        let slope: f64 = bufs.step.iter().zip(&bufs.grad).map(|(s, g)| s * g).sum();
+        // Backtracking on the energy; the slack absorbs round-off once steps are tiny.
+        let slack = 1e-13 * (1.0 + self.e.abs());
+        let mut alpha = 1.0;
+        let mut accepted = false;
+        while alpha > 1e-12 {
+            for ((t, xi), s) in bufs.trial.iter_mut().zip(x.iter()).zip(&bufs.step) {
+                *t = xi + alpha * s;
+            }
+            let e_trial = energy(structure, &bufs.trial, rest);
+            if e_trial.is_finite() && e_trial <= self.e + 1e-4 * alpha * slope.min(0.0) + slack {
+                accepted = true;
+                break;
+            }
+            alpha *= 0.5;
+        }
+        if !accepted {
+            self.status = Status::LineSearchFailed;
+            return self.end_iterations(x);
+        }
+        x.copy_from_slice(&bufs.trial);
+        self.e = energy_gradient(structure, x, rest, &mut bufs.grad);
+        self.residual = max_node_force(&bufs.grad);
+        // Relax the shift after a full step so Newton regains quadratic convergence.
+        if alpha == 1.0 {
+            self.shift = if self.shift * 0.25 < self.min_shift {
+                0.0
+            } else {
+                self.shift * 0.25
+            };
+        }
+        self.head(x)
+    }
+
+    /// The report of a finished solve; turns `x` into the requested frame.
+    pub(crate) fn report(&self, x: &mut [f64]) -> SolveReport {
+        if self.status == Status::Cancelled {
+            // Where the solve stopped, in the solver's frame, stability unchecked.
+            return SolveReport {
+                status: Status::Cancelled,
+                converged: false,
+                stable: false,
+                iterations: self.iterations,
+                residual: self.residual,
+                energy: self.e,
+            };
+        }
+        if self.settings.frame == Frame::Body && self.residual.is_finite() {
+            to_body_frame(x, self.structure.nominal_positions());
+        }
+        SolveReport {
+            status: self.status,
+            converged: self.status == Status::Converged,
+            stable: self.stable,
+            iterations: self.iterations,
+            residual: self.residual,
+            energy: self.e,
+        }
+    }
+}
+
+/// The report of a solve stopped before it started.
+const CANCELLED_UNSTARTED: SolveReport = SolveReport {
+    status: Status::Cancelled,
+    converged: false,
+    stable: false,
+    iterations: 0,
+    residual: f64::NAN,
+    energy: f64::NAN,
+};
+
+/// Whether `settings` send solves of `structure` down the lock-step dense path.
+fn uses_lockstep(structure: &Structure, settings: &SolverSettings) -> bool {
+    settings.method == Method::Lockstep
+        && structure.num_nodes() <= settings.dense_max_nodes
+        && structure.num_nodes() <= crate::lockstep::LOCKSTEP_MAX_NODES
+}
+
 /// Solves one equilibrium in place: `x` holds the start on entry and the answer on exit.
 ///
 /// Inputs are assumed validated (see `Structure::check_rest_lengths` / `check_positions`).
@@ -275,111 +566,58 @@ pub fn solve(
     settings: &SolverSettings,
     ws: &mut Workspace,
 ) -> SolveReport {
-    let cancelled = |iterations, residual, energy| SolveReport {
-        status: Status::Cancelled,
-        converged: false,
-        stable: false,
-        iterations,
-        residual,
-        energy,
-    };
-    // Between the samples of a batch: a cancelled batch skips the rest at no cost.
-    if settings.cancel.is_cancelled() {
-        return cancelled(0, f64::NAN, f64::NAN);
+    if uses_lockstep(structure, settings) {
+        let lanes = ws
+            .lanes
+            .get_or_insert_with(|| Box::new(crate::lockstep::LaneWorkspace::new(structure)));
+        let mut report = None;
+        let x = std::cell::RefCell::new(x);
+        lanes.solve_all(
+            structure,
+            settings,
+            1,
+            |_| rest,
+            |_, start| start.copy_from_slice(&x.borrow()),
+            |_, out, r| {
+                x.borrow_mut().copy_from_slice(out);
+                report = Some(r);
+            },
+        );
+        // solve_all finishes every sample it is given.
+        return report.unwrap_or(CANCELLED_UNSTARTED);
     }
-    let mut pins = gauge_pins(x);
-    let scale = stiffness_scale(structure);
-    let min_shift = 1e-10 * scale;
-    let mut shift = 0.0;
-    let mut status = Status::MaxIterations;
-    let mut iterations = 0;
-    let mut e = energy_gradient(structure, x, rest, &mut ws.grad);
-    let mut residual = max_node_force(&ws.grad);
-    while iterations < settings.max_iter {
-        if !(residual.is_finite() && e.is_finite()) {
-            status = Status::Diverged;
-            break;
-        }
-        if residual <= settings.tol {
-            status = Status::Converged;
-            break;
-        }
-        if settings.cancel.is_cancelled() {
-            return cancelled(iterations, residual, e);
-        }
-        iterations += 1;
-        // Newton step on the pinned system, shifted until positive definite.
-        refresh_gauge(x, &mut pins);
-        loop {
-            if ws.tangent.factor(structure, x, rest, &pins, shift, scale) {
-                break;
+    solve_reference(structure, rest, x, settings, ws)
+}
+
+/// The reference driver: one sample, faer's dense or sparse Cholesky.
+fn solve_reference(
+    structure: &Structure,
+    rest: &[f64],
+    x: &mut [f64],
+    settings: &SolverSettings,
+    ws: &mut Workspace,
+) -> SolveReport {
+    let (mut state, mut next) = Newton::start(structure, rest, settings, x, &mut ws.bufs);
+    loop {
+        next = match next {
+            Next::Factor => {
+                let ok = ws.tangent.factor(
+                    structure,
+                    x,
+                    rest,
+                    &state.pins,
+                    state.factor_shift(),
+                    state.scale(),
+                );
+                state.factored(ok)
             }
-            // Small shifts only regularise: find one fast. Large ones damp the step, whose
-            // length goes like 1 / (shift - |most negative eigenvalue|): overshooting the
-            // threshold tenfold would cut it tenfold, so approach it in factors of two.
-            let factor = if shift < 1e-2 * scale { 10.0 } else { 2.0 };
-            shift = (factor * shift).max(1e-6 * scale);
-            if shift > 1e12 * scale {
-                break;
+            Next::Solve => {
+                ws.bufs.newton_rhs(&state.pins);
+                ws.tangent.solve_in_place(&mut ws.bufs.step);
+                state.stepped(x, &mut ws.bufs)
             }
-        }
-        for (s, g) in ws.step.iter_mut().zip(&ws.grad) {
-            *s = -g;
-        }
-        for &p in &pins {
-            ws.step[p] = 0.0;
-        }
-        ws.tangent.solve_in_place(&mut ws.step);
-        let slope: f64 = ws.step.iter().zip(&ws.grad).map(|(s, g)| s * g).sum();
-        // Backtracking on the energy; the slack absorbs round-off once steps are tiny.
-        let slack = 1e-13 * (1.0 + e.abs());
-        let mut alpha = 1.0;
-        let mut accepted = false;
-        while alpha > 1e-12 {
-            for ((t, xi), s) in ws.trial.iter_mut().zip(x.iter()).zip(&ws.step) {
-                *t = xi + alpha * s;
-            }
-            let e_trial = energy(structure, &ws.trial, rest);
-            if e_trial.is_finite() && e_trial <= e + 1e-4 * alpha * slope.min(0.0) + slack {
-                accepted = true;
-                break;
-            }
-            alpha *= 0.5;
-        }
-        if !accepted {
-            status = Status::LineSearchFailed;
-            break;
-        }
-        x.copy_from_slice(&ws.trial);
-        e = energy_gradient(structure, x, rest, &mut ws.grad);
-        residual = max_node_force(&ws.grad);
-        // Relax the shift after a full step so Newton regains quadratic convergence.
-        if alpha == 1.0 {
-            shift = if shift * 0.25 < min_shift {
-                0.0
-            } else {
-                shift * 0.25
-            };
-        }
-    }
-    if status == Status::MaxIterations && residual <= settings.tol {
-        status = Status::Converged;
-    }
-    refresh_gauge(x, &mut pins);
-    let stable = residual.is_finite()
-        && ws
-            .tangent
-            .factor(structure, x, rest, &pins, -1e-9 * scale, scale);
-    if settings.frame == Frame::Body && residual.is_finite() {
-        to_body_frame(x, structure.nominal_positions());
-    }
-    SolveReport {
-        status,
-        converged: status == Status::Converged,
-        stable,
-        iterations,
-        residual,
-        energy: e,
+            Next::Finished => return state.report(x),
+        };
     }
 }
 
@@ -407,25 +645,51 @@ pub fn solve_batch(
     let m = structure.num_members();
     let dof = structure.dof();
     let count = rest.len() / m;
-    let results = crate::batch::map_batch(
-        count,
-        threads,
-        || Workspace::with_settings(structure, settings),
-        |ws, b| {
-            let mut x = match start {
-                Start::Nominal => structure.nominal_positions().to_vec(),
-                Start::Shared(x0) => x0.to_vec(),
-                Start::PerSample(xs) => xs[b * dof..(b + 1) * dof].to_vec(),
-            };
-            let report = solve(structure, &rest[b * m..(b + 1) * m], &mut x, settings, ws);
-            (x, report)
-        },
-    );
+    let start_of = |b: usize, x: &mut [f64]| match start {
+        Start::Nominal => x.copy_from_slice(structure.nominal_positions()),
+        Start::Shared(x0) => x.copy_from_slice(x0),
+        Start::PerSample(xs) => x.copy_from_slice(&xs[b * dof..(b + 1) * dof]),
+    };
+    let rest_of = |b: usize| &rest[b * m..(b + 1) * m];
+    let results = if uses_lockstep(structure, settings) {
+        // Each thread's contiguous range in lock-step groups, refilled as samples finish.
+        crate::batch::map_ranges(
+            count,
+            threads,
+            || crate::lockstep::LaneWorkspace::new(structure),
+            |lanes, range| {
+                let lo = range.start;
+                let mut out = vec![(Vec::new(), None); range.len()];
+                lanes.solve_all(
+                    structure,
+                    settings,
+                    range.len(),
+                    |k| rest_of(lo + k),
+                    |k, x| start_of(lo + k, x),
+                    |k, x, report| out[k] = (x.to_vec(), Some(report)),
+                );
+                out
+            },
+        )
+    } else {
+        crate::batch::map_batch(
+            count,
+            threads,
+            || Workspace::with_settings(structure, settings),
+            |ws, b| {
+                let mut x = vec![0.0; dof];
+                start_of(b, &mut x);
+                let report = solve_reference(structure, rest_of(b), &mut x, settings, ws);
+                (x, Some(report))
+            },
+        )
+    };
     let mut positions = Vec::with_capacity(count * dof);
     let mut reports = Vec::with_capacity(count);
     for (x, r) in results {
         positions.extend_from_slice(&x);
-        reports.push(r);
+        // Both drivers finish every sample they are given.
+        reports.push(r.unwrap_or(CANCELLED_UNSTARTED));
     }
     (positions, reports)
 }
@@ -849,6 +1113,135 @@ mod tests {
         assert!(report.converged && !report.stable, "{report:?}");
         for (k, (l, r)) in lengths(&s, &x).iter().zip(&rest).enumerate() {
             assert!((l - r).abs() < 1e-6 * r, "member {k}: length {l} rest {r}");
+        }
+    }
+
+    /// Six-bar rest lengths with the cables uniform in `0.25 +/- spread` (xorshift).
+    fn six_bar_samples(count: usize, spread: f64, seed: u64) -> Vec<f64> {
+        let s = six_bar();
+        let mut state = seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1;
+        let mut uniform = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        (0..count)
+            .flat_map(|_| {
+                let mut rest = s.rest_lengths();
+                for k in s.actuated_indices() {
+                    rest[k] += spread * (2.0 * uniform() - 1.0);
+                }
+                rest
+            })
+            .collect()
+    }
+
+    /// Both methods on the same batch: (positions, reports) of each.
+    fn both_methods(
+        s: &Structure,
+        rest: &[f64],
+        threads: usize,
+    ) -> [(Vec<f64>, Vec<SolveReport>); 2] {
+        [Method::Lockstep, Method::Reference].map(|method| {
+            let settings = SolverSettings {
+                method,
+                ..SolverSettings::default()
+            };
+            solve_batch(s, rest, Start::Nominal, &settings, threads)
+        })
+    }
+
+    /// The lock-step answers are the reference's: the same flags, and positions within
+    /// 1e-10 where the equilibrium is stable (an unstable one may sit on a continuum of
+    /// equilibria, a mechanism, where round-off picks the point).
+    fn assert_same_answers(s: &Structure, rest: &[f64], what: &str) {
+        let [(xl, rl), (xr, rr)] = both_methods(s, rest, 1);
+        let dof = s.dof();
+        for (b, (l, r)) in rl.iter().zip(&rr).enumerate() {
+            assert_eq!(
+                (l.converged, l.stable),
+                (r.converged, r.stable),
+                "{what} sample {b}: lockstep {l:?}, reference {r:?}"
+            );
+            let gap = xl[b * dof..(b + 1) * dof]
+                .iter()
+                .zip(&xr[b * dof..(b + 1) * dof])
+                .fold(0.0f64, |m, (u, v)| m.max((u - v).abs()));
+            assert!(
+                gap <= 1e-10 || !r.stable,
+                "{what} sample {b}: positions differ by {gap}"
+            );
+        }
+    }
+
+    #[test]
+    fn lockstep_gives_the_reference_answers_on_six_bar_samples() {
+        for (spread, seed) in [(0.05, 1), (0.1, 2), (0.2, 3)] {
+            let rest = six_bar_samples(300, spread, seed);
+            assert_same_answers(&six_bar(), &rest, &format!("spread {spread}"));
+        }
+        // The gauge-stall samples (large deformations, gauge refreshes along the way).
+        let s = six_bar();
+        let rest: Vec<f64> = START_GAUGE_STALLS
+            .iter()
+            .flat_map(|cables| {
+                let mut r = s.rest_lengths();
+                r[..24].copy_from_slice(cables);
+                r
+            })
+            .collect();
+        assert_same_answers(&s, &rest, "gauge stalls");
+    }
+
+    #[test]
+    fn lockstep_gives_the_reference_answers_on_prisms() {
+        for p in [3, 4, 7, 10, 30] {
+            let s = prism(p).expect("valid prism");
+            // Verticals shortened and lengthened: stable prestressed shapes, and relaxed
+            // mechanisms (unstable), side by side in one lock-step group.
+            let rest: Vec<f64> = [0.98, 1.0, 1.02, 1.05, 0.95]
+                .iter()
+                .flat_map(|&f| {
+                    let mut r = s.rest_lengths();
+                    for k in s.actuated_indices() {
+                        r[k] *= f;
+                    }
+                    r
+                })
+                .collect();
+            assert_same_answers(&s, &rest, &format!("prism({p})"));
+        }
+    }
+
+    #[test]
+    fn lockstep_results_do_not_depend_on_threads_or_neighbours() {
+        let s = six_bar();
+        let rest = six_bar_samples(37, 0.1, 4);
+        let [(x1, r1), _] = both_methods(&s, &rest, 1);
+        for threads in [2, 3, 8] {
+            let [(x, r), _] = both_methods(&s, &rest, threads);
+            assert_eq!(r, r1, "{threads} threads");
+            assert!(x.iter().zip(&x1).all(|(a, b)| a.to_bits() == b.to_bits()));
+        }
+        // One sample alone (three idle lanes) gives the bits it gets inside a batch.
+        let m = s.num_members();
+        let mut ws = Workspace::new(&s);
+        for b in [0, 17, 36] {
+            let mut x = s.nominal_positions().to_vec();
+            let report = solve(
+                &s,
+                &rest[b * m..(b + 1) * m],
+                &mut x,
+                &SolverSettings::default(),
+                &mut ws,
+            );
+            assert_eq!(report, r1[b]);
+            let dof = s.dof();
+            assert!(x
+                .iter()
+                .zip(&x1[b * dof..])
+                .all(|(a, c)| a.to_bits() == c.to_bits()));
         }
     }
 

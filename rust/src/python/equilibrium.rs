@@ -2,7 +2,7 @@ use super::convert::Wrap;
 use super::structure::PyStructure;
 use super::{array, interruptible, thread_count};
 use crate::energy as model;
-use crate::equilibrium::{solve_batch, Frame, SolverSettings, Start};
+use crate::equilibrium::{solve_batch, Frame, Method, SolverSettings, Start};
 use crate::error::InputError;
 use numpy::{PyArray1, PyReadonlyArrayDyn};
 use pyo3::prelude::*;
@@ -90,7 +90,7 @@ fn stiffness_matrix<'py>(
 
 /// Batched FK. `rest_lengths` is (B, m) flat; `initial` is None, one configuration, or B.
 #[pyfunction]
-#[pyo3(signature = (structure, rest_lengths, initial, tol, max_iter, threads, frame, dense_max_nodes))]
+#[pyo3(signature = (structure, rest_lengths, initial, tol, max_iter, threads, frame, dense_max_nodes, method))]
 #[allow(clippy::too_many_arguments)]
 fn solve_equilibrium<'py>(
     py: Python<'py>,
@@ -102,6 +102,7 @@ fn solve_equilibrium<'py>(
     threads: Option<usize>,
     frame: Wrap<Frame>,
     dense_max_nodes: usize,
+    method: Wrap<Method>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let s = &structure.inner;
     let rest = flat("rest_lengths", &rest_lengths)?;
@@ -131,6 +132,7 @@ fn solve_equilibrium<'py>(
         max_iter,
         frame: frame.0,
         dense_max_nodes,
+        method: method.0,
         ..SolverSettings::default()
     };
     settings.validate(s)?;

@@ -13,6 +13,7 @@ fn solver_dict<'py>(py: Python<'py>, solver: &SolverSettings) -> PyResult<Bound<
     out.set_item("max_iter", solver.max_iter)?;
     out.set_item("frame", solver.frame.as_str())?;
     out.set_item("dense_max_nodes", solver.dense_max_nodes)?;
+    out.set_item("method", solver.method.as_str())?;
     Ok(out)
 }
 
