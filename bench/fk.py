@@ -4,6 +4,11 @@ Run with ``make bench`` or ``python bench/fk.py``. Six-bar workload: 4000 rest-l
 vectors, cables uniform in 0.25 +/- 0.05 (seed 0), rods nominal, every solve started from
 the nominal shape, converged when the largest net node force is at most 1e-9.
 
+Our solver runs with both FK methods, interleaved in one process: ``lockstep`` (the
+default: four samples factored together, one per SIMD lane) and ``reference`` (faer's
+one-sample dense Cholesky, the solver before it); the bench checks that they give the same
+answers (flags equal, shapes within 1e-10) and prints the ratio of their times.
+
 Baselines: (a) scipy L-BFGS-B with the analytic gradient (a subset of samples: it is slow),
 (b) a vectorised numpy damped Newton over the whole batch, written here, its gauge fixed by
 adding the rigid-body modes to the Hessian. Shapes are compared in the body frame (centroid
@@ -28,6 +33,9 @@ import tensegrity_rs as tr  # noqa: E402
 SAMPLES = 4000
 SCIPY_SAMPLES = 200
 TOL = 1e-9
+# Levenberg factorisations that fail (shift too small) per solve, on average, for this
+# workload: counted by `cargo run --release --example fk_kernels` (bench/fk_kernels.rs).
+FAILED_FACTORISATIONS = 0.0
 LOOSE = 1e-6  # the tolerance L-BFGS-B can reach (its energy decrease test stalls near 1e-7)
 SEED = 0
 
@@ -193,6 +201,18 @@ def timed(f, repeat: int = 3):  # noqa: ANN001, ANN201
     return best, out
 
 
+def interleaved(calls: dict, repeat: int = 5) -> tuple[dict, dict]:  # noqa: ANN001
+    """All wall times of each call, run in turn `repeat` times, and each last result."""
+    times: dict = {k: [] for k in calls}
+    out = {}
+    for _ in range(repeat):
+        for k, f in calls.items():
+            t = time.perf_counter()
+            out[k] = f()
+            times[k].append(time.perf_counter() - t)
+    return times, out
+
+
 def cpu_peak_gflops() -> tuple[str, float, float]:
     """CPU model, clock (GHz) and rough double-precision peak of all cores (AVX-512, 2 FMA)."""
     name, mhz = "unknown", 2000.0
@@ -208,19 +228,26 @@ def cpu_peak_gflops() -> tuple[str, float, float]:
     return name, mhz / 1000, per_core * (os.cpu_count() or 1)
 
 
-def flops_per_iteration(s: tr.Structure) -> dict[str, float]:
-    """Rough floating-point operations of one Newton iteration of our solver.
-
-    The dense path factors only the free coordinates: dof minus the six pinned by the gauge.
-    """
+def flops_per_factorisation(s: tr.Structure) -> dict[str, float]:
+    """Floating-point operations of one Newton factorisation of the dense path (a fused
+    multiply-add counts 2). The dense path factors only the free coordinates: dof minus the
+    six pinned by the gauge."""
     dof, m = 3 * s.num_nodes, s.num_members
     free = dof - 6
     return {
-        "hessian assembly": m * (30 + 27),  # block (about 30) + scatter of 27 entries
+        # member vector and length 9 (sqrt 1), block 6 values ~14, 21 scatter adds
+        "hessian assembly": m * (10 + 14 + 21),
         "cholesky (free coordinates)": free**3 / 3,
         "triangular solves": 2 * free**2,
+    }
+
+
+def flops_per_step(s: tr.Structure) -> dict[str, float]:
+    """Operations of one accepted Newton step outside the factorisation."""
+    m = s.num_members
+    return {
         "energy + gradient": m * 30,
-        "line-search energies (1.2 per iteration)": 1.2 * m * 15,
+        "line-search energies (1.2 per step)": 1.2 * m * 15,
     }
 
 
@@ -239,9 +266,16 @@ def main() -> None:
     print(f"six-bar: {SAMPLES} samples, cables U(0.20, 0.30), seed {SEED}, tol {TOL:g}\n")
 
     tr.solve_equilibrium(s, rest[:100], threads=1)  # warm-up
-    t1, ours = timed(lambda: tr.solve_equilibrium(s, rest, threads=1))
+    methods = ("lockstep", "reference")
+    spans, results = interleaved(
+        {m: lambda m=m: tr.solve_equilibrium(s, rest, threads=1, method=m) for m in methods}
+    )
+    t1, ours = min(spans["lockstep"]), results["lockstep"]
+    t_ref, ref = min(spans["reference"]), results["reference"]
     t2, ours2 = timed(lambda: tr.solve_equilibrium(s, rest, threads=2))
     assert np.array_equal(ours.positions, ours2.positions), "thread count changed results"
+    _, ref2 = timed(lambda: tr.solve_equilibrium(s, rest, threads=2, method="reference"), 1)
+    assert np.array_equal(ref.positions, ref2.positions), "thread count changed results"
 
     sub = slice(0, SCIPY_SAMPLES)
     scipy_at = {}
@@ -258,6 +292,12 @@ def main() -> None:
 
     rows = [
         (f"ours, 1 thread, tol {TOL:g}", t1 / SAMPLES, ours.converged, ours.iterations),
+        (
+            f"ours (reference), 1 thread, tol {TOL:g}",
+            t_ref / SAMPLES,
+            ref.converged,
+            ref.iterations,
+        ),
         (f"ours, 2 threads, tol {TOL:g}", t2 / SAMPLES, ours2.converged, ours2.iterations),
         (f"numpy batched Newton, tol {TOL:g}", t_np / SAMPLES, np_conv, np_iter),
         (f"scipy L-BFGS-B*, tol {TOL:g}", *scipy_at[TOL][0:1], *scipy_at[TOL][2:4]),
@@ -269,9 +309,9 @@ def main() -> None:
         ),
         (f"scipy L-BFGS-B*, tol {LOOSE:g}", *scipy_at[LOOSE][0:1], *scipy_at[LOOSE][2:4]),
     ]
-    print(f"{'method':<38}{'solves/s':>10}{'us/solve':>12}{'converged':>11}{'mean iter':>11}")
+    print(f"{'method':<40}{'solves/s':>10}{'us/solve':>12}{'converged':>11}{'mean iter':>11}")
     for label, t, conv, it in rows:
-        print(f"{label:<38}{1 / t:>10.0f}{1e6 * t:>12.1f}{conv.mean():>10.2%}{it.mean():>11.2f}")
+        print(f"{label:<40}{1 / t:>10.0f}{1e6 * t:>12.1f}{conv.mean():>10.2%}{it.mean():>11.2f}")
     print(
         f"* scipy on the first {SCIPY_SAMPLES} samples only (slow); at tol {TOL:g} its median"
         f" final max node force is {np.median(scipy_at[TOL][4]):.1e}"
@@ -293,6 +333,18 @@ def main() -> None:
         f"speed-up per solve, ours 1 thread vs numpy batched Newton (tol {TOL:g}): {t_np / t1:.0f}x"
     )
     print(f"two threads vs one: {t1 / t2:.2f}x (target >= 1.6x)")
+    us = {m: ", ".join(f"{1e6 * t / SAMPLES:.1f}" for t in spans[m]) for m in methods}
+    print(
+        f"lockstep vs reference, 1 thread, same run: {t_ref / t1:.2f}x (best of each; target"
+        f" >= 2x); us/solve lockstep [{us['lockstep']}], reference [{us['reference']}]"
+    )
+    gap = np.abs(ours.positions - ref.positions).max()
+    same = np.array_equal(ours.converged, ref.converged) and np.array_equal(ours.stable, ref.stable)
+    print(
+        f"lockstep vs reference answers: max |position difference| {gap:.1e} (target <= 1e-10),"
+        f" same converged/stable flags: {same}, same iteration counts: "
+        f"{np.mean(ours.iterations == ref.iterations):.2%}"
+    )
 
     # Agreement of the shapes in the body frame.
     ref = x0
@@ -307,19 +359,24 @@ def main() -> None:
         f"{d_np:.1e} ({both_np.sum()} samples)"
     )
 
-    # Rough FLOP count and achieved rate.
-    parts = flops_per_iteration(s)
-    per_iter = sum(parts.values())
-    mean_it = ours.iterations.mean() + 1  # + the stability factorisation
-    per_solve = per_iter * mean_it
+    # FLOP count and achieved rate.
+    parts, steps = flops_per_factorisation(s), flops_per_step(s)
+    mean_it = ours.iterations.mean()
+    factorisations = mean_it + 1 + FAILED_FACTORISATIONS  # + the stability check
+    per_solve = sum(parts.values()) * factorisations + sum(steps.values()) * mean_it
     print(
-        "\nrough FLOPs per Newton iteration (six-bar, dof 36): "
+        "\nFLOPs per factorisation (six-bar, dof 36, 30 free): "
         + ", ".join(f"{k} {v:.0f}" for k, v in parts.items())
+        + "; per Newton step besides: "
+        + ", ".join(f"{k} {v:.0f}" for k, v in steps.items())
     )
     print(
-        f"per solve ({mean_it:.2f} factorisations incl. the stability check): "
-        f"{per_solve / 1e3:.0f} kFLOP (failed Levenberg factorisations not counted)"
+        f"per solve ({factorisations:.2f} factorisations: {mean_it:.2f} steps, the stability"
+        f" check, {FAILED_FACTORISATIONS} failed Levenberg tries on average, counted by "
+        f"bench/fk_kernels.rs): {per_solve / 1e3:.0f} kFLOP"
     )
+    rate_ref = per_solve * SAMPLES / t_ref / 1e9
+    print(f"achieved reference, 1 thread: {rate_ref:.2f} GFLOP/s")
     for label, t, cores in (("1 thread", t1, 1), ("2 threads", t2, 2)):
         rate = per_solve * SAMPLES / t / 1e9
         print(
@@ -331,29 +388,51 @@ def main() -> None:
 
 
 def scaling() -> None:
-    """Time per solve against structure size: prism(p), verticals shortened by 2%."""
-    print("\nscaling: prism(p), vertical cables' rest lengths x0.98, one solve from nominal")
-    print(f"{'p':>5}{'nodes':>7}{'dof':>6}{'dense ms':>11}{'sparse ms':>11}{'iter':>6}  status")
-    for p in (3, 10, 30, 100, 300):
+    """Time per solve against structure size: prism(p), verticals shortened by 2%.
+
+    Dense with both methods (lock-step: one sample alone, three lanes idle, and per sample
+    of a batch of 8 copies; reference: faer, one sample) against the sparse path, one
+    solve from nominal. The default switches to sparse above ``dense_max_nodes`` = 100
+    nodes (p = 50); lock-step runs up to 200 nodes, dense beyond that is the reference.
+    """
+    print("\nscaling: prism(p), vertical cables' rest lengths x0.98, one solve from nominal (ms)")
+    print(
+        f"{'p':>5}{'nodes':>7}{'dof':>6}{'lockstep':>10}{'lockstep/8':>12}{'reference':>11}"
+        f"{'sparse':>9}{'iter':>6}  status"
+    )
+    for p in (3, 10, 20, 30, 50, 70, 100, 300):
         s = tr.prism(p)
         u = np.asarray(s.rest_lengths)[s.actuated_indices] * 0.98
         rest = s.full_rest_lengths(u)
         out = {}
-        for label, dmax in (("dense", 10**9), ("sparse", 0)):
-            repeat = 1 if (label == "dense" and p >= 300) else 5
+        cases = (
+            ("lockstep", 10**9, "lockstep", 1),
+            ("lockstep/8", 10**9, "lockstep", 8),
+            ("reference", 10**9, "reference", 1),
+            ("sparse", 0, "reference", 1),
+        )
+        for label, dmax, method, copies in cases:
+            repeat = 1 if (label != "sparse" and p >= 300) else 3 if p >= 70 else 5
+            batch = np.tile(rest, (copies, 1)) if copies > 1 else rest
             t, eq = timed(
-                lambda s=s, rest=rest, dmax=dmax: tr.solve_equilibrium(
-                    s, rest, threads=1, dense_max_nodes=dmax
+                lambda s=s, r=batch, dmax=dmax, method=method: tr.solve_equilibrium(
+                    s, r, threads=1, dense_max_nodes=dmax, method=method
                 ),
                 repeat=repeat,
             )
-            out[label] = (t, eq)
+            out[label] = (t / copies, eq)
         eq = out["sparse"][1]
-        gap = np.abs(out["dense"][1].positions - eq.positions).max()
+        gap = max(
+            np.abs(out[k][1].positions - eq.positions).max() for k in ("lockstep", "reference")
+        )
         print(
-            f"{p:>5}{2 * p:>7}{6 * p:>6}{1e3 * out['dense'][0]:>11.2f}"
-            f"{1e3 * out['sparse'][0]:>11.2f}{int(eq.iterations):>6}  {eq.status}, "
-            f"stable={bool(eq.stable)}, dense-sparse gap {gap:.0e}"
+            f"{p:>5}{2 * p:>7}{6 * p:>6}"
+            + "".join(
+                f"{1e3 * out[k][0]:>{w}.2f}"
+                for k, w in (("lockstep", 10), ("lockstep/8", 12), ("reference", 11), ("sparse", 9))
+            )
+            + f"{int(eq.iterations):>6}  {eq.status}, stable={bool(eq.stable)}, "
+            f"dense-sparse gap {gap:.0e}"
         )
 
 

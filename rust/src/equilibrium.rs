@@ -63,8 +63,9 @@ crate::names::named_enum!(Frame, "frame", { Body => "body", Solver => "solver" }
 pub enum Method {
     /// A batch's samples in lock-step, four to a SIMD register: one Cholesky instruction
     /// stream serves four samples (`lockstep`), with the Hessian assembled straight into
-    /// its packed layout. Dense structures of at most
-    /// [`crate::lockstep::LOCKSTEP_MAX_NODES`] nodes; larger ones use `Reference`.
+    /// its packed layout. Batches ([`solve_batch`]) of dense structures of at most
+    /// [`crate::lockstep::LOCKSTEP_MAX_NODES`] nodes; larger structures, and single solves
+    /// ([`solve`], which has no lanes to share), use `Reference`.
     Lockstep,
     /// One sample at a time, faer's dense Cholesky (the solver before the lock-step path).
     Reference,
@@ -159,14 +160,15 @@ pub struct SolveReport {
     /// Largest net node force at the returned positions.
     pub residual: f64,
     pub energy: f64,
+    /// Tangent factorisations run: one per Newton step, one per failed Levenberg shift,
+    /// and the stability check.
+    pub factorizations: usize,
 }
 
 /// Per-thread scratch space, so the Newton loop allocates nothing.
 pub struct Workspace {
     bufs: Buffers,
     pub(crate) tangent: Tangent,
-    /// The lock-step path's storage, made on its first use.
-    lanes: Option<Box<crate::lockstep::LaneWorkspace>>,
 }
 
 impl Workspace {
@@ -178,7 +180,6 @@ impl Workspace {
         Self {
             bufs: Buffers::new(structure.dof()),
             tangent: Tangent::new(structure, structure.num_nodes() > settings.dense_max_nodes),
-            lanes: None,
         }
     }
 }
@@ -351,6 +352,7 @@ pub(crate) struct Newton<'a> {
     residual: f64,
     stable: bool,
     stage: Stage,
+    factorizations: usize,
 }
 
 impl<'a> Newton<'a> {
@@ -377,6 +379,7 @@ impl<'a> Newton<'a> {
             residual: f64::NAN,
             stable: false,
             stage: Stage::Finished,
+            factorizations: 0,
         };
         // Between the samples of a batch: a cancelled batch skips the rest at no cost.
         if settings.cancel.is_cancelled() {
@@ -451,6 +454,7 @@ impl<'a> Newton<'a> {
 
     /// The outcome of the requested factorisation: positive definite or not.
     pub(crate) fn factored(&mut self, positive_definite: bool) -> Next {
+        self.factorizations += 1;
         if self.stage == Stage::Stability {
             self.stable = positive_definite;
             self.stage = Stage::Finished;
@@ -523,6 +527,7 @@ impl<'a> Newton<'a> {
                 iterations: self.iterations,
                 residual: self.residual,
                 energy: self.e,
+                factorizations: self.factorizations,
             };
         }
         if self.settings.frame == Frame::Body && self.residual.is_finite() {
@@ -535,6 +540,7 @@ impl<'a> Newton<'a> {
             iterations: self.iterations,
             residual: self.residual,
             energy: self.e,
+            factorizations: self.factorizations,
         }
     }
 }
@@ -547,6 +553,7 @@ const CANCELLED_UNSTARTED: SolveReport = SolveReport {
     iterations: 0,
     residual: f64::NAN,
     energy: f64::NAN,
+    factorizations: 0,
 };
 
 /// Whether `settings` send solves of `structure` down the lock-step dense path.
@@ -558,6 +565,12 @@ fn uses_lockstep(structure: &Structure, settings: &SolverSettings) -> bool {
 
 /// Solves one equilibrium in place: `x` holds the start on entry and the answer on exit.
 ///
+/// One sample alone runs the reference factorisation whatever `settings.method` says: the
+/// lock-step path pays only when several samples share its lanes (a lone sample there
+/// would leave three of four idle and take longer than faer), so it serves batches
+/// ([`solve_batch`]). The callers of single solves (morphing, IK, sensitivities, nominal
+/// equilibria) thus compute what they computed before the lock-step path, bit for bit.
+///
 /// Inputs are assumed validated (see `Structure::check_rest_lengths` / `check_positions`).
 pub fn solve(
     structure: &Structure,
@@ -566,26 +579,6 @@ pub fn solve(
     settings: &SolverSettings,
     ws: &mut Workspace,
 ) -> SolveReport {
-    if uses_lockstep(structure, settings) {
-        let lanes = ws
-            .lanes
-            .get_or_insert_with(|| Box::new(crate::lockstep::LaneWorkspace::new(structure)));
-        let mut report = None;
-        let x = std::cell::RefCell::new(x);
-        lanes.solve_all(
-            structure,
-            settings,
-            1,
-            |_| rest,
-            |_, start| start.copy_from_slice(&x.borrow()),
-            |_, out, r| {
-                x.borrow_mut().copy_from_slice(out);
-                report = Some(r);
-            },
-        );
-        // solve_all finishes every sample it is given.
-        return report.unwrap_or(CANCELLED_UNSTARTED);
-    }
     solve_reference(structure, rest, x, settings, ws)
 }
 
@@ -1224,20 +1217,12 @@ mod tests {
             assert_eq!(r, r1, "{threads} threads");
             assert!(x.iter().zip(&x1).all(|(a, b)| a.to_bits() == b.to_bits()));
         }
-        // One sample alone (three idle lanes) gives the bits it gets inside a batch.
-        let m = s.num_members();
-        let mut ws = Workspace::new(&s);
+        // A batch of one sample (three idle lanes) gives the bits it gets inside a batch.
+        let (m, dof) = (s.num_members(), s.dof());
         for b in [0, 17, 36] {
-            let mut x = s.nominal_positions().to_vec();
-            let report = solve(
-                &s,
-                &rest[b * m..(b + 1) * m],
-                &mut x,
-                &SolverSettings::default(),
-                &mut ws,
-            );
-            assert_eq!(report, r1[b]);
-            let dof = s.dof();
+            let one = &rest[b * m..(b + 1) * m];
+            let (x, r) = solve_batch(&s, one, Start::Nominal, &SolverSettings::default(), 1);
+            assert_eq!(r[0], r1[b]);
             assert!(x
                 .iter()
                 .zip(&x1[b * dof..])

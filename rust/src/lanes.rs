@@ -33,6 +33,25 @@ fn times(v: &mut Lanes, s: &Lanes) {
     }
 }
 
+/// `-v`, lane by lane (exact).
+#[inline(always)]
+fn neg(v: Lanes) -> Lanes {
+    v.map(|x| -x)
+}
+
+/// `acc + u v` lane by lane, one rounding each (see [`minus_product`]). Written out lane
+/// by lane: as a loop, LLVM's vectoriser split one of the Cholesky's eight accumulators
+/// across half registers and shuffles.
+#[inline(always)]
+fn plus_product(acc: Lanes, u: Lanes, v: Lanes) -> Lanes {
+    [
+        u[0].mul_add(v[0], acc[0]),
+        u[1].mul_add(v[1], acc[1]),
+        u[2].mul_add(v[2], acc[2]),
+        u[3].mul_add(v[3], acc[3]),
+    ]
+}
+
 /// Rows that the factorisation sums together, for two columns at once.
 const ROWS: usize = 4;
 
@@ -69,24 +88,68 @@ fn pair_sums(a: &[Lanes], j: usize, i0: usize, rows: usize, pair: bool) -> [[Lan
             sums[1][t] = a[start + j + 1];
         }
     }
+    // Eight named accumulators (LLVM keeps each in one register; as an indexed array one
+    // of them was split across half registers).
+    let [[mut a0, mut a1, mut a2, mut a3], [mut b0, mut b1, mut b2, mut b3]] = sums;
+    let [r0, r1, r2, r3] = row;
     for k in 0..j {
-        let (va, vb) = (pivot_a[k], pivot_b[k]);
-        for t in 0..ROWS {
-            let u = row[t][k];
-            for l in 0..LANES {
-                sums[0][t][l] = minus_product(sums[0][t][l], u[l], va[l]);
-                sums[1][t][l] = minus_product(sums[1][t][l], u[l], vb[l]);
-            }
-        }
+        // acc - u v = acc + u (-v): the pivots negated once, not each product.
+        let (va, vb) = (neg(pivot_a[k]), neg(pivot_b[k]));
+        let (u0, u1, u2, u3) = (r0[k], r1[k], r2[k], r3[k]);
+        a0 = plus_product(a0, u0, va);
+        b0 = plus_product(b0, u0, vb);
+        a1 = plus_product(a1, u1, va);
+        b1 = plus_product(b1, u1, vb);
+        a2 = plus_product(a2, u2, va);
+        b2 = plus_product(b2, u2, vb);
+        a3 = plus_product(a3, u3, va);
+        b3 = plus_product(b3, u3, vb);
     }
-    sums
+    [[a0, a1, a2, a3], [b0, b1, b2, b3]]
 }
 
 /// Whether this CPU runs the AVX + FMA build of the kernels (detected once, then cached by
 /// the standard library).
 #[cfg(target_arch = "x86_64")]
-fn has_avx_fma() -> bool {
+pub(crate) fn has_avx_fma() -> bool {
     std::arch::is_x86_feature_detected!("avx") && std::arch::is_x86_feature_detected!("fma")
+}
+
+/// The machine's rate for the arithmetic of the kernels: `CHAINS` independent chains of
+/// `acc - u v` on [`Lanes`] (fused where the CPU has FMA, as the kernels are), run `steps`
+/// times; returns the chains so the work cannot be optimised away. Each step of each
+/// chain is `2 LANES` flops. For the benchmark of the kernels (bench/fk_kernels.rs).
+#[doc(hidden)]
+pub fn peak_chains(steps: usize, u: Lanes) -> [Lanes; CHAINS] {
+    #[cfg(target_arch = "x86_64")]
+    if has_avx_fma() {
+        // SAFETY: `peak_chains_avx` only requires AVX and FMA, which `has_avx_fma` found.
+        return unsafe { peak_chains_avx(steps, u) };
+    }
+    peak_chains_portable(steps, u)
+}
+
+/// Independent chains in [`peak_chains`]: enough to cover the FMA latency (4 cycles) on
+/// two units, with registers to spare.
+pub const CHAINS: usize = 12;
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx,fma")]
+fn peak_chains_avx(steps: usize, u: Lanes) -> [Lanes; CHAINS] {
+    peak_chains_portable(steps, u)
+}
+
+#[inline(always)]
+fn peak_chains_portable(steps: usize, u: Lanes) -> [Lanes; CHAINS] {
+    let mut acc = [[1.0; LANES]; CHAINS];
+    for _ in 0..steps {
+        for a in acc.iter_mut() {
+            for l in 0..LANES {
+                a[l] = minus_product(a[l], u[l], a[l]);
+            }
+        }
+    }
+    acc
 }
 
 /// Packed lower-triangular storage of `LANES` symmetric `r x r` systems and their factors.
@@ -107,6 +170,12 @@ impl LaneCholesky {
             a: vec![[0.0; LANES]; row_start(max_r) + 1],
             inv_diag: vec![[0.0; LANES]; max_r],
         }
+    }
+
+    /// Sets the size to `r` unknowns, keeping the stored values (the caller writes every
+    /// entry of the first `r` rows before factoring).
+    pub fn resize(&mut self, r: usize) {
+        self.r = r;
     }
 
     /// Zeroes the first `r` rows for a new set of systems of `r` unknowns.

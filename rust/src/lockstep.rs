@@ -10,7 +10,6 @@
 //! slowest sample of a group. Nothing crosses lanes, so a sample's result is the same bits
 //! whichever lane, group, batch or thread it is solved in.
 
-use crate::energy::member_vector;
 use crate::equilibrium::{Buffers, Newton, Next, SolveReport, SolverSettings};
 use crate::lanes::{row_start, LaneCholesky, Lanes, LANES};
 use crate::structure::Structure;
@@ -97,6 +96,8 @@ pub struct LaneWorkspace {
     bufs: [Buffers; LANES],
     sets: [FreeSet; LANES],
     rhs: Vec<Lanes>,
+    /// Every member's six block values, per lane.
+    values: Vec<Lanes>,
 }
 
 impl LaneWorkspace {
@@ -108,6 +109,7 @@ impl LaneWorkspace {
             bufs: std::array::from_fn(|_| Buffers::new(dof)),
             sets: std::array::from_fn(|_| FreeSet::new()),
             rhs: vec![[0.0; LANES]; dof],
+            values: vec![[0.0; LANES]; 6 * structure.num_members()],
         }
     }
 
@@ -115,6 +117,42 @@ impl LaneWorkspace {
     /// writes its start into `x`, and `done(k, x, report)` receives its answer (in the
     /// order samples finish, each exactly once).
     pub fn solve_all<'a>(
+        &mut self,
+        structure: &'a Structure,
+        settings: &'a SolverSettings,
+        count: usize,
+        rest_of: impl Fn(usize) -> &'a [f64],
+        start: impl FnMut(usize, &mut [f64]),
+        done: impl FnMut(usize, &[f64], SolveReport),
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        if crate::lanes::has_avx_fma() {
+            // SAFETY: `solve_all_avx` only requires AVX and FMA, which `has_avx_fma` found.
+            return unsafe { self.solve_all_avx(structure, settings, count, rest_of, start, done) };
+        }
+        self.solve_all_portable(structure, settings, count, rest_of, start, done);
+    }
+
+    /// [`LaneWorkspace::solve_all`] compiled for AVX + FMA: the assembly and the lane
+    /// bookkeeping inlined here use 4-wide registers too. No code in it asks for fused
+    /// operations except the kernels' explicit `mul_add`, so it computes the same bits as
+    /// the portable build.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx,fma")]
+    fn solve_all_avx<'a>(
+        &mut self,
+        structure: &'a Structure,
+        settings: &'a SolverSettings,
+        count: usize,
+        rest_of: impl Fn(usize) -> &'a [f64],
+        start: impl FnMut(usize, &mut [f64]),
+        done: impl FnMut(usize, &[f64], SolveReport),
+    ) {
+        self.solve_all_portable(structure, settings, count, rest_of, start, done);
+    }
+
+    #[inline(always)]
+    fn solve_all_portable<'a>(
         &mut self,
         structure: &'a Structure,
         settings: &'a SolverSettings,
@@ -165,6 +203,7 @@ impl LaneWorkspace {
     }
 
     /// Assembles and factors every live lane's system; each lane learns its verdict.
+    #[inline(always)]
     fn factor_round(&mut self, structure: &Structure, lanes: &mut [Option<Lane<'_>>; LANES]) {
         let sink = self.chol.sink();
         for (set, lane) in self.sets.iter_mut().zip(lanes.iter()) {
@@ -181,25 +220,59 @@ impl LaneWorkspace {
             .max()
             .unwrap_or(0);
         self.chol.clear(r);
+        let mut rests = [&[][..]; LANES];
+        let mut shifts = [0.0; LANES];
         for (l, lane) in lanes.iter().enumerate() {
-            let own = match lane {
-                Some(lane) => {
-                    let shift = lane.state.factor_shift();
-                    let set = &self.sets[l];
-                    assemble_lane(
-                        structure,
-                        &self.x[l],
-                        lane.state.rest(),
-                        set,
-                        shift,
-                        &mut self.chol.a,
-                        l,
-                    );
-                    set.free.len()
+            if let Some(lane) = lane {
+                rests[l] = lane.state.rest();
+                shifts[l] = lane.state.factor_shift();
+            }
+        }
+        // Idle lanes compute with any live lane's rest lengths; their rows are reset below.
+        let live = rests.iter().find(|r| !r.is_empty()).copied().unwrap_or(&[]);
+        for r in rests.iter_mut().filter(|r| r.is_empty()) {
+            *r = live;
+        }
+        member_values(structure, &self.x, &rests, &mut self.values);
+        // Lanes whose gauges agree (the usual case) share their targets: one scatter of
+        // whole lane vectors. Each lane's entries get the same sums either way.
+        let first_live = lanes.iter().position(Option::is_some);
+        let shared = first_live.is_some_and(|f| {
+            lanes
+                .iter()
+                .zip(&self.sets)
+                .all(|(lane, set)| lane.is_none() || set.pins == self.sets[f].pins)
+        });
+        if let (true, Some(f)) = (shared, first_live) {
+            scatter(&self.sets[f], &self.values, &mut self.chol.a, 0..LANES);
+            for i in 0..r {
+                let d = &mut self.chol.a[row_start(i) + i];
+                for l in 0..LANES {
+                    d[l] += shifts[l];
                 }
-                None => 0,
+            }
+        } else {
+            for (l, lane) in lanes.iter().enumerate() {
+                if lane.is_some() {
+                    let set = &self.sets[l];
+                    scatter(set, &self.values, &mut self.chol.a, l..l + 1);
+                    for i in 0..set.free.len() {
+                        self.chol.a[row_start(i) + i][l] += shifts[l];
+                    }
+                }
+            }
+        }
+        // Identity rows: for idle lanes throughout, and below a lane's own size.
+        for (l, lane) in lanes.iter().enumerate() {
+            let own = if lane.is_some() {
+                self.sets[l].free.len()
+            } else {
+                0
             };
             for i in own..r {
+                for entry in &mut self.chol.a[row_start(i)..=row_start(i) + i] {
+                    entry[l] = 0.0;
+                }
                 self.chol.a[row_start(i) + i][l] = 1.0;
             }
         }
@@ -212,6 +285,7 @@ impl LaneWorkspace {
     }
 
     /// One lock-step solve for the lanes that asked for a step; each then takes its step.
+    #[inline(always)]
     fn solve_round(&mut self, lanes: &mut [Option<Lane<'_>>; LANES]) {
         let r = self.chol.size();
         self.rhs[..r].fill([0.0; LANES]);
@@ -238,49 +312,65 @@ impl LaneWorkspace {
     }
 }
 
-/// Adds the Hessian of the free coordinates of `set` plus `shift I` into lane `lane` of
-/// the packed lower triangle `a`, which holds zeros there (each entry sums its members'
-/// contributions in member order, then the shift).
-///
-/// Member block `K = mu [(1 - rho/l) I + (rho/l) d d^T]` with `d` the unit member vector,
-/// computed as its six distinct values with one division by `l^2`.
-fn assemble_lane(
+/// The six distinct values (in [`LOWER`] order) of every member's block
+/// `K = mu [(1 - rho/l) I + (rho/l) d d^T]` (`d` the unit member vector), for every lane at
+/// once: `values[6 k + e]` holds value `e` of member `k` in each lane.
+#[inline(always)]
+fn member_values(
     structure: &Structure,
-    x: &[f64],
-    rest: &[f64],
-    set: &FreeSet,
-    shift: f64,
-    a: &mut [Lanes],
-    lane: usize,
+    x: &[Vec<f64>; LANES],
+    rest: &[&[f64]; LANES],
+    values: &mut [Lanes],
 ) {
-    for ((m, &rho), targets) in structure
+    for ((k, m), block) in structure
         .members()
         .iter()
-        .zip(rest)
-        .zip(set.targets.chunks_exact(MEMBER_ENTRIES))
+        .enumerate()
+        .zip(values.chunks_exact_mut(6))
     {
         let [i, j] = m.nodes;
-        let (d, l) = member_vector(x, i, j);
-        let ratio = rho / l;
-        let along = m.stiffness * ratio / (l * l);
-        let across = m.stiffness * (1.0 - ratio);
-        let block = LOWER.map(|(p, q)| {
-            let v = along * d[p] * d[q];
-            if p == q {
-                across + v
-            } else {
-                v
-            }
-        });
-        let (diagonal, off) = targets.split_at(12);
-        for (e, &t) in diagonal.iter().enumerate() {
-            a[t][lane] += block[e % 6];
+        let d: [Lanes; 3] =
+            std::array::from_fn(|a| std::array::from_fn(|l| x[l][3 * i + a] - x[l][3 * j + a]));
+        let mut along = [0.0; LANES];
+        let mut across = [0.0; LANES];
+        for l in 0..LANES {
+            let len = (d[0][l] * d[0][l] + d[1][l] * d[1][l] + d[2][l] * d[2][l]).sqrt();
+            let ratio = rest[l][k] / len;
+            along[l] = m.stiffness * ratio / (len * len);
+            across[l] = m.stiffness * (1.0 - ratio);
         }
-        for (&t, &e) in off.iter().zip(&OFF_DIAGONAL) {
-            a[t][lane] -= block[e];
+        for (v, &(p, q)) in block.iter_mut().zip(&LOWER) {
+            for l in 0..LANES {
+                v[l] = along[l] * d[p][l] * d[q][l];
+                if p == q {
+                    v[l] += across[l];
+                }
+            }
         }
     }
-    for i in 0..set.free.len() {
-        a[row_start(i) + i][lane] += shift;
+}
+
+/// Adds every member's block values into the packed triangle `a` at the targets of `set`,
+/// for the lanes in `lanes` (the (i,i) and (j,j) blocks added, the (i,j) block subtracted;
+/// pinned entries go to the sink), members in order.
+#[inline(always)]
+fn scatter(set: &FreeSet, values: &[Lanes], a: &mut [Lanes], lanes: std::ops::Range<usize>) {
+    for (block, targets) in values
+        .chunks_exact(6)
+        .zip(set.targets.chunks_exact(MEMBER_ENTRIES))
+    {
+        let (diagonal, off) = targets.split_at(12);
+        for (e, &t) in diagonal.iter().enumerate() {
+            let v = &block[e % 6];
+            for l in lanes.clone() {
+                a[t][l] += v[l];
+            }
+        }
+        for (&t, &e) in off.iter().zip(&OFF_DIAGONAL) {
+            let v = &block[e];
+            for l in lanes.clone() {
+                a[t][l] -= v[l];
+            }
+        }
     }
 }
