@@ -106,6 +106,7 @@ def test_metadata_records_the_provenance(pool, labels, structure):
         "stop": N_POOL,
     }
     assert meta["solver"]["tol"] == 1e-9 and meta["solver"]["max_iter"] == 100
+    assert meta["solver"]["method"] == "lockstep"
     c = meta["counts"]
     assert c["samples"] == N_POOL == c["usable"] + c["excluded"]
     assert c["usable"] == int(pool.usable.sum())

@@ -59,6 +59,7 @@ pub fn pool_metadata(
         json!({
             "tol": settings.solver.tol,
             "max_iter": settings.solver.max_iter,
+            "method": settings.solver.method.as_str(),
             "start": "nominal",
             "frame": "body",
         }),

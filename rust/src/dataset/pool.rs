@@ -247,6 +247,7 @@ pub fn check_pool_arrays(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::equilibrium::Method;
     use crate::presets::six_bar;
 
     #[test]
@@ -313,6 +314,36 @@ mod tests {
             e.problem.contains("\"energy\" has 23 values, expected 24"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn lockstep_pools_equal_reference_pools_within_the_answer_tolerance() {
+        // Pools of the default (lock-step) solver are not bit-equal to those of the
+        // reference solver (round-off in the factorisation), so file digests differ; their
+        // answers agree: the same usable samples, positions within 1e-10.
+        let s = six_bar();
+        for spread in [0.05, 0.1, 0.2] {
+            let [new, old] = [Method::Lockstep, Method::Reference].map(|method| {
+                let settings = SolverSettings {
+                    method,
+                    ..SolverSettings::default()
+                };
+                generate_pool(&s, spread, 5, 0..200, &settings, 2).unwrap()
+            });
+            assert_eq!(new.rest_lengths, old.rest_lengths);
+            assert_eq!(new.converged, old.converged, "spread {spread}");
+            assert_eq!(new.stable, old.stable, "spread {spread}");
+            let dof = s.dof();
+            for b in 0..new.len() {
+                if old.stable[b] {
+                    let gap = new.positions[b * dof..(b + 1) * dof]
+                        .iter()
+                        .zip(&old.positions[b * dof..(b + 1) * dof])
+                        .fold(0.0f64, |m, (u, v)| m.max((u - v).abs()));
+                    assert!(gap <= 1e-10, "spread {spread} sample {b}: {gap}");
+                }
+            }
+        }
     }
 
     #[test]
