@@ -35,7 +35,7 @@ SCIPY_SAMPLES = 200
 TOL = 1e-9
 # Levenberg factorisations that fail (shift too small) per solve, on average, for this
 # workload: counted by `cargo run --release --example fk_kernels` (bench/fk_kernels.rs).
-FAILED_FACTORISATIONS = 0.0
+FAILED_FACTORISATIONS = 1.36
 LOOSE = 1e-6  # the tolerance L-BFGS-B can reach (its energy decrease test stalls near 1e-7)
 SEED = 0
 
@@ -393,7 +393,8 @@ def scaling() -> None:
     Dense with both methods (lock-step: one sample alone, three lanes idle, and per sample
     of a batch of 8 copies; reference: faer, one sample) against the sparse path, one
     solve from nominal. The default switches to sparse above ``dense_max_nodes`` = 100
-    nodes (p = 50); lock-step runs up to 200 nodes, dense beyond that is the reference.
+    nodes (p = 50); lock-step runs up to 24 nodes (p = 12), dense beyond that is the
+    reference whatever ``method`` says.
     """
     print("\nscaling: prism(p), vertical cables' rest lengths x0.98, one solve from nominal (ms)")
     print(

@@ -579,17 +579,6 @@ pub fn solve(
     settings: &SolverSettings,
     ws: &mut Workspace,
 ) -> SolveReport {
-    solve_reference(structure, rest, x, settings, ws)
-}
-
-/// The reference driver: one sample, faer's dense or sparse Cholesky.
-fn solve_reference(
-    structure: &Structure,
-    rest: &[f64],
-    x: &mut [f64],
-    settings: &SolverSettings,
-    ws: &mut Workspace,
-) -> SolveReport {
     let (mut state, mut next) = Newton::start(structure, rest, settings, x, &mut ws.bufs);
     loop {
         next = match next {
@@ -625,6 +614,55 @@ pub enum Start<'a> {
     PerSample(&'a [f64]),
 }
 
+impl Start<'_> {
+    /// Writes sample `b`'s start into `x`.
+    fn write(&self, structure: &Structure, b: usize, x: &mut [f64]) {
+        let dof = x.len();
+        match self {
+            Start::Nominal => x.copy_from_slice(structure.nominal_positions()),
+            Start::Shared(x0) => x.copy_from_slice(x0),
+            Start::PerSample(xs) => x.copy_from_slice(&xs[b * dof..(b + 1) * dof]),
+        }
+    }
+}
+
+/// One thread's range of a batch for the lock-step driver: samples `lo..lo + out.len()`.
+struct BatchJobs<'a> {
+    structure: &'a Structure,
+    settings: &'a SolverSettings,
+    rest: &'a [f64],
+    start: Start<'a>,
+    lo: usize,
+    out: Vec<(Vec<f64>, Option<SolveReport>)>,
+}
+
+impl<'a> crate::lockstep::Jobs<'a> for BatchJobs<'a> {
+    fn structure(&self) -> &'a Structure {
+        self.structure
+    }
+
+    fn settings(&self) -> &'a SolverSettings {
+        self.settings
+    }
+
+    fn count(&self) -> usize {
+        self.out.len()
+    }
+
+    fn rest(&self, k: usize) -> &'a [f64] {
+        let m = self.structure.num_members();
+        &self.rest[(self.lo + k) * m..(self.lo + k + 1) * m]
+    }
+
+    fn start(&mut self, k: usize, x: &mut [f64]) {
+        self.start.write(self.structure, self.lo + k, x);
+    }
+
+    fn done(&mut self, k: usize, x: &[f64], report: SolveReport) {
+        self.out[k] = (x.to_vec(), Some(report));
+    }
+}
+
 /// Solves a batch on `threads` std threads. Returns positions (B * 3n) and reports (B).
 ///
 /// Inputs are assumed validated. Results do not depend on `threads`.
@@ -638,12 +676,6 @@ pub fn solve_batch(
     let m = structure.num_members();
     let dof = structure.dof();
     let count = rest.len() / m;
-    let start_of = |b: usize, x: &mut [f64]| match start {
-        Start::Nominal => x.copy_from_slice(structure.nominal_positions()),
-        Start::Shared(x0) => x.copy_from_slice(x0),
-        Start::PerSample(xs) => x.copy_from_slice(&xs[b * dof..(b + 1) * dof]),
-    };
-    let rest_of = |b: usize| &rest[b * m..(b + 1) * m];
     let results = if uses_lockstep(structure, settings) {
         // Each thread's contiguous range in lock-step groups, refilled as samples finish.
         crate::batch::map_ranges(
@@ -651,17 +683,16 @@ pub fn solve_batch(
             threads,
             || crate::lockstep::LaneWorkspace::new(structure),
             |lanes, range| {
-                let lo = range.start;
-                let mut out = vec![(Vec::new(), None); range.len()];
-                lanes.solve_all(
+                let mut jobs = BatchJobs {
                     structure,
                     settings,
-                    range.len(),
-                    |k| rest_of(lo + k),
-                    |k, x| start_of(lo + k, x),
-                    |k, x, report| out[k] = (x.to_vec(), Some(report)),
-                );
-                out
+                    rest,
+                    start,
+                    lo: range.start,
+                    out: vec![(Vec::new(), None); range.len()],
+                };
+                lanes.solve_all(&mut jobs);
+                jobs.out
             },
         )
     } else {
@@ -671,8 +702,8 @@ pub fn solve_batch(
             || Workspace::with_settings(structure, settings),
             |ws, b| {
                 let mut x = vec![0.0; dof];
-                start_of(b, &mut x);
-                let report = solve_reference(structure, rest_of(b), &mut x, settings, ws);
+                start.write(structure, b, &mut x);
+                let report = solve(structure, &rest[b * m..(b + 1) * m], &mut x, settings, ws);
                 (x, Some(report))
             },
         )

@@ -14,10 +14,12 @@ use crate::equilibrium::{Buffers, Newton, Next, SolveReport, SolverSettings};
 use crate::lanes::{row_start, LaneCholesky, Lanes, LANES};
 use crate::structure::Structure;
 
-/// Dense structures up to this many nodes take the lock-step path: its packed storage is
-/// `LANES (3n)^2 / 2` doubles per thread (5.8 MB here), and beyond about this size a blocked
-/// single-sample factorisation (or the sparse path) uses the cache better.
-pub const LOCKSTEP_MAX_NODES: usize = 200;
+/// Dense structures up to this many nodes take the lock-step path. Its kernels are not
+/// blocked for the cache, and its packed storage is `LANES (3n)^2 / 2` doubles per thread:
+/// per sample of a batch it beats faer's factorisation 2.2x at 20 nodes (prism(10)), 1.3x
+/// at 40, and loses from 60 (bench/fk.py, scaling); a batch of one sample, three lanes
+/// idle, costs about twice the reference at 20 nodes.
+pub const LOCKSTEP_MAX_NODES: usize = 24;
 
 /// The lower entries of a symmetric 3x3 block in packed order: (0,0) (1,0) (1,1) (2,0)
 /// (2,1) (2,2); a member's block `K` is computed as these six values.
@@ -82,6 +84,20 @@ impl FreeSet {
     }
 }
 
+/// The samples of a lock-step run and where their answers go.
+pub trait Jobs<'a> {
+    fn structure(&self) -> &'a Structure;
+    fn settings(&self) -> &'a SolverSettings;
+    /// How many samples: they are `0..count()`.
+    fn count(&self) -> usize;
+    /// Sample `k`'s rest lengths.
+    fn rest(&self, k: usize) -> &'a [f64];
+    /// Writes sample `k`'s start into `x`.
+    fn start(&mut self, k: usize, x: &mut [f64]);
+    /// Receives sample `k`'s answer; samples finish in any order, each exactly once.
+    fn done(&mut self, k: usize, x: &[f64], report: SolveReport);
+}
+
 /// A sample in a lane: its index in the queue, its Newton state, its pending request.
 struct Lane<'a> {
     job: usize,
@@ -113,24 +129,14 @@ impl LaneWorkspace {
         }
     }
 
-    /// Solves samples `0..count`: `rest_of(k)` gives sample k's rest lengths, `start(k, x)`
-    /// writes its start into `x`, and `done(k, x, report)` receives its answer (in the
-    /// order samples finish, each exactly once).
-    pub fn solve_all<'a>(
-        &mut self,
-        structure: &'a Structure,
-        settings: &'a SolverSettings,
-        count: usize,
-        rest_of: impl Fn(usize) -> &'a [f64],
-        start: impl FnMut(usize, &mut [f64]),
-        done: impl FnMut(usize, &[f64], SolveReport),
-    ) {
+    /// Solves the samples `0..jobs.count()` of `jobs`, each answer handed to `jobs.done`.
+    pub fn solve_all<'a>(&mut self, jobs: &mut impl Jobs<'a>) {
         #[cfg(target_arch = "x86_64")]
         if crate::lanes::has_avx_fma() {
             // SAFETY: `solve_all_avx` only requires AVX and FMA, which `has_avx_fma` found.
-            return unsafe { self.solve_all_avx(structure, settings, count, rest_of, start, done) };
+            return unsafe { self.solve_all_avx(jobs) };
         }
-        self.solve_all_portable(structure, settings, count, rest_of, start, done);
+        self.solve_all_portable(jobs);
     }
 
     /// [`LaneWorkspace::solve_all`] compiled for AVX + FMA: the assembly and the lane
@@ -139,41 +145,26 @@ impl LaneWorkspace {
     /// the portable build.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx,fma")]
-    fn solve_all_avx<'a>(
-        &mut self,
-        structure: &'a Structure,
-        settings: &'a SolverSettings,
-        count: usize,
-        rest_of: impl Fn(usize) -> &'a [f64],
-        start: impl FnMut(usize, &mut [f64]),
-        done: impl FnMut(usize, &[f64], SolveReport),
-    ) {
-        self.solve_all_portable(structure, settings, count, rest_of, start, done);
+    fn solve_all_avx<'a>(&mut self, jobs: &mut impl Jobs<'a>) {
+        self.solve_all_portable(jobs);
     }
 
     #[inline(always)]
-    fn solve_all_portable<'a>(
-        &mut self,
-        structure: &'a Structure,
-        settings: &'a SolverSettings,
-        count: usize,
-        rest_of: impl Fn(usize) -> &'a [f64],
-        mut start: impl FnMut(usize, &mut [f64]),
-        mut done: impl FnMut(usize, &[f64], SolveReport),
-    ) {
+    fn solve_all_portable<'a>(&mut self, jobs: &mut impl Jobs<'a>) {
+        let (structure, settings) = (jobs.structure(), jobs.settings());
         let mut lanes: [Option<Lane<'a>>; LANES] = std::array::from_fn(|_| None);
-        let mut queue = 0..count;
+        let mut queue = 0..jobs.count();
         loop {
             for (l, lane) in lanes.iter_mut().enumerate() {
                 while lane.is_none() {
                     let Some(job) = queue.next() else { break };
                     let x = &mut self.x[l];
-                    start(job, x);
+                    jobs.start(job, x);
                     let (state, next) =
-                        Newton::start(structure, rest_of(job), settings, x, &mut self.bufs[l]);
+                        Newton::start(structure, jobs.rest(job), settings, x, &mut self.bufs[l]);
                     if next == Next::Finished {
                         let report = state.report(x);
-                        done(job, x, report);
+                        jobs.done(job, x, report);
                     } else {
                         *lane = Some(Lane { job, state, next });
                     }
@@ -195,7 +186,7 @@ impl LaneWorkspace {
                     if let Some(lane) = slot.take() {
                         let x = &mut self.x[l];
                         let report = lane.state.report(x);
-                        done(lane.job, x, report);
+                        jobs.done(lane.job, x, report);
                     }
                 }
             }
