@@ -118,7 +118,7 @@ fn main() {
     let load_only = best_ns(20_000, 7, || load(&mut chol));
     let lanes_factor = best_ns(20_000, 7, || {
         load(&mut chol);
-        black_box(chol.factor());
+        black_box(chol.factor([true; LANES]));
     }) - load_only;
     let mut b = vec![[1.0; LANES]; r];
     let lanes_solve = best_ns(20_000, 7, || {

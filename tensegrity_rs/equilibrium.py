@@ -67,9 +67,10 @@ def solve_equilibrium(
     Cholesky; the dense one takes at most 2048 nodes. ``max_iter`` is in ``[1, 2**32 - 1]``
     and ``threads`` None or in ``[1, 1024]``. Ctrl-C stops a long solve within about 50 ms
     (KeyboardInterrupt). ``method`` picks the dense path's linear algebra: ``"lockstep"``
-    (the default) factors the samples of a batch four at a time, one per SIMD lane;
-    ``"reference"`` is the one-sample faer factorisation it replaced. Both run the same
-    Newton iteration and agree to round-off (positions within 1e-10, the same flags).
+    (the default) factors the samples of a batch four at a time, one per SIMD lane, for
+    structures of at most 24 nodes (larger ones run the reference); ``"reference"`` is the
+    one-sample faer factorisation it replaced. Both run the same Newton iteration and agree
+    to round-off (positions within 1e-10, the same flags), not bit for bit.
 
     Example:
         >>> import tensegrity_rs as tr

@@ -39,9 +39,7 @@ fn neg(v: Lanes) -> Lanes {
     v.map(|x| -x)
 }
 
-/// `acc + u v` lane by lane, one rounding each (see [`minus_product`]). Written out lane
-/// by lane: as a loop, LLVM's vectoriser split one of the Cholesky's eight accumulators
-/// across half registers and shuffles.
+/// `acc + u v` lane by lane, one rounding each (see [`minus_product`]).
 #[inline(always)]
 fn plus_product(acc: Lanes, u: Lanes, v: Lanes) -> Lanes {
     [
@@ -54,6 +52,9 @@ fn plus_product(acc: Lanes, u: Lanes, v: Lanes) -> Lanes {
 
 /// Rows that the factorisation sums together, for two columns at once.
 const ROWS: usize = 4;
+
+// `plus_product` and `pair_sums` are written out for four lanes and four rows.
+const _: () = assert!(LANES == 4 && ROWS == 4);
 
 /// `acc - u v`, rounded once (a fused multiply-add where the CPU has one, the correctly
 /// rounded `fma` of the C library otherwise: the same bits either way).
@@ -88,8 +89,9 @@ fn pair_sums(a: &[Lanes], j: usize, i0: usize, rows: usize, pair: bool) -> [[Lan
             sums[1][t] = a[start + j + 1];
         }
     }
-    // Eight named accumulators (LLVM keeps each in one register; as an indexed array one
-    // of them was split across half registers).
+    // Eight named accumulators, one register each. (LLVM 22 still splits one of them
+    // across half registers with shuffles, in this form and as an indexed array alike: a
+    // known cost of this kernel, about a tenth of its inner loop.)
     let [[mut a0, mut a1, mut a2, mut a3], [mut b0, mut b1, mut b2, mut b3]] = sums;
     let [r0, r1, r2, r3] = row;
     for k in 0..j {
@@ -116,7 +118,7 @@ pub(crate) fn has_avx_fma() -> bool {
 }
 
 /// The machine's rate for the arithmetic of the kernels: `CHAINS` independent chains of
-/// `acc - u v` on [`Lanes`] (fused where the CPU has FMA, as the kernels are), run `steps`
+/// `acc - u acc` on [`Lanes`] (fused where the CPU has FMA, as the kernels are), run `steps`
 /// times; returns the chains so the work cannot be optimised away. Each step of each
 /// chain is `2 LANES` flops. For the benchmark of the kernels (bench/fk_kernels.rs).
 #[doc(hidden)]
@@ -200,21 +202,23 @@ impl LaneCholesky {
     }
 
     /// Factors `A = L L^T` in place, per lane; a lane is true when its matrix is positive
-    /// definite (every pivot > 0). A failed lane's factor is garbage (possibly NaN).
-    pub fn factor(&mut self) -> [bool; LANES] {
+    /// definite (every pivot > 0). A failed lane's factor is garbage (possibly NaN). Lanes
+    /// not in `wanted` are computed but not waited for: once every wanted lane has failed,
+    /// the factorisation stops (their results would not be read).
+    pub fn factor(&mut self, wanted: [bool; LANES]) -> [bool; LANES] {
         #[cfg(target_arch = "x86_64")]
         if has_avx_fma() {
             // SAFETY: `factor_avx` only requires the AVX and FMA instructions, and
             // `has_avx_fma` just established that this CPU has both.
-            return unsafe { self.factor_avx() };
+            return unsafe { self.factor_avx(wanted) };
         }
-        self.factor_portable()
+        self.factor_portable(wanted)
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx,fma")]
-    fn factor_avx(&mut self) -> [bool; LANES] {
-        self.factor_portable()
+    fn factor_avx(&mut self, wanted: [bool; LANES]) -> [bool; LANES] {
+        self.factor_portable(wanted)
     }
 
     /// Left-looking (Crout), two columns at a time: for columns `j` and `j + 1`, every row
@@ -223,7 +227,7 @@ impl LaneCholesky {
     /// column `j + 1` takes its last term `- L[i][j] L[j + 1][j]` before its own pivot.
     /// Every entry is thus summed in ascending `k`, one rounding per term.
     #[inline(always)]
-    fn factor_portable(&mut self) -> [bool; LANES] {
+    fn factor_portable(&mut self, wanted: [bool; LANES]) -> [bool; LANES] {
         let mut ok = [true; LANES];
         let r = self.r;
         let mut j = 0;
@@ -243,6 +247,9 @@ impl LaneCholesky {
                         let d = std::array::from_fn(|l| minus_product(sb[1][l], lj[l], lj[l]));
                         self.pivot(j + 1, d, &mut ok);
                         t0 = 2;
+                    }
+                    if !(0..LANES).any(|l| ok[l] && wanted[l]) {
+                        return ok;
                     }
                 }
                 let link = if pair {
@@ -373,7 +380,7 @@ mod tests {
         let a = systems(r, [1.0, 0.5, -1e3, 2.0]);
         let mut chol = LaneCholesky::new(r);
         load(&mut chol, &a, r);
-        assert_eq!(chol.factor(), [true, true, false, true]);
+        assert_eq!(chol.factor([true; LANES]), [true, true, false, true]);
         let mut b: Vec<Lanes> = (0..r).map(|i| [i as f64, 1.0, 2.0, -(i as f64)]).collect();
         let rhs = b.clone();
         chol.solve(&mut b);
@@ -387,7 +394,7 @@ mod tests {
         let mut moved = vec![a[3].clone(), a[0].clone(), a[1].clone(), a[3].clone()];
         moved[1][0] = f64::NAN;
         load(&mut chol, &moved, r);
-        assert!(chol.factor()[0]);
+        assert!(chol.factor([true; LANES])[0]);
         let mut b2: Vec<Lanes> = rhs.iter().map(|v| [v[3], 0.0, 0.0, v[3]]).collect();
         chol.solve(&mut b2);
         for i in 0..r {
@@ -403,7 +410,7 @@ mod tests {
         let (mut p, mut d) = (LaneCholesky::new(r), LaneCholesky::new(r));
         load(&mut p, &a, r);
         load(&mut d, &a, r);
-        assert_eq!(p.factor_portable(), d.factor());
+        assert_eq!(p.factor_portable([true; LANES]), d.factor([true; LANES]));
         let mut bp: Vec<Lanes> = (0..r).map(|i| [1.0, i as f64, 0.5, -1.0]).collect();
         let mut bd = bp.clone();
         p.solve_portable(&mut bp);

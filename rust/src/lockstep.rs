@@ -267,7 +267,9 @@ impl LaneWorkspace {
                 self.chol.a[row_start(i) + i][l] = 1.0;
             }
         }
-        let ok = self.chol.factor();
+        let ok = self
+            .chol
+            .factor(std::array::from_fn(|l| lanes[l].is_some()));
         for (lane, ok) in lanes.iter_mut().zip(ok) {
             if let Some(lane) = lane {
                 lane.next = lane.state.factored(ok);
