@@ -67,12 +67,8 @@ fn main() {
     let s = six_bar();
     let dof = s.dof();
     let r = dof - 6;
-    let x: Vec<f64> = s
-        .nominal_positions()
-        .iter()
-        .enumerate()
-        .map(|(k, v)| v + 0.01 * (k as f64 * 1.3).sin())
-        .collect();
+    // The nominal equilibrium: its pinned Hessian is positive definite.
+    let x = s.nominal_positions().to_vec();
     let rest = s.rest_lengths();
     let pins = gauge_pins(&x);
 
@@ -115,6 +111,10 @@ fn main() {
             }
         }
     };
+    // Both factorisations must succeed: a failed one stops early and would time nothing.
+    load(&mut chol);
+    assert_eq!(chol.factor([true; LANES]), [true; LANES], "a positive definite matrix");
+    assert!(tangent.factor(&s, &x, &rest, &pins, 0.0, 1.0));
     let load_only = best_ns(20_000, 7, || load(&mut chol));
     let lanes_factor = best_ns(20_000, 7, || {
         load(&mut chol);
