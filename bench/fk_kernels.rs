@@ -113,7 +113,11 @@ fn main() {
     };
     // Both factorisations must succeed: a failed one stops early and would time nothing.
     load(&mut chol);
-    assert_eq!(chol.factor([true; LANES]), [true; LANES], "a positive definite matrix");
+    assert_eq!(
+        chol.factor([true; LANES]),
+        [true; LANES],
+        "a positive definite matrix"
+    );
     assert!(tangent.factor(&s, &x, &rest, &pins, 0.0, 1.0));
     let load_only = best_ns(20_000, 7, || load(&mut chol));
     let lanes_factor = best_ns(20_000, 7, || {
