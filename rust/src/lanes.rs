@@ -308,22 +308,42 @@ impl LaneCholesky {
         self.solve_portable(b);
     }
 
-    /// Forward and backward substitution, both column-oriented, so that the updates
-    /// within a column are independent.
+    /// Forward substitution by row blocks, backward by columns of `L^T` (rows of `L`), so
+    /// that the updates in flight are independent.
     #[inline(always)]
     fn solve_portable(&self, b: &mut [Lanes]) {
         let r = self.r;
         let b = &mut b[..r];
-        // Forward: L y = b; y_k final once the columns before k are applied.
-        for k in 0..r {
-            times(&mut b[k], &self.inv_diag[k]);
-            let yk = b[k];
-            for (i, bi) in b.iter_mut().enumerate().skip(k + 1) {
-                let lik = self.a[row_start(i) + k];
-                for l in 0..LANES {
-                    bi[l] = minus_product(bi[l], lik[l], yk[l]);
-                }
+        // Forward: L y = b, rows in blocks of ROWS: each row's sum over the solved part
+        // `b[i] - sum_{k<i0} L[i][k] y[k]` as independent chains, then the block's own
+        // triangle; every y[i] summed in ascending k.
+        let mut i0 = 0;
+        while i0 < r {
+            let rows = ROWS.min(r - i0);
+            let row: [&[Lanes]; ROWS] = std::array::from_fn(|t| {
+                let i = if t < rows { i0 + t } else { i0 };
+                &self.a[row_start(i)..][..=i]
+            });
+            let [mut s0, mut s1, mut s2, mut s3] =
+                std::array::from_fn(|t| b[if t < rows { i0 + t } else { i0 }]);
+            for (k, yk) in b[..i0].iter().enumerate() {
+                let y = neg(*yk);
+                s0 = plus_product(s0, row[0][k], y);
+                s1 = plus_product(s1, row[1][k], y);
+                s2 = plus_product(s2, row[2][k], y);
+                s3 = plus_product(s3, row[3][k], y);
             }
+            let sums = [s0, s1, s2, s3];
+            for t in 0..rows {
+                let i = i0 + t;
+                let mut sum = sums[t];
+                for u in 0..t {
+                    sum = plus_product(sum, row[t][i0 + u], neg(b[i0 + u]));
+                }
+                times(&mut sum, &self.inv_diag[i]);
+                b[i] = sum;
+            }
+            i0 += rows;
         }
         // Backward: L^T x = y, row by row of L from the bottom.
         for i in (0..r).rev() {
