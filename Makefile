@@ -53,6 +53,7 @@ demo: install
 # Robot cards of three robots (minutes each on 2 cores) and their side-by-side page.
 CARDS := runs/cards
 cards: install
+	mkdir -p $(CARDS)
 	$(PY) -m tensegrity_rs.cli card --structure six-bar --out $(CARDS)/six-bar
 	$(PY) -m tensegrity_rs.cli card --structure tests/data/robots/three_prism.json \
 		--out $(CARDS)/three-prism
