@@ -30,8 +30,8 @@ def robot_arrays(path: str | os.PathLike[str]) -> dict[str, NDArray]:
         >>> try:
         ...     robot_arrays("no-such.mat")
         ... except _core.TensegrityInputError as e:
-        ...     print(str(e)[:27])
-        no-such.mat: cannot be read
+        ...     print(e)
+        structure: no-such.mat does not exist
     """
     try:
         import scipy.io
@@ -46,7 +46,7 @@ def robot_arrays(path: str | os.PathLike[str]) -> dict[str, NDArray]:
     def fail(field: str, problem: str) -> _core.TensegrityInputError:
         return _core.TensegrityInputError(f"{name}: {field}: {problem}")
 
-    _core.check_regular_file(name, name)  # a FIFO would block loadmat
+    _core.check_regular_file("structure", name)  # a FIFO would block loadmat
     try:
         data = scipy.io.loadmat(name)
     except (OSError, ValueError, NotImplementedError, TypeError, scipy.io.matlab.MatReadError) as e:
