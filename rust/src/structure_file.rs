@@ -283,19 +283,11 @@ pub fn write(structure: &Structure, path: &Path, overwrite: bool) -> Result<()> 
         ));
     }
     files::check_destination("path", path, overwrite)?;
-    let (tmp, mut file) = files::create_temp("path", path)?;
-    let written = file
-        .write_all(to_text(structure).as_bytes())
-        .and_then(|()| file.sync_all())
-        .map_err(|e| files::io_error("path", &tmp, "cannot be written", e));
-    drop(file);
-    match written {
-        Ok(()) => files::publish("path", &tmp, path, overwrite),
-        Err(e) => {
-            let _ = std::fs::remove_file(&tmp);
-            Err(e)
-        }
-    }
+    files::write_atomic("path", path, overwrite, |mut file| {
+        file.write_all(to_text(structure).as_bytes())
+            .map_err(|e| files::io_error("path", path, "cannot write", e))?;
+        Ok(file)
+    })
 }
 
 #[cfg(test)]

@@ -128,6 +128,26 @@ pub fn publish(argument: &str, tmp: &Path, path: &Path, overwrite: bool) -> Resu
     result
 }
 
+/// Writes `path` atomically and exclusively unless `overwrite`: `fill` writes the whole
+/// content into a new temporary file and hands it back, which is synced and published
+/// ([`create_temp`], [`publish`]); the temporary file never outlives the call.
+pub fn write_atomic(
+    argument: &str,
+    path: &Path,
+    overwrite: bool,
+    fill: impl FnOnce(File) -> Result<File>,
+) -> Result<()> {
+    let (tmp, file) = create_temp(argument, path)?;
+    let result = fill(file)
+        .and_then(|file| {
+            file.sync_all()
+                .map_err(|e| io_error(argument, path, "cannot write", e))
+        })
+        .and_then(|()| publish(argument, &tmp, path, overwrite));
+    let _ = std::fs::remove_file(&tmp);
+    result
+}
+
 /// Checks that `path` is a regular file (or a link to one) before it is opened: opening a
 /// FIFO would block, and a directory is no dataset.
 pub fn check_regular_file(argument: &str, path: &Path) -> Result<()> {

@@ -106,18 +106,13 @@ pub fn write_table(
             meta.to_string(),
         )]))
         .build();
-    let (tmp, file) = files::create_temp(argument, path)?;
-    let result = (|| {
+    files::write_atomic(argument, path, overwrite, |file| {
         let write = |e| files::io_error(argument, path, "cannot write", e);
         let mut writer = ArrowWriter::try_new(file, schema, Some(props)).map_err(write)?;
         writer.write(&batch).map_err(write)?;
-        let file = writer.into_inner().map_err(write)?;
-        file.sync_all()
-            .map_err(|e| files::io_error(argument, path, "cannot write", e))
-    })();
-    let result = result.and_then(|()| files::publish(argument, &tmp, path, overwrite));
-    let _ = std::fs::remove_file(&tmp);
-    result.map(|()| meta)
+        writer.into_inner().map_err(write)
+    })?;
+    Ok(meta)
 }
 
 /// The column type an Arrow dtype holds, if it is one of the schema's.
