@@ -317,7 +317,7 @@ def _run_course(args: argparse.Namespace) -> int:
 
 
 def add_course(subparsers: argparse._SubParsersAction) -> None:
-    """``tensegrity course``: run the six-bar robot through an obstacle course."""
+    """``tensegrity course``: run a robot (``--structure``) through an obstacle course."""
     course = subparsers.add_parser(
         "course",
         help="run the robot through a course of plate pairs; figures and an animation",

@@ -177,8 +177,8 @@ def _check_arrays_structure(arrays: dict, structure: Structure) -> None:
     if "rest_lengths" not in arrays or "positions" not in arrays:
         return  # training_arrays' own key check names what is missing
     rest = structure.full_rest_lengths(np.asarray(arrays["rest_lengths"], float)[:1000])
-    shapes_ = np.asarray(arrays["positions"], float)[:1000]
-    net = np.abs([forces(structure, x, r) for x, r in zip(shapes_, rest)])
+    labels = np.asarray(arrays["positions"], float)[:1000]
+    net = np.abs([forces(structure, x, r) for x, r in zip(labels, rest)])
     scale = structure.stiffness.max() * np.median(structure.rest_lengths)
     if net.size and not net.max() <= 1e-4 * scale:  # NaN fails too
         raise _core.TensegrityInputError(
