@@ -433,11 +433,7 @@ def _travel(course, p0, p1, shapes, count, leave=None, enter=None):
     onto them, so a robot whose placements differ across the gaps (an elongated one) does
     not cut through a plate on the diagonal between them.
     """
-    reach = course.plate_size / 2 + np.linalg.norm(shapes, axis=-1).max()
-    along = lambda k: course.plates(k)[0][1][1]  # noqa: E731  (in-plane travel axis)
-    a = p0 if leave is None else p0 + reach * along(leave)
-    b = p1 if enter is None else p1 - reach * along(enter)
-    points = np.array([p0, a, b, p1])
+    points = _waypoints(course, p0, p1, shapes, leave, enter)
     arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
     out = []
     for t in np.linspace(0, arc[-1], count, endpoint=False):
@@ -447,6 +443,16 @@ def _travel(course, p0, p1, shapes, count, leave=None, enter=None):
         shape = shapes[int(round(m * (len(shapes) - 1)))]
         out.append(shape + (1 - f) * points[leg] + f * points[leg + 1])
     return out
+
+
+def _waypoints(course, p0, p1, shapes, leave=None, enter=None) -> NDArray[np.float64]:
+    """The (4, 3) placements of :func:`_travel`'s three legs: p0, clear of opening ``leave``'s
+    plates, in front of opening ``enter``'s plates, p1 (the MuJoCo replay follows them too)."""
+    reach = course.plate_size / 2 + np.linalg.norm(shapes, axis=-1).max()
+    along = lambda k: course.plates(k)[0][1][1]  # noqa: E731  (in-plane travel axis)
+    a = p0 if leave is None else p0 + reach * along(leave)
+    b = p1 if enter is None else p1 - reach * along(enter)
+    return np.array([p0, a, b, p1])
 
 
 def _collides(structure: Structure, course: Course, world: NDArray[np.float64]) -> int:

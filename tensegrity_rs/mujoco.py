@@ -1,0 +1,683 @@
+"""MuJoCo bridge: any structure (and a course's plates) as an MJCF model, equilibria settled
+by simulation, and obstacle courses replayed at a finite actuation speed.
+
+Our statics (:func:`~tensegrity_rs.solve_equilibrium`) are quasi-static: a robot that
+changes its rest lengths at a finite speed may overshoot, snap to another equilibrium or
+swing into a plate. The MJCF model has the same force law, so its static solutions are our
+equilibria exactly; what it adds is inertia, damping and contact:
+
+- every node is a body with a free joint, mass ``node_mass`` and a small sphere (radius
+  ``node_radius``, a thousandth of the robot's diameter by default) that collides with
+  plates only; gravity is off (our model is in the body frame, without gravity);
+- every member is a spatial tendon between two node sites with ``stiffness`` = its
+  stiffness and ``springlength`` = its rest length, so its force is ``k (l - rho)``, ours;
+  ``cables="tension_only"`` gives cables the dead band ``springlength="0 rho"`` (no push);
+- the joints are damped, ``c = 2 zeta sqrt(lambda_min m)`` with ``lambda_min`` the
+  smallest non-rigid eigenvalue of the nominal tangent stiffness: with equal node masses the
+  damping is mass-proportional, every elastic mode decouples, the slowest one is damped
+  with ratio ``zeta`` (``damping_ratio``, 1: critical) and every faster mode decays at the
+  same rate ``omega_min = sqrt(lambda_min / m)``, so the model is at rest after a known
+  number of time constants ``tau = 1 / omega_min`` (the deviation falls like
+  ``(1 + t/tau) exp(-t/tau)``: below 1e-7 of the start after 19 tau);
+- the time step is ``0.2 / omega_max`` (``omega_max`` from the largest eigenvalue), the
+  implicit-in-velocity integrator ``implicitfast`` takes the damping.
+
+MuJoCo is optional (``pip install tensegrity_rs[mujoco]``): :func:`to_mjcf` writes the
+model without it; everything that simulates imports it on first use and says how to
+install it when it is missing.
+
+Example:
+    >>> import tensegrity_rs as tr
+    >>> xml = to_mjcf(tr.six_bar())
+    >>> xml.count("<spatial"), xml.count("<body")
+    (30, 12)
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from types import ModuleType
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from tensegrity_rs import _core
+from tensegrity_rs._checks import floats, integer, real, structure_arg
+from tensegrity_rs._summary import Summary, share, span
+from tensegrity_rs.equilibrium import stiffness_matrix
+from tensegrity_rs.structure import Structure
+
+Cables = Literal["linear", "tension_only"]
+Box = tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]
+
+NODE_MASS = 0.1
+"""Default mass of a node (the six-bar then weighs 1.2 in the structure's units)."""
+RADIUS_FRACTION = 1e-3
+"""Default node sphere radius as a fraction of the robot's nominal diameter: small against
+the certified clearances (about 0.0025 a side in the slots course), since our nodes are
+points."""
+STEP_FRACTION = 0.2
+"""Time step times the fastest mode's angular frequency."""
+INSTALL = "MuJoCo is not installed: pip install 'tensegrity_rs[mujoco]' (or 'mujoco>=3.2,<5')"
+
+
+def _mujoco() -> ModuleType:
+    """The ``mujoco`` package (imported on first use; absolute, so this module, which has the
+    same last name, never shadows it). Headless machines render through EGL."""
+    if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
+        os.environ["MUJOCO_GL"] = "egl"
+    try:
+        import mujoco
+    except ImportError as e:
+        raise ImportError(INSTALL) from e
+    return mujoco
+
+
+@dataclass(frozen=True)
+class TimeScales:
+    """The nominal configuration's modes: slowest and fastest angular frequencies (rad/s),
+    the joint damping that gives the slowest mode ``damping_ratio``, the time step, and
+    ``tau = 1 / omega_min``, the time constant every elastic mode decays with."""
+
+    omega_min: float
+    omega_max: float
+    damping: float
+    timestep: float
+
+    @property
+    def tau(self) -> float:
+        return 1.0 / self.omega_min
+
+
+def time_scales(
+    structure: Structure, *, node_mass: float = NODE_MASS, damping_ratio: float = 1.0
+) -> TimeScales:
+    """Time scales of the MJCF model of ``structure`` (see the module notes).
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> t = time_scales(tr.six_bar())
+        >>> round(t.omega_min, 2), round(t.tau * 1e3, 2), round(t.timestep * 1e3, 3)
+        (22.35, 44.74, 1.314)
+    """
+    structure = structure_arg(structure)
+    m = _positive(node_mass, "node_mass")
+    zeta = _positive(damping_ratio, "damping_ratio")
+    k = stiffness_matrix(structure, structure.nominal_positions, structure.rest_lengths)
+    eig = np.linalg.eigvalsh(k)
+    # Six rigid-body modes at zero; the nominal equilibrium is stable, so the next is > 0.
+    lam_min, lam_max = float(eig[6]), float(eig[-1])
+    w_min, w_max = np.sqrt(lam_min / m), np.sqrt(lam_max / m)
+    return TimeScales(w_min, w_max, 2 * zeta * m * w_min, STEP_FRACTION / w_max)
+
+
+def to_mjcf(
+    structure: Structure,
+    rest_lengths: ArrayLike | None = None,
+    plates: Sequence[Box] | None = None,
+    *,
+    positions: ArrayLike | None = None,
+    cables: Cables = "linear",
+    node_mass: float = NODE_MASS,
+    node_radius: float | None = None,
+    damping_ratio: float = 1.0,
+) -> str:
+    """The MJCF model (an XML string) of ``structure`` at ``rest_lengths`` (m,) (default the
+    nominal ones), nodes at ``positions`` (n, 3) (default nominal), with ``plates`` as boxes
+    (centre (3,), axes (3, 3) rows, half extents (3,)), as :meth:`Course.plates
+    <tensegrity_rs.course.Course.plates>` gives them. Needs no MuJoCo to write; where MuJoCo
+    is installed the model is compiled once, and a model it rejects is an error naming
+    ``structure``. Bodies are ``node_i``, tendons ``rod_i``/``cable_i`` (i the member
+    index), plates ``plate_k`` in the given order.
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> s = tr.six_bar()
+        >>> 'springlength="0 0.25"' in to_mjcf(s, cables="tension_only")
+        True
+    """
+    structure = structure_arg(structure)
+    rest = _rest_lengths(structure, rest_lengths)
+    x = _positions(structure, positions)
+    boxes = _plates(plates)
+    if cables not in ("linear", "tension_only"):
+        raise _core.TensegrityInputError(
+            f"cables: must be 'linear' or 'tension_only', got {cables!r}"
+        )
+    scales = time_scales(structure, node_mass=node_mass, damping_ratio=damping_ratio)
+    diameter = _diameter(structure)
+    radius = RADIUS_FRACTION * diameter if node_radius is None else node_radius
+    radius = _positive(radius, "node_radius")
+    f = lambda v: " ".join(f"{float(c):.17g}" for c in np.ravel(v))  # noqa: E731
+    lines = [
+        f'<mujoco model="tensegrity-{structure.num_nodes}-nodes">',
+        '  <compiler angle="radian"/>',
+        f'  <option timestep="{f(scales.timestep)}" gravity="0 0 0" integrator="implicitfast"/>',
+        "  <visual><global offwidth=\"1280\" offheight=\"960\"/></visual>",
+        "  <worldbody>",
+        f'    <light pos="0 0 {f(10 * diameter)}" dir="0 0 -1" directional="true"/>',
+    ]
+    for k, (centre, axes, half) in enumerate(boxes):
+        lines.append(
+            f'    <geom name="plate_{k}" type="box" pos="{f(centre)}" xyaxes="{f(axes[:2])}" '
+            f'size="{f(half)}" contype="0" conaffinity="1" rgba="0.6 0.6 0.6 0.5"/>'
+        )
+    for i, p in enumerate(x):
+        # Spheres collide with plates only (contype 1 meets conaffinity 1 of the plates;
+        # two spheres, 1 and 0, never meet): the robot's members do not collide, as in ours.
+        lines += [
+            f'    <body name="node_{i}" pos="{f(p)}">',
+            f'      <joint name="node_{i}" type="free" damping="{f(scales.damping)}"/>',
+            f'      <geom type="sphere" size="{f(radius)}" mass="{f(node_mass)}" '
+            'contype="1" conaffinity="0" rgba="0.1 0.1 0.1 1"/>',
+            f'      <site name="node_{i}" size="{f(0.02 * diameter)}" rgba="0.1 0.1 0.1 1"/>',
+            "    </body>",
+        ]
+    lines += ["  </worldbody>", "  <tendon>"]
+    for e, ((i, j), rod) in enumerate(zip(structure.members, structure.is_rod)):
+        band = f(rest[e]) if rod or cables == "linear" else f"0 {f(rest[e])}"
+        colour, width = ("0.55 0.18 0.02 1", 0.012) if rod else ("0.13 0.44 0.71 1", 0.004)
+        lines += [
+            f'    <spatial name="{"rod" if rod else "cable"}_{e}" '
+            f'stiffness="{f(structure.stiffness[e])}" springlength="{band}" '
+            f'width="{f(width * diameter)}" rgba="{colour}">',
+            f'      <site site="node_{i}"/><site site="node_{j}"/>',
+            "    </spatial>",
+        ]
+    lines += ["  </tendon>", "</mujoco>", ""]
+    xml = "\n".join(lines)
+    try:
+        mujoco = _mujoco()
+    except ImportError:
+        return xml
+    _compile(mujoco, xml)
+    return xml
+
+
+def load_model(structure: Structure, rest_lengths: ArrayLike | None = None, plates=None, **kw):
+    """The compiled ``mujoco.MjModel`` of :func:`to_mjcf` (same arguments).
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> load_model(tr.six_bar()).ntendon
+        30
+    """
+    return _compile(_mujoco(), to_mjcf(structure, rest_lengths, plates, **kw))
+
+
+def _compile(mujoco: ModuleType, xml: str):
+    try:
+        return mujoco.MjModel.from_xml_string(xml)
+    except ValueError as e:
+        raise _core.TensegrityInputError(f"structure: MuJoCo rejects its model: {e}") from None
+
+
+def node_positions(model: Any, data: Any) -> NDArray[np.float64]:
+    """The (n, 3) node positions of a model of :func:`to_mjcf` (its free joints' positions)."""
+    return data.qpos.reshape(-1, 7)[:, :3].copy()
+
+
+def set_rest_lengths(model: Any, rest_lengths: NDArray[np.float64], cables: NDArray) -> None:
+    """Sets the tendons' spring lengths: ``[rho, rho]``, or ``[0, rho]`` where ``cables``
+    (a (m,) mask) marks the tension-only ones."""
+    model.tendon_lengthspring[:, 1] = rest_lengths
+    model.tendon_lengthspring[:, 0] = np.where(cables, 0.0, rest_lengths)
+
+
+def settle(
+    structure: Structure,
+    rest_lengths: ArrayLike,
+    initial: ArrayLike | None = None,
+    *,
+    time_constants: float = 60.0,
+    cables: Cables = "linear",
+    node_mass: float = NODE_MASS,
+    damping_ratio: float = 1.0,
+    progress: bool = False,
+) -> NDArray[np.float64]:
+    """Node positions MuJoCo comes to rest at, for rest lengths (m,) or (B, m), starting at
+    rest from ``initial`` (n, 3) (default the nominal shape) and simulating
+    ``time_constants`` time constants of the nominal slowest mode (60 leaves room for
+    samples whose slowest mode is softer than nominal: the six-bar's cables at 0.25 +/- 0.05
+    go down to 0.72 of its stiffness). One compiled model serves the batch: only its spring
+    lengths change. Positions are MuJoCo's world frame, rest-length-independent of ours up to
+    a rigid motion, so compare pairwise distances.
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> s = tr.six_bar()
+        >>> x = settle(s, s.rest_lengths)
+        >>> bool(abs(x - s.nominal_positions).max() < 1e-9)
+        True
+    """
+    from tqdm.auto import tqdm
+
+    mujoco = _mujoco()
+    structure = structure_arg(structure)
+    rest = floats(rest_lengths, "rest_lengths")
+    batched = rest.ndim == 2
+    rest = np.atleast_2d(rest)
+    for r in rest:
+        _rest_lengths(structure, r)
+    spans = _positive(time_constants, "time_constants")
+    model = load_model(structure, rest[0], positions=initial, cables=cables,
+                       node_mass=node_mass, damping_ratio=damping_ratio)  # fmt: skip
+    scales = time_scales(structure, node_mass=node_mass, damping_ratio=damping_ratio)
+    steps = int(np.ceil(spans * scales.tau / model.opt.timestep))
+    data = mujoco.MjData(model)
+    mask = _tension_only(structure, cables)
+    out = np.empty((len(rest), structure.num_nodes, 3))
+    for b in tqdm(range(len(rest)), desc="mujoco settle", disable=not progress, leave=False):
+        mujoco.mj_resetData(model, data)  # back to the initial positions, at rest
+        set_rest_lengths(model, rest[b], mask)
+        mujoco.mj_step(model, data, nstep=steps)
+        out[b] = node_positions(model, data)
+    return out if batched else out[0]
+
+
+def pairwise_distances(positions: ArrayLike) -> NDArray[np.float64]:
+    """Distances between every two nodes of (..., n, 3) positions, (..., n (n - 1) / 2)."""
+    x = np.asarray(positions, dtype=float)
+    i, j = np.triu_indices(x.shape[-2], 1)
+    return np.linalg.norm(x[..., i, :] - x[..., j, :], axis=-1)
+
+
+# Course replay ------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, repr=False)
+class OpeningReplay(Summary):
+    """One opening of a MuJoCo replay.
+
+    ``deviation``: the largest pairwise-distance error against the planned shape (the
+    quasi-static equilibrium at the same rest lengths, compared at every planned step of the
+    transition and every simulation step of holding a shape), from the previous gap centre
+    to this one (for the last opening, on to the end). ``end_error``: the largest node
+    distance from the certified configuration (placed in the gap) when the robot's
+    placement is at the gap centre; ``certified`` when at most the tolerance. ``contacts``:
+    MuJoCo's contacts of node spheres with this opening's plates, as distinct (node, plate)
+    pairs; ``penetration`` the deepest (0 without contact).
+    """
+
+    index: int
+    deviation: float
+    end_error: float
+    certified: bool
+    contacts: int
+    penetration: float
+    morph_time: float
+
+    @property
+    def passed(self) -> bool:
+        return self.certified and self.contacts == 0
+
+    def _summary(self) -> dict[str, object]:
+        return {
+            "index": self.index,
+            "passed": self.passed,
+            "deviation": f"{self.deviation:.3g}",
+            "end_error": f"{self.end_error:.3g}",
+            "certified": self.certified,
+            "contacts": self.contacts,
+            "penetration": f"{self.penetration:.3g}",
+            "morph_time": f"{self.morph_time:.3g}",
+        }
+
+
+@dataclass(frozen=True, repr=False)
+class Replay(Summary):
+    """A course replayed in MuJoCo at an actuation ``speed`` (rest length per second).
+
+    ``frames`` (F, n, 3) are world node positions sampled along the run at ``times`` (F,),
+    for figures; ``tolerance`` is the absolute ``end_error`` bound of ``certified``.
+    """
+
+    speed: float
+    travel_speed: float
+    tolerance: float
+    cables: str
+    openings: list[OpeningReplay]
+    duration: float
+    frames: NDArray[np.float64] = field(repr=False)
+    times: NDArray[np.float64] = field(repr=False)
+
+    @property
+    def passed(self) -> bool:
+        return all(o.passed for o in self.openings)
+
+    def _summary(self) -> dict[str, object]:
+        runs = self.openings
+        return {
+            "speed": f"{self.speed:.4g}",
+            "passed": self.passed,
+            "openings": len(runs),
+            "certified": share([o.certified for o in runs]),
+            "contacts": sum(o.contacts for o in runs),
+            "deviation": span([o.deviation for o in runs], ".3g"),
+            "end_error": span([o.end_error for o in runs], ".3g"),
+            "duration": f"{self.duration:.3g}",
+        }
+
+    def _details(self) -> list[dict[str, object]]:
+        return [o._summary() for o in self.openings]
+
+    def table(self) -> str:
+        """A markdown table, one row per opening."""
+        rows = [
+            "| opening | passed | deviation | end error | certified | contacts | penetration "
+            "| morph time (s) |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for o in self.openings:
+            rows.append(
+                f"| {o.index} | {o.passed} | {o.deviation:.2e} | {o.end_error:.2e} "
+                f"| {o.certified} | {o.contacts} | {o.penetration:.2e} | {o.morph_time:.3g} |"
+            )
+        return "\n".join(rows)
+
+
+def replay_course(
+    result: Any,
+    speed: float,
+    *,
+    travel_speed: float | None = None,
+    tolerance: float | None = None,
+    cables: Cables = "linear",
+    node_mass: float = NODE_MASS,
+    damping_ratio: float = 1.0,
+    hold_orientation: bool = True,
+    frames_per_segment: int = 8,
+) -> Replay:
+    """Replays a :class:`~tensegrity_rs.course.CourseResult` in MuJoCo.
+
+    The robot follows the planned run: per opening it leaves the previous plates holding its
+    shape, morphs along the planned transition (its rest-length path, every step timed so
+    that no actuated rest length changes faster than ``speed`` per second) while travelling
+    to the front of the next plates, then enters them holding the new shape. It travels at
+    ``travel_speed`` (default one nominal diameter per second), slower in the middle leg when
+    the morph needs longer. The travel is kinematic: every step all node positions are
+    translated by the plan's displacement, a rigid motion, which changes no member length
+    and so no internal force, and leaves the velocities (the robot's own motion) as they are;
+    the morph, the damping and the plates' contacts are MuJoCo's. ``tolerance`` (default a
+    thousandth of the nominal diameter) bounds ``end_error`` for ``certified``.
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> from tensegrity_rs.course import preset_course, run_course
+        >>> s = tr.six_bar()
+        >>> r = run_course(s, preset_course(s), steps=5, frames_per_segment=2)
+        >>> replay_course(r, 0.05).passed
+        True
+    """
+    mujoco = _mujoco()
+    from tensegrity_rs.course import CourseResult, _waypoints
+
+    if not isinstance(result, CourseResult):
+        raise _core.TensegrityInputError(
+            f"result: must be a tensegrity_rs.course.CourseResult, got {type(result).__name__}"
+        )
+    speed = _positive(speed, "speed")
+    structure, course = result.structure, result.course
+    diameter = _diameter(structure)
+    v = diameter if travel_speed is None else _positive(travel_speed, "travel_speed")
+    tol = 1e-3 * diameter if tolerance is None else _positive(tolerance, "tolerance")
+    per_segment = integer(frames_per_segment, "frames_per_segment", 1)
+    boxes = [box for k in range(len(course.openings)) for box in course.plates(k)]
+    x0 = structure.nominal_positions
+    start = course.start - x0.mean(axis=0)
+    model = load_model(structure, None, boxes, positions=x0 + start, cables=cables,
+                       node_mass=node_mass, damping_ratio=damping_ratio)  # fmt: skip
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    plate_of = {mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"plate_{b}"): b // 2
+                for b in range(len(boxes))}  # fmt: skip
+    sim = _Simulation(mujoco, model, data, _tension_only(structure, cables), x0, plate_of,
+                      hold_orientation, per_segment)  # fmt: skip
+    deviations, ends, morph_times = [], [], []
+    place, shape = start, x0
+    for k, run in enumerate(result.openings):
+        t = run.transition
+        points = _waypoints(course, place, run.placement, t.positions, k - 1 if k else None, k)
+        sim.deviation = 0.0
+        sim.hold(shape, points[0], points[1], v)
+        morph_times.append(sim.morph(t.rest_lengths, t.positions, points[1], points[2], speed))
+        target = run.morph.positions[0]
+        sim.hold(target, points[2], points[3], v)
+        ends.append(float(np.abs(sim.positions() - (target + run.placement)).max()))
+        deviations.append(sim.deviation)
+        place, shape = run.placement, target
+    end = course.end - shape.mean(axis=0)
+    points = _waypoints(course, place, end, shape[None], len(result.openings) - 1)
+    sim.deviation = 0.0
+    sim.hold(shape, points[0], points[1], v)
+    sim.hold(shape, points[1], points[3], v)
+    deviations[-1] = max(deviations[-1], sim.deviation)
+    openings = [
+        OpeningReplay(k, deviations[k], ends[k], ends[k] <= tol, len(sim.contacts.get(k, ())),
+                      sim.penetration.get(k, 0.0), morph_times[k])  # fmt: skip
+        for k in range(len(result.openings))
+    ]
+    return Replay(speed, v, tol, cables, openings, float(data.time), np.array(sim.frames),
+                  np.array(sim.times))  # fmt: skip
+
+
+class _Simulation:
+    """The replay's stepping: kinematic carrying, spring lengths, contacts, deviations."""
+
+    # Shape deviations while a shape is held are sampled every this many steps (a few ms,
+    # far below the slowest period); at every planned step of a morph they are exact.
+    EVERY = 5
+
+    def __init__(self, mujoco, model, data, mask, nominal, plate_of, hold_orientation,
+                 per_segment):  # fmt: skip
+        self.mj, self.model, self.data, self.mask = mujoco, model, data, mask
+        self.dt = model.opt.timestep
+        self.nominal = nominal - nominal.mean(axis=0)
+        self.plate_of, self.per_segment = plate_of, per_segment
+        self.hold_orientation = hold_orientation
+        nodes = len(nominal)
+        # Views into MuJoCo's state: writing them moves the nodes.
+        self.xyz = data.qpos.reshape(nodes, 7)[:, :3]
+        self.vel = data.qvel.reshape(nodes, 6)[:, :3]
+        self.pairs = np.triu_indices(nodes, 1)
+        self.deviation, self.count = 0.0, 0
+        self.contacts: dict[int, set] = {}
+        self.penetration: dict[int, float] = {}
+        self.frames: list = []
+        self.times: list = []
+
+    def positions(self) -> NDArray[np.float64]:
+        return self.xyz.copy()
+
+    def _distances(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        i, j = self.pairs
+        return np.sqrt(((x[i] - x[j]) ** 2).sum(axis=1))
+
+    def _compare(self, planned: NDArray[np.float64]) -> None:
+        error = np.abs(self._distances(self.xyz) - self._distances(planned)).max()
+        self.deviation = max(self.deviation, float(error))
+
+    def _step(self, shift: NDArray[np.float64]) -> None:
+        """One step carried by ``shift``, a rigid translation; every ``EVERY`` steps, holding
+        the orientation, also the rigid rotation about the centroid back onto our body frame
+        (Kabsch onto the nominal shape, velocities turned with it; between two the robot
+        turns by far less than a microradian). Rigid motions change no member length."""
+        self.xyz += shift
+        self.count += 1
+        if self.hold_orientation and self.count % self.EVERY == 0:
+            centre = self.xyz.mean(axis=0)
+            p = self.xyz - centre
+            u, _, vt = np.linalg.svd(p.T @ self.nominal)
+            if np.linalg.det(u @ vt) < 0:
+                u[:, -1] *= -1
+            rotation = u @ vt  # row vectors: p @ rotation is p aligned onto the nominal shape
+            self.xyz[:] = centre + p @ rotation
+            self.vel[:] = self.vel @ rotation
+        self.mj.mj_step(self.model, self.data)
+        d = self.data
+        if d.ncon:
+            for c in d.contact[: d.ncon]:
+                plate, node = (c.geom1, c.geom2) if c.geom1 in self.plate_of else (c.geom2, c.geom1)
+                k = self.plate_of[plate]
+                self.contacts.setdefault(k, set()).add((node, plate))
+                self.penetration[k] = max(self.penetration.get(k, 0.0), float(-c.dist))
+
+    def _frame(self, steps: int, j: int) -> None:
+        if j % max(steps // self.per_segment, 1) == 0:
+            self.frames.append(self.positions())
+            self.times.append(float(self.data.time))
+
+    def _leg_steps(self, p0, p1, v) -> int:
+        return max(int(np.ceil(np.linalg.norm(p1 - p0) / v / self.dt)), 1)
+
+    def hold(self, shape, p0, p1, v) -> None:
+        """Travel from p0 to p1 at speed v with the spring lengths as they are."""
+        steps = self._leg_steps(p0, p1, v)
+        shift = (p1 - p0) / steps
+        for j in range(steps):
+            self._step(shift)
+            if j % self.EVERY == 0 or j == steps - 1:
+                self._compare(shape)
+            self._frame(steps, j)
+
+    def morph(self, rests, shapes, p0, p1, speed) -> float:
+        """Travel from p0 to p1 while the spring lengths follow ``rests``, no actuated one
+        faster than ``speed``; travel and morph start and end together, as the plan draws
+        them, so the robot reaches the next plates as the morph ends. Each planned shape is
+        compared when its step is reached. Returns the morph's time."""
+        changes = np.abs(np.diff(rests, axis=0)).max(axis=1)
+        counts = np.maximum(np.ceil(changes / speed / self.dt).astype(int), 1)
+        steps = int(counts.sum())
+        shift = (p1 - p0) / steps
+        j = 0
+        for q, count in enumerate(counts):
+            for s in range(1, count + 1):
+                rest = rests[q] + s / count * (rests[q + 1] - rests[q])
+                set_rest_lengths(self.model, rest, self.mask)
+                self._step(shift)
+                self._frame(steps, j)
+                j += 1
+            self._compare(shapes[q + 1])
+        return steps * self.dt
+
+
+def fastest_speed(
+    result: Any,
+    *,
+    slowest: float = 0.01,
+    factor: float = 2.0,
+    fastest: float = 100.0,
+    refine: int = 3,
+    **replay: Any,
+) -> tuple[float | None, float | None]:
+    """The fastest actuation speed at which :func:`replay_course` passes every opening:
+    ``(passing, failing)``. A ladder from ``slowest`` up by ``factor`` finds the first
+    failing speed, then ``refine`` bisections (geometric) narrow the step between it and
+    the last passing one; ``passing`` is None when even ``slowest`` fails and ``failing``
+    None when every speed up to ``fastest`` passes. ``replay`` goes to
+    :func:`replay_course`. Passing need not be monotone in speed; the ladder reports the
+    first failure from below.
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> from tensegrity_rs.course import preset_course, run_course
+        >>> s = tr.six_bar()
+        >>> r = run_course(s, preset_course(s), steps=5, frames_per_segment=2)
+        >>> ok, bad = fastest_speed(r, slowest=1.0, fastest=1.0)
+        >>> ok, bad
+        (1.0, None)
+    """
+    low, high, f = (_positive(slowest, "slowest"), _positive(fastest, "fastest"),
+                    _positive(factor, "factor"))  # fmt: skip
+    if f <= 1:
+        raise _core.TensegrityInputError(f"factor: must be > 1, got {factor}")
+    refine = integer(refine, "refine")
+    passing, failing, speed = None, None, low
+    while speed <= high * (1 + 1e-12):
+        if not replay_course(result, speed, **replay).passed:
+            failing = speed
+            break
+        passing, speed = speed, speed * f
+    if passing is None or failing is None:
+        return passing, failing
+    for _ in range(refine):
+        middle = float(np.sqrt(passing * failing))
+        if replay_course(result, middle, **replay).passed:
+            passing = middle
+        else:
+            failing = middle
+    return passing, failing
+
+
+# Argument checks ----------------------------------------------------------------------------
+
+
+def _positive(value: Any, name: str) -> float:
+    number = real(value, name)
+    if not (np.isfinite(number) and number > 0):
+        raise _core.TensegrityInputError(f"{name}: must be finite and > 0, got {value!r}")
+    return number
+
+
+def _diameter(structure: Structure) -> float:
+    from tensegrity_rs.course import nominal_diameter
+
+    return nominal_diameter(structure)
+
+
+def _tension_only(structure: Structure, cables: str) -> NDArray[np.bool_]:
+    if cables not in ("linear", "tension_only"):
+        raise _core.TensegrityInputError(
+            f"cables: must be 'linear' or 'tension_only', got {cables!r}"
+        )
+    return ~structure.is_rod if cables == "tension_only" else np.zeros_like(structure.is_rod)
+
+
+def _rest_lengths(structure: Structure, rest_lengths: ArrayLike | None) -> NDArray[np.float64]:
+    if rest_lengths is None:
+        return structure.rest_lengths
+    rest = floats(rest_lengths, "rest_lengths")
+    if rest.shape != (structure.num_members,):
+        raise _core.TensegrityInputError(
+            f"rest_lengths: must have shape ({structure.num_members},), got {rest.shape}"
+        )
+    # MuJoCo reads a negative spring length as "take it from the initial pose": refuse it.
+    if not (np.isfinite(rest).all() and (rest >= 0).all()):
+        raise _core.TensegrityInputError("rest_lengths: must be finite and >= 0")
+    return rest
+
+
+def _positions(structure: Structure, positions: ArrayLike | None) -> NDArray[np.float64]:
+    if positions is None:
+        return structure.nominal_positions
+    x = floats(positions, "positions")
+    if x.shape != (structure.num_nodes, 3) or not np.isfinite(x).all():
+        raise _core.TensegrityInputError(
+            f"positions: must be finite with shape ({structure.num_nodes}, 3), got {x.shape}"
+        )
+    return x
+
+
+def _plates(plates: Sequence[Box] | None) -> list[Box]:
+    boxes = []
+    for k, box in enumerate(plates or ()):
+        try:
+            centre, axes, half = (floats(v, "plates") for v in box)
+        except (TypeError, ValueError):
+            raise _core.TensegrityInputError(
+                f"plates: item {k} must be (centre (3,), axes (3, 3), half extents (3,))"
+            ) from None
+        ok = centre.shape == (3,) and axes.shape == (3, 3) and half.shape == (3,)
+        if not (ok and np.isfinite(centre).all() and np.isfinite(axes).all()
+                and np.isfinite(half).all() and (half > 0).all()):  # fmt: skip
+            raise _core.TensegrityInputError(
+                f"plates: item {k} must be (centre (3,), axes (3, 3), half extents (3,) > 0), "
+                "finite"
+            )
+        if np.abs(axes @ axes.T - np.eye(3)).max() > 1e-9:
+            raise _core.TensegrityInputError(f"plates: item {k} axes must be orthonormal rows")
+        boxes.append((centre, axes, half))
+    return boxes
