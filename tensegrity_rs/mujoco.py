@@ -38,6 +38,7 @@ from __future__ import annotations
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from types import ModuleType
 from typing import Any, Literal
 
@@ -156,14 +157,16 @@ def to_mjcf(
         f'<mujoco model="tensegrity-{structure.num_nodes}-nodes">',
         '  <compiler angle="radian"/>',
         f'  <option timestep="{f(scales.timestep)}" gravity="0 0 0" integrator="implicitfast"/>',
-        "  <visual><global offwidth=\"1280\" offheight=\"960\"/></visual>",
+        '  <visual><global offwidth="1280" offheight="960"/></visual>',
+        '  <asset><texture type="skybox" builtin="gradient" rgb1="1 1 1" rgb2="0.75 0.8 0.88" '
+        'width="64" height="64"/></asset>',
         "  <worldbody>",
         f'    <light pos="0 0 {f(10 * diameter)}" dir="0 0 -1" directional="true"/>',
     ]
     for k, (centre, axes, half) in enumerate(boxes):
         lines.append(
             f'    <geom name="plate_{k}" type="box" pos="{f(centre)}" xyaxes="{f(axes[:2])}" '
-            f'size="{f(half)}" contype="0" conaffinity="1" rgba="0.6 0.6 0.6 0.5"/>'
+            f'size="{f(half)}" contype="0" conaffinity="1" rgba="0.55 0.55 0.55 0.3"/>'
         )
     for i, p in enumerate(x):
         # Spheres collide with plates only (contype 1 meets conaffinity 1 of the plates;
@@ -179,7 +182,7 @@ def to_mjcf(
     lines += ["  </worldbody>", "  <tendon>"]
     for e, ((i, j), rod) in enumerate(zip(structure.members, structure.is_rod)):
         band = f(rest[e]) if rod or cables == "linear" else f"0 {f(rest[e])}"
-        colour, width = ("0.55 0.18 0.02 1", 0.012) if rod else ("0.13 0.44 0.71 1", 0.004)
+        colour, width = ("0.55 0.18 0.02 1", 0.02) if rod else ("0.13 0.44 0.71 1", 0.006)
         lines += [
             f'    <spatial name="{"rod" if rod else "cable"}_{e}" '
             f'stiffness="{f(structure.stiffness[e])}" springlength="{band}" '
@@ -332,17 +335,22 @@ class Replay(Summary):
     """A course replayed in MuJoCo at an actuation ``speed`` (rest length per second).
 
     ``frames`` (F, n, 3) are world node positions sampled along the run at ``times`` (F,),
-    for figures; ``tolerance`` is the absolute ``end_error`` bound of ``certified``.
+    for figures, ``at_openings`` the indices of the frames at the gap centres; ``tolerance``
+    is the absolute ``end_error`` bound of ``certified``; ``result`` the replayed
+    :class:`~tensegrity_rs.course.CourseResult`.
     """
 
     speed: float
     travel_speed: float
     tolerance: float
     cables: str
+    damping_ratio: float
     openings: list[OpeningReplay]
     duration: float
     frames: NDArray[np.float64] = field(repr=False)
     times: NDArray[np.float64] = field(repr=False)
+    at_openings: NDArray[np.int64] = field(repr=False)
+    result: Any = field(repr=False)
 
     @property
     def passed(self) -> bool:
@@ -436,7 +444,7 @@ def replay_course(
                 for b in range(len(boxes))}  # fmt: skip
     sim = _Simulation(mujoco, model, data, _tension_only(structure, cables), x0, plate_of,
                       hold_orientation, per_segment)  # fmt: skip
-    deviations, ends, morph_times = [], [], []
+    deviations, ends, morph_times, at_openings = [], [], [], []
     place, shape = start, x0
     for k, run in enumerate(result.openings):
         t = run.transition
@@ -447,6 +455,9 @@ def replay_course(
         target = run.morph.positions[0]
         sim.hold(target, points[2], points[3], v)
         ends.append(float(np.abs(sim.positions() - (target + run.placement)).max()))
+        at_openings.append(len(sim.frames))
+        sim.frames.append(sim.positions())
+        sim.times.append(float(data.time))
         deviations.append(sim.deviation)
         place, shape = run.placement, target
     end = course.end - shape.mean(axis=0)
@@ -460,8 +471,9 @@ def replay_course(
                       sim.penetration.get(k, 0.0), morph_times[k])  # fmt: skip
         for k in range(len(result.openings))
     ]
-    return Replay(speed, v, tol, cables, openings, float(data.time), np.array(sim.frames),
-                  np.array(sim.times))  # fmt: skip
+    return Replay(speed, v, tol, cables, float(damping_ratio), openings, float(data.time),
+                  np.array(sim.frames), np.array(sim.times), np.array(at_openings),
+                  result)  # fmt: skip
 
 
 class _Simulation:
@@ -610,6 +622,91 @@ def fastest_speed(
         else:
             failing = middle
     return passing, failing
+
+
+def render_frames(
+    replay: Replay,
+    folder: str | os.PathLike[str],
+    frames: Sequence[int] | None = None,
+    *,
+    width: int = 640,
+    height: int = 480,
+    name: str = "mujoco",
+) -> list[Path]:
+    """PNGs of replay frames (default: the robot at every gap centre), written to
+    ``folder`` as ``{name}-{frame}.png``: MuJoCo's own renderer where an OpenGL context
+    opens (headless through EGL), otherwise our matplotlib view of the same MuJoCo states
+    (:func:`~tensegrity_rs.plotting.draw_configuration` between the plates). Returns the
+    paths; the renderer used is in :data:`LAST_RENDERER`.
+
+    Example:
+        >>> import tempfile, tensegrity_rs as tr
+        >>> from tensegrity_rs.course import preset_course, run_course
+        >>> s = tr.six_bar()
+        >>> r = replay_course(run_course(s, preset_course(s), steps=4, frames_per_segment=2), 1)
+        >>> [p.name for p in render_frames(r, tempfile.mkdtemp(), [0])]
+        ['mujoco-0.png']
+    """
+    global LAST_RENDERER
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    picks = list(replay.at_openings if frames is None else frames)
+    for f in picks:
+        integer(f, "frames", 0, len(replay.frames) - 1)
+    width, height = integer(width, "width", 16, 4096), integer(height, "height", 16, 4096)
+    paths = [folder / f"{name}-{int(f)}.png" for f in picks]
+    try:
+        _render_mujoco(replay, picks, paths, width, height)
+        LAST_RENDERER = "mujoco"
+    except Exception:  # no OpenGL context (no EGL/OSMesa, no display): draw the states
+        _render_matplotlib(replay, picks, paths)
+        LAST_RENDERER = "matplotlib"
+    return paths
+
+
+LAST_RENDERER = ""
+"""``"mujoco"`` or ``"matplotlib"``: which renderer :func:`render_frames` used last."""
+
+
+def _render_mujoco(replay: Replay, picks, paths, width, height) -> None:
+    from PIL import Image
+
+    mujoco = _mujoco()
+    result = replay.result
+    course, structure = result.course, result.structure
+    boxes = [box for k in range(len(course.openings)) for box in course.plates(k)]
+    model = load_model(structure, None, boxes, cables=replay.cables,
+                       damping_ratio=replay.damping_ratio)  # fmt: skip
+    model.vis.global_.offwidth, model.vis.global_.offheight = width, height
+    data = mujoco.MjData(model)
+    camera = mujoco.MjvCamera()
+    camera.distance = 2.2 * course.plate_size
+    camera.azimuth, camera.elevation = 150.0, -20.0
+    with mujoco.Renderer(model, height, width) as renderer:
+        for f, path in zip(picks, paths):
+            x = replay.frames[f]
+            data.qpos.reshape(-1, 7)[:, :3] = x
+            mujoco.mj_forward(model, data)
+            camera.lookat[:] = x.mean(axis=0)
+            renderer.update_scene(data, camera)
+            Image.fromarray(renderer.render()).save(path)
+
+
+def _render_matplotlib(replay: Replay, picks, paths) -> None:
+    from tensegrity_rs.plotting import draw_configuration, draw_plates, plt, set_equal_3d
+
+    result = replay.result
+    for f, path in zip(picks, paths):
+        x = replay.frames[f]
+        fig = plt.figure(figsize=(5, 5))
+        ax = fig.add_subplot(projection="3d")
+        draw_plates(ax, result.course)
+        draw_configuration(ax, result.structure, x)
+        set_equal_3d(ax, np.vstack([x - result.course.plate_size / 2,
+                                    x + result.course.plate_size / 2]))  # fmt: skip
+        ax.set_title(f"MuJoCo, t = {replay.times[f]:.2f} s, speed {replay.speed:.3g}/s")
+        fig.savefig(path, dpi=110, bbox_inches="tight")
+        plt.close(fig)
 
 
 # Argument checks ----------------------------------------------------------------------------
