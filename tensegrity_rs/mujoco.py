@@ -74,6 +74,11 @@ def _mujoco() -> ModuleType:
         import mujoco
     except ImportError as e:
         raise ImportError(INSTALL) from e
+    if not hasattr(mujoco, "MjModel"):  # a script run from inside tensegrity_rs/ finds us
+        raise ImportError(
+            f"'import mujoco' found {mujoco.__file__}, not the MuJoCo package: run scripts "
+            "from outside the tensegrity_rs folder (or as python -m)"
+        )
     return mujoco
 
 
@@ -467,8 +472,15 @@ def replay_course(
     sim.hold(shape, points[1], points[3], v)
     deviations[-1] = max(deviations[-1], sim.deviation)
     openings = [
-        OpeningReplay(k, deviations[k], ends[k], ends[k] <= tol, len(sim.contacts.get(k, ())),
-                      sim.penetration.get(k, 0.0), morph_times[k])  # fmt: skip
+        OpeningReplay(
+            k,
+            deviations[k],
+            ends[k],
+            ends[k] <= tol,
+            len(sim.contacts.get(k, ())),
+            sim.penetration.get(k, 0.0),
+            morph_times[k],
+        )  # fmt: skip
         for k in range(len(result.openings))
     ]
     return Replay(speed, v, tol, cables, float(damping_ratio), openings, float(data.time),
