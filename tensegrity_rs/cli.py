@@ -286,6 +286,14 @@ def _run_course(args: argparse.Namespace) -> int:
             require_plotly()
         except ImportError as e:
             raise _core.TensegrityInputError(f"--html: {e}") from None
+    if args.mujoco is not None:  # MuJoCo installed and a good speed, before the run
+        from tensegrity_rs import mujoco
+
+        speed = mujoco.parse_speed(args.mujoco)
+        try:
+            mujoco._mujoco()
+        except ImportError as e:
+            raise _core.TensegrityInputError(f"--mujoco: {e}") from None
     structure = _structure(args.structure)
     bounds = actuator_bounds(structure, args.spread)  # bad --spread: refused before any work
     course = (
@@ -312,8 +320,13 @@ def _run_course(args: argparse.Namespace) -> int:
         figures.append(animate_course(result, args.out / f"{course.name}.gif"))
     if args.html:
         figures.append(view_course(result, args.out / f"{course.name}.html"))
+    passed = result.passed
+    if args.mujoco is not None:
+        lines, replay = mujoco.course_report(result, speed, args.out)
+        print("\n".join(lines))
+        passed = passed and replay is not None and replay.passed
     print("\n".join(f"wrote {f}" for f in figures), file=sys.stderr)
-    return 0 if result.passed else 1
+    return 0 if passed else 1
 
 
 def add_course(subparsers: argparse._SubParsersAction) -> None:
@@ -346,6 +359,13 @@ def add_course(subparsers: argparse._SubParsersAction) -> None:
         "--html",
         action="store_true",
         help="also write OUT/COURSE.html, an interactive 3-D view (the view extra: plotly)",
+    )
+    course.add_argument(
+        "--mujoco",
+        metavar="SPEED",
+        default=None,
+        help="also replay the run in MuJoCo at SPEED rest length per second, or 'fastest': "
+        "find the fastest speed that passes (the mujoco extra; docs/mujoco.md)",
     )
     course.add_argument("--out", type=Path, default=Path("runs/course"), help="output folder")
     course.set_defaults(run=_run_course)

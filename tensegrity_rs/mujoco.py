@@ -307,10 +307,12 @@ class OpeningReplay(Summary):
     distance from the certified configuration (placed in the gap) when the robot's
     placement is at the gap centre; ``certified`` when at most the tolerance. ``contacts``:
     MuJoCo's contacts of node spheres with this opening's plates, as distinct (node, plate)
-    pairs; ``penetration`` the deepest (0 without contact).
+    pairs; ``penetration`` the deepest (0 without contact). ``planned``: the plan fitted
+    the opening on a continuous, collision-free transition.
     """
 
     index: int
+    planned: bool
     deviation: float
     end_error: float
     certified: bool
@@ -320,7 +322,7 @@ class OpeningReplay(Summary):
 
     @property
     def passed(self) -> bool:
-        return self.certified and self.contacts == 0
+        return self.planned and self.certified and self.contacts == 0
 
     def _summary(self) -> dict[str, object]:
         return {
@@ -404,18 +406,25 @@ def replay_course(
     hold_orientation: bool = True,
     frames_per_segment: int = 8,
 ) -> Replay:
-    """Replays a :class:`~tensegrity_rs.course.CourseResult` in MuJoCo.
+    """Replays a :class:`~tensegrity_rs.course.CourseResult` in MuJoCo at an actuation
+    ``speed`` (rest length per second).
 
-    The robot follows the planned run: per opening it leaves the previous plates holding its
-    shape, morphs along the planned transition (its rest-length path, every step timed so
-    that no actuated rest length changes faster than ``speed`` per second) while travelling
-    to the front of the next plates, then enters them holding the new shape. It travels at
-    ``travel_speed`` (default one nominal diameter per second), slower in the middle leg when
-    the morph needs longer. The travel is kinematic: every step all node positions are
-    translated by the plan's displacement, a rigid motion, which changes no member length
-    and so no internal force, and leaves the velocities (the robot's own motion) as they are;
-    the morph, the damping and the plates' contacts are MuJoCo's. ``tolerance`` (default a
-    thousandth of the nominal diameter) bounds ``end_error`` for ``certified``.
+    The robot follows the planned run (the legs of ``run_course``'s frames): per opening it
+    leaves the previous plates holding its shape at ``travel_speed`` (default one nominal
+    diameter per second), then morphs along the planned transition (its rest-length path,
+    each step timed so that no rest length changes faster than ``speed``) while it travels
+    to the front of the next plates, arriving as the morph ends, as the plan draws it; then
+    it enters the plates holding the new shape at ``travel_speed`` and passes the gap
+    centre. The travel is kinematic: every step all node positions are translated by the
+    plan's displacement, a rigid motion, which changes no member length and so no internal
+    force, and leaves the velocities (the robot's own motion) as they are; with
+    ``hold_orientation`` (default) the robot is also turned back onto our body frame (as the
+    plan assumes; free, a robot with no angular momentum still turns a little as its shape
+    changes, about 1e-3 over the slots course). The morph, the damping and the contacts with
+    the plates are MuJoCo's. ``tolerance`` (default a thousandth of the nominal diameter)
+    bounds ``end_error`` for ``certified``. ``cables``, ``node_mass`` and ``damping_ratio``
+    are :func:`to_mjcf`'s; ``frames_per_segment`` frames a leg are kept for figures. An
+    opening passes when the plan fitted it, the robot ends certified and touches no plate.
 
     Example:
         >>> import tensegrity_rs as tr
@@ -474,6 +483,7 @@ def replay_course(
     openings = [
         OpeningReplay(
             k,
+            run.fitted and run.transition.continuous and run.collisions == 0,
             deviations[k],
             ends[k],
             ends[k] <= tol,
@@ -481,7 +491,7 @@ def replay_course(
             sim.penetration.get(k, 0.0),
             morph_times[k],
         )  # fmt: skip
-        for k in range(len(result.openings))
+        for k, run in enumerate(result.openings)
     ]
     return Replay(speed, v, tol, cables, float(damping_ratio), openings, float(data.time),
                   np.array(sim.frames), np.array(sim.times), np.array(at_openings),
@@ -645,9 +655,10 @@ def render_frames(
     height: int = 480,
     name: str = "mujoco",
 ) -> list[Path]:
-    """PNGs of replay frames (default: the robot at every gap centre), written to
-    ``folder`` as ``{name}-{frame}.png``: MuJoCo's own renderer where an OpenGL context
-    opens (headless through EGL), otherwise our matplotlib view of the same MuJoCo states
+    """PNGs of replay frames, written to ``folder`` as ``{name}-{frame}.png`` (default: the
+    robot at every gap centre, ``{name}-opening-{k}.png``): MuJoCo's own renderer where an
+    OpenGL context opens (headless through EGL), otherwise our matplotlib view of the same
+    MuJoCo states
     (:func:`~tensegrity_rs.plotting.draw_configuration` between the plates). Returns the
     paths; the renderer used is in :data:`LAST_RENDERER`.
 
@@ -667,6 +678,8 @@ def render_frames(
         integer(f, "frames", 0, len(replay.frames) - 1)
     width, height = integer(width, "width", 16, 4096), integer(height, "height", 16, 4096)
     paths = [folder / f"{name}-{int(f)}.png" for f in picks]
+    if frames is None:
+        paths = [folder / f"{name}-opening-{k}.png" for k in range(len(picks))]
     try:
         _render_mujoco(replay, picks, paths, width, height)
         LAST_RENDERER = "mujoco"
@@ -719,6 +732,79 @@ def _render_matplotlib(replay: Replay, picks, paths) -> None:
         ax.set_title(f"MuJoCo, t = {replay.times[f]:.2f} s, speed {replay.speed:.3g}/s")
         fig.savefig(path, dpi=110, bbox_inches="tight")
         plt.close(fig)
+
+
+def course_report(
+    result: Any,
+    speed: float | None,
+    folder: str | os.PathLike[str] | None = None,
+    *,
+    damping_ratio: float = 1.0,
+    **search: Any,
+) -> tuple[list[str], Replay | None]:
+    """Markdown lines on a course in MuJoCo, and the replay they describe: at ``speed``, or,
+    with None, :func:`fastest_speed` first (``search`` goes to it, e.g. ``slowest``) and
+    the replay at the fastest passing speed. With ``folder``, frames at the gap centres are
+    rendered there (:func:`render_frames`) and linked. The ``tensegrity course --mujoco``
+    option and the demo's report print these lines; the replay is None when no speed of
+    the ladder passes.
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> from tensegrity_rs.course import preset_course, run_course
+        >>> s = tr.six_bar()
+        >>> r = run_course(s, preset_course(s), steps=4, frames_per_segment=2)
+        >>> lines, replay = course_report(r, 0.5)
+        >>> lines[0], replay.passed
+        ('MuJoCo replay of slots at 0.5 rest length/s (damping ratio 1): passed=True', True)
+    """
+    name = result.course.name
+    lines = []
+    if speed is None:
+        passing, failing = fastest_speed(result, damping_ratio=damping_ratio, **search)
+        lines.append(
+            f"Fastest actuation speed that passes every opening of {name} (damping ratio "
+            f"{damping_ratio:g}): "
+            + ("none of the ladder" if passing is None else f"{passing:.3g} rest length/s")
+            + ("" if failing is None else f"; {failing:.3g} fails")
+            + ("" if failing is not None or passing is None else " (every speed tried passes)")
+        )
+        lines.append("")
+        if passing is None:
+            return lines, None
+        speed = passing
+    replay = replay_course(result, speed, damping_ratio=damping_ratio)
+    lines += [
+        f"MuJoCo replay of {name} at {replay.speed:.3g} rest length/s (damping ratio "
+        f"{damping_ratio:g}): passed={replay.passed}",
+        "",
+        replay.table(),
+        "",
+    ]
+    if folder is not None:
+        paths = render_frames(replay, folder, name=f"{name}-mujoco")
+        lines += [" ".join(f"![{p.stem}]({p.name})" for p in paths) + f" ({LAST_RENDERER})", ""]
+    return lines, replay
+
+
+def parse_speed(text: str) -> float | None:
+    """A ``--mujoco`` value: a speed > 0 (rest length per second), or ``fastest`` (None).
+
+    Example:
+        >>> parse_speed("0.5"), parse_speed("fastest")
+        (0.5, None)
+    """
+    if text == "fastest":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not (np.isfinite(value) and value > 0):
+        raise _core.TensegrityInputError(
+            f"--mujoco: must be a speed > 0 (rest length per second) or 'fastest', got {text!r}"
+        )
+    return value
 
 
 # Argument checks ----------------------------------------------------------------------------

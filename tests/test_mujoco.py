@@ -206,7 +206,22 @@ def test_render_frames_writes_images(one, tmp_path) -> None:
 
     replay = tm.replay_course(one, 1.0)
     paths = tm.render_frames(replay, tmp_path, width=64, height=48)
-    assert [p.name for p in paths] == [f"mujoco-{replay.at_openings[0]}.png"]
+    assert [p.name for p in paths] == ["mujoco-opening-0.png"]
     image = np.asarray(Image.open(paths[0]))
     assert image.std() > 0  # not blank
     assert tm.LAST_RENDERER in ("mujoco", "matplotlib")
+
+
+@needs_mujoco
+def test_course_command_replays_in_mujoco(capsys, tmp_path) -> None:
+    from tensegrity_rs.cli import main
+
+    args = ["course", "--no-animation", "--out", str(tmp_path / "run")]
+    for bad in ("0", "-2", "fast"):
+        assert main([*args, "--mujoco", bad]) == 2
+        assert "--mujoco: must be a speed > 0" in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()  # refused before any work
+    assert main([*args, "--mujoco", "0.5"]) == 0
+    out = capsys.readouterr().out
+    assert "MuJoCo replay of slots at 0.5 rest length/s (damping ratio 1): passed=True" in out
+    assert (tmp_path / "run" / "slots-mujoco-opening-3.png").exists()
