@@ -2,7 +2,8 @@
 
 Dataset (pool of equilibria, labelled openings, Parquet), training (the paper's protocol as
 a baseline row and ours), FK-verified evaluation, certified morphing, rotation-aware
-fitting, two obstacle courses, figures, and ``runs/<name>/report.md`` with every number.
+fitting, two obstacle courses, their MuJoCo replays (the mujoco extra), figures, and
+``runs/<name>/report.md`` with every number.
 Run as ``python -m tensegrity_rs.demo [--name NAME] [--pool N] [--openings K] [--epochs E]``.
 """
 
@@ -44,13 +45,52 @@ def _fk_section(robot: tr.Structure, samples: int, seed: int) -> list[str]:
     ]
 
 
+def _mujoco_section(robot: tr.Structure, courses: list, run: Path, seed: int) -> list[str]:
+    """Settling against our equilibria and the courses replayed in MuJoCo: the fastest
+    actuation speed that passes, critically damped and lightly damped (the mujoco extra)."""
+    from tensegrity_rs import mujoco
+
+    try:
+        mujoco._mujoco()
+    except ImportError as e:
+        return ["## MuJoCo replay", "", f"- skipped: {e}", ""]
+    t0 = time.perf_counter()
+    rest = robot.full_rest_lengths(np.random.default_rng(seed).uniform(0.2, 0.3, (100, 24)))
+    ours = tr.solve_equilibrium(robot, rest).positions
+    theirs = mujoco.settle(robot, rest)
+    error = np.abs(mujoco.pairwise_distances(theirs) - mujoco.pairwise_distances(ours)).max()
+    scales = mujoco.time_scales(robot)
+    lines = [
+        "## MuJoCo replay (the quasi-static plan at finite actuation speed)",
+        "",
+        f"- model: node mass {mujoco.NODE_MASS}, slowest mode {scales.omega_min:.1f} rad/s "
+        f"(time constant {scales.tau * 1e3:.1f} ms), time step {scales.timestep * 1e3:.2f} ms; "
+        f"100 random rest-length vectors settled from nominal: largest pairwise-distance "
+        f"error against our equilibria {error:.1e}",
+        "- replays: rest lengths along the planned transitions at the speed (rest length per "
+        "second), the morph ending as the robot reaches the next plates, travel one nominal "
+        "diameter per second; an opening passes when the robot ends within 1e-3 diameters "
+        "of the certified configuration and no node touches a plate; speed ladder 0.01 x 4^k "
+        "up to 41, then two bisections",
+        "",
+    ]
+    search = dict(slowest=0.01, factor=4.0, fastest=41.0, refine=2)
+    for k, result in enumerate(courses):
+        for zeta in (1.0, 0.1):
+            frames = run if k == 0 and zeta == 1.0 else None
+            more, _ = mujoco.course_report(result, None, frames, damping_ratio=zeta, **search)
+            lines += [f"### {result.course.name}, damping ratio {zeta:g}", "", *more]
+    lines += [f"MuJoCo section: {time.perf_counter() - t0:.0f} s.", ""]
+    return lines
+
+
 def main(argv: list[str] | None = None) -> Path:
     """Runs the demo and returns the report's path.
 
     Example:
         >>> import tempfile
         >>> report = main(["--out", tempfile.mkdtemp(), "--pool", "300", "--openings", "600",
-        ...                "--epochs", "2", "--no-animation", "--quiet"])
+        ...                "--epochs", "2", "--no-animation", "--no-mujoco", "--quiet"])
         >>> report.name
         'report.md'
     """
@@ -65,6 +105,7 @@ def main(argv: list[str] | None = None) -> Path:
     parser.add_argument("--layout", default="80-80-60-50", help="hidden layout (Table 1)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--no-animation", action="store_true", help="skip the GIF")
+    parser.add_argument("--no-mujoco", action="store_true", help="skip the MuJoCo replays")
     parser.add_argument("--quiet", action="store_true", help="no progress bars or echo")
     args = parser.parse_args(argv)
     run = Path(args.out) / args.name
@@ -203,8 +244,10 @@ def main(argv: list[str] | None = None) -> Path:
     # Obstacle courses ------------------------------------------------------------------------
     proposer = predictor_proposer(predictor)
     lines += ["## Obstacle courses", ""]
+    courses = []
     for course in (preset_course(robot, "slots"), random_course(robot, 6, args.seed)):
         result = run_course(robot, course, proposer, fallbacks=pool_proposer(pool), bounds=bounds)
+        courses.append(result)
         plot_course(result, run / f"course-{course.name}.png")
         for k in range(len(course.openings)):
             plot_opening(result, k, run / f"course-{course.name}-opening-{k}.png")
@@ -221,6 +264,8 @@ def main(argv: list[str] | None = None) -> Path:
             f"![opening 0](course-{course.name}-opening-0.png){gif}",
             "",
         ]
+    if not args.no_mujoco:
+        lines += _mujoco_section(robot, courses, run, args.seed)
     lines += [f"Total time {time.perf_counter() - clock:.0f} s.", ""]
     report = run / "report.md"
     report.write_text("\n".join(lines))

@@ -19,8 +19,9 @@ equilibria exactly; what it adds is inertia, damping and contact:
   same rate ``omega_min = sqrt(lambda_min / m)``, so the model is at rest after a known
   number of time constants ``tau = 1 / omega_min`` (the deviation falls like
   ``(1 + t/tau) exp(-t/tau)``: below 1e-7 of the start after 19 tau);
-- the time step is ``0.2 / omega_max`` (``omega_max`` from the largest eigenvalue), the
-  implicit-in-velocity integrator ``implicitfast`` takes the damping.
+- the time step is ``0.2 / omega_max`` (``omega_max`` from the largest eigenvalue);
+  MuJoCo's semi-implicit ``Euler`` integrator takes the joint damping implicitly (so the
+  spheres' spin, with its tiny inertia, is damped stably too).
 
 MuJoCo is optional (``pip install tensegrity_rs[mujoco]``): :func:`to_mjcf` writes the
 model without it; everything that simulates imports it on first use and says how to
@@ -161,7 +162,7 @@ def to_mjcf(
     lines = [
         f'<mujoco model="tensegrity-{structure.num_nodes}-nodes">',
         '  <compiler angle="radian"/>',
-        f'  <option timestep="{f(scales.timestep)}" gravity="0 0 0" integrator="implicitfast"/>',
+        f'  <option timestep="{f(scales.timestep)}" gravity="0 0 0" integrator="Euler"/>',
         '  <visual><global offwidth="1280" offheight="960"/></visual>',
         '  <asset><texture type="skybox" builtin="gradient" rgb1="1 1 1" rgb2="0.75 0.8 0.88" '
         'width="64" height="64"/></asset>',
@@ -308,7 +309,10 @@ class OpeningReplay(Summary):
     placement is at the gap centre; ``certified`` when at most the tolerance. ``contacts``:
     MuJoCo's contacts of node spheres with this opening's plates, as distinct (node, plate)
     pairs; ``penetration`` the deepest (0 without contact). ``planned``: the plan fitted
-    the opening on a continuous, collision-free transition.
+    the opening on a continuous, collision-free transition. ``slack``: some cable was
+    shorter than its rest length at a compared step (the linear law then pushes through
+    it, which a cable cannot: replay with ``cables="tension_only"`` for the physical
+    answer; the deviation samples tell).
     """
 
     index: int
@@ -319,6 +323,7 @@ class OpeningReplay(Summary):
     contacts: int
     penetration: float
     morph_time: float
+    slack: bool
 
     @property
     def passed(self) -> bool:
@@ -334,6 +339,7 @@ class OpeningReplay(Summary):
             "contacts": self.contacts,
             "penetration": f"{self.penetration:.3g}",
             "morph_time": f"{self.morph_time:.3g}",
+            "slack": self.slack,
         }
 
 
@@ -383,13 +389,14 @@ class Replay(Summary):
         """A markdown table, one row per opening."""
         rows = [
             "| opening | passed | deviation | end error | certified | contacts | penetration "
-            "| morph time (s) |",
-            "|---|---|---|---|---|---|---|---|",
+            "| morph time (s) | slack |",
+            "|---|---|---|---|---|---|---|---|---|",
         ]
         for o in self.openings:
             rows.append(
                 f"| {o.index} | {o.passed} | {o.deviation:.2e} | {o.end_error:.2e} "
-                f"| {o.certified} | {o.contacts} | {o.penetration:.2e} | {o.morph_time:.3g} |"
+                f"| {o.certified} | {o.contacts} | {o.penetration:.2e} | {o.morph_time:.3g} "
+                f"| {o.slack} |"
             )
         return "\n".join(rows)
 
@@ -456,14 +463,14 @@ def replay_course(
     mujoco.mj_forward(model, data)
     plate_of = {mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"plate_{b}"): b // 2
                 for b in range(len(boxes))}  # fmt: skip
-    sim = _Simulation(mujoco, model, data, _tension_only(structure, cables), x0, plate_of,
-                      hold_orientation, per_segment)  # fmt: skip
-    deviations, ends, morph_times, at_openings = [], [], [], []
+    sim = _Simulation(mujoco, model, data, _tension_only(structure, cables), ~structure.is_rod,
+                      x0, plate_of, hold_orientation, per_segment)  # fmt: skip
+    deviations, ends, morph_times, at_openings, slacks = [], [], [], [], []
     place, shape = start, x0
     for k, run in enumerate(result.openings):
         t = run.transition
         points = _waypoints(course, place, run.placement, t.positions, k - 1 if k else None, k)
-        sim.deviation = 0.0
+        sim.deviation, sim.slack = 0.0, False
         sim.hold(shape, points[0], points[1], v)
         morph_times.append(sim.morph(t.rest_lengths, t.positions, points[1], points[2], speed))
         target = run.morph.positions[0]
@@ -473,13 +480,15 @@ def replay_course(
         sim.frames.append(sim.positions())
         sim.times.append(float(data.time))
         deviations.append(sim.deviation)
+        slacks.append(sim.slack)
         place, shape = run.placement, target
     end = course.end - shape.mean(axis=0)
     points = _waypoints(course, place, end, shape[None], len(result.openings) - 1)
-    sim.deviation = 0.0
+    sim.deviation, sim.slack = 0.0, False
     sim.hold(shape, points[0], points[1], v)
     sim.hold(shape, points[1], points[3], v)
     deviations[-1] = max(deviations[-1], sim.deviation)
+    slacks[-1] = slacks[-1] or sim.slack
     openings = [
         OpeningReplay(
             k,
@@ -490,6 +499,7 @@ def replay_course(
             len(sim.contacts.get(k, ())),
             sim.penetration.get(k, 0.0),
             morph_times[k],
+            slacks[k],
         )  # fmt: skip
         for k, run in enumerate(result.openings)
     ]
@@ -505,7 +515,7 @@ class _Simulation:
     # far below the slowest period); at every planned step of a morph they are exact.
     EVERY = 5
 
-    def __init__(self, mujoco, model, data, mask, nominal, plate_of, hold_orientation,
+    def __init__(self, mujoco, model, data, mask, cables, nominal, plate_of, hold_orientation,
                  per_segment):  # fmt: skip
         self.mj, self.model, self.data, self.mask = mujoco, model, data, mask
         self.dt = model.opt.timestep
@@ -517,7 +527,8 @@ class _Simulation:
         self.xyz = data.qpos.reshape(nodes, 7)[:, :3]
         self.vel = data.qvel.reshape(nodes, 6)[:, :3]
         self.pairs = np.triu_indices(nodes, 1)
-        self.deviation, self.count = 0.0, 0
+        self.deviation, self.count, self.slack = 0.0, 0, False
+        self.cables = cables
         self.contacts: dict[int, set] = {}
         self.penetration: dict[int, float] = {}
         self.frames: list = []
@@ -533,6 +544,8 @@ class _Simulation:
     def _compare(self, planned: NDArray[np.float64]) -> None:
         error = np.abs(self._distances(self.xyz) - self._distances(planned)).max()
         self.deviation = max(self.deviation, float(error))
+        short = self.data.ten_length[self.cables] < self.model.tendon_lengthspring[self.cables, 1]
+        self.slack = self.slack or bool(short.any())
 
     def _step(self, shift: NDArray[np.float64]) -> None:
         """One step carried by ``shift``, a rigid translation; every ``EVERY`` steps, holding
@@ -598,6 +611,25 @@ class _Simulation:
         return steps * self.dt
 
 
+@dataclass(frozen=True, repr=False)
+class SpeedSearch(Summary):
+    """Result of :func:`fastest_speed`: the fastest passing speed found (None when even the
+    slowest fails), the first failing one above it (None when every speed tried passes),
+    the replays at ``passing`` (``replay``) and at ``failing`` (``failure``), and every
+    ``(speed, passed)`` tried, in order."""
+
+    passing: float | None
+    failing: float | None
+    replay: Replay | None = field(repr=False)
+    failure: Replay | None = field(repr=False)
+    tried: list[tuple[float, bool]] = field(repr=False)
+
+    def _summary(self) -> dict[str, object]:
+        fmt = lambda v: "none" if v is None else f"{v:.3g}"  # noqa: E731
+        return {"passing": fmt(self.passing), "failing": fmt(self.failing),
+                "replays": len(self.tried)}  # fmt: skip
+
+
 def fastest_speed(
     result: Any,
     *,
@@ -606,44 +638,49 @@ def fastest_speed(
     fastest: float = 100.0,
     refine: int = 3,
     **replay: Any,
-) -> tuple[float | None, float | None]:
-    """The fastest actuation speed at which :func:`replay_course` passes every opening:
-    ``(passing, failing)``. A ladder from ``slowest`` up by ``factor`` finds the first
-    failing speed, then ``refine`` bisections (geometric) narrow the step between it and
-    the last passing one; ``passing`` is None when even ``slowest`` fails and ``failing``
-    None when every speed up to ``fastest`` passes. ``replay`` goes to
-    :func:`replay_course`. Passing need not be monotone in speed; the ladder reports the
-    first failure from below.
+) -> SpeedSearch:
+    """The fastest actuation speed at which :func:`replay_course` passes every opening.
+
+    A ladder from ``slowest`` up by ``factor`` (at most ``fastest``) finds the first
+    failing speed, then ``refine`` geometric bisections narrow the step between it and the
+    last passing one. ``replay`` goes to :func:`replay_course`. Passing need not be
+    monotone in speed; the ladder reports the first failure from below.
 
     Example:
         >>> import tensegrity_rs as tr
         >>> from tensegrity_rs.course import preset_course, run_course
         >>> s = tr.six_bar()
         >>> r = run_course(s, preset_course(s), steps=5, frames_per_segment=2)
-        >>> ok, bad = fastest_speed(r, slowest=1.0, fastest=1.0)
-        >>> ok, bad
-        (1.0, None)
+        >>> fastest_speed(r, slowest=1.0, fastest=1.0)
+        SpeedSearch(passing=1, failing=none, replays=1)
     """
     low, high, f = (_positive(slowest, "slowest"), _positive(fastest, "fastest"),
                     _positive(factor, "factor"))  # fmt: skip
     if f <= 1:
         raise _core.TensegrityInputError(f"factor: must be > 1, got {factor}")
     refine = integer(refine, "refine")
-    passing, failing, speed = None, None, low
-    while speed <= high * (1 + 1e-12):
-        if not replay_course(result, speed, **replay).passed:
-            failing = speed
-            break
-        passing, speed = speed, speed * f
-    if passing is None or failing is None:
-        return passing, failing
-    for _ in range(refine):
-        middle = float(np.sqrt(passing * failing))
-        if replay_course(result, middle, **replay).passed:
-            passing = middle
+    tried: list[tuple[float, bool]] = []
+    best: Replay | None = None
+    worst: Replay | None = None
+
+    def attempt(speed: float) -> bool:
+        nonlocal best, worst
+        run = replay_course(result, speed, **replay)
+        tried.append((speed, run.passed))
+        if run.passed:
+            best = run
         else:
-            failing = middle
-    return passing, failing
+            worst = run
+        return run.passed
+
+    speed = low
+    while speed <= high * (1 + 1e-12) and attempt(speed):
+        speed *= f
+    if best is not None and worst is not None:
+        for _ in range(refine):
+            attempt(float(np.sqrt(best.speed * worst.speed)))
+    speeds = [None if r is None else r.speed for r in (best, worst)]
+    return SpeedSearch(*speeds, best, worst, tried)
 
 
 def render_frames(
@@ -761,19 +798,29 @@ def course_report(
     name = result.course.name
     lines = []
     if speed is None:
-        passing, failing = fastest_speed(result, damping_ratio=damping_ratio, **search)
+        found = fastest_speed(result, damping_ratio=damping_ratio, **search)
+        passing, failing = found.passing, found.failing
         lines.append(
             f"Fastest actuation speed that passes every opening of {name} (damping ratio "
             f"{damping_ratio:g}): "
             + ("none of the ladder" if passing is None else f"{passing:.3g} rest length/s")
             + ("" if failing is None else f"; {failing:.3g} fails")
             + ("" if failing is not None or passing is None else " (every speed tried passes)")
+            + f"; {len(found.tried)} replays"
         )
+        if found.failure is not None:
+            lines[-1] += f". At {found.failing:.3g}: " + "; ".join(
+                f"opening {o.index} end error {o.end_error:.2g}, {o.contacts} contacts "
+                f"(deepest {o.penetration:.2g})"
+                for o in found.failure.openings
+                if not o.passed
+            )
         lines.append("")
-        if passing is None:
+        if found.replay is None:
             return lines, None
-        speed = passing
-    replay = replay_course(result, speed, damping_ratio=damping_ratio)
+        replay = found.replay
+    else:
+        replay = replay_course(result, speed, damping_ratio=damping_ratio)
     lines += [
         f"MuJoCo replay of {name} at {replay.speed:.3g} rest length/s (damping ratio "
         f"{damping_ratio:g}): passed={replay.passed}",

@@ -191,13 +191,17 @@ def test_replay_and_export_refuse_bad_input(robot, slots) -> None:
 
 @needs_mujoco
 def test_fastest_speed_brackets_the_first_failure(one) -> None:
-    passing, failing = tm.fastest_speed(one, slowest=0.05, factor=8, fastest=3.2, refine=1,
-                                        damping_ratio=0.1)  # fmt: skip
-    assert passing is not None and failing is not None and passing < failing <= 3.2
-    assert tm.replay_course(one, passing, damping_ratio=0.1).passed
-    assert not tm.replay_course(one, failing, damping_ratio=0.1).passed
+    found = tm.fastest_speed(one, slowest=0.05, factor=8, fastest=3.2, refine=1,
+                             damping_ratio=0.1)  # fmt: skip
+    assert found.passing is not None and found.failing is not None
+    assert found.passing < found.failing <= 3.2
+    assert found.replay.passed and found.replay.speed == found.passing
+    assert [t[0] for t in found.tried][:2] == [0.05, 0.4]
+    assert dict(found.tried)[found.failing] is False
+    assert not tm.replay_course(one, found.failing, damping_ratio=0.1).passed  # deterministic
     # Critically damped, this opening passes every speed of the ladder.
-    assert tm.fastest_speed(one, slowest=0.4, factor=8, fastest=3.2) == (3.2, None)
+    found = tm.fastest_speed(one, slowest=0.4, factor=8, fastest=3.2)
+    assert (found.passing, found.failing) == (3.2, None)
 
 
 @needs_mujoco
