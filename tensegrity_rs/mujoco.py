@@ -118,7 +118,8 @@ def time_scales(
     # Six rigid-body modes at zero; the nominal equilibrium is stable, so the next is > 0.
     lam_min, lam_max = float(eig[6]), float(eig[-1])
     w_min, w_max = np.sqrt(lam_min / m), np.sqrt(lam_max / m)
-    return TimeScales(w_min, w_max, 2 * zeta * m * w_min, STEP_FRACTION / w_max)
+    return TimeScales(float(w_min), float(w_max), float(2 * zeta * m * w_min),
+                      float(STEP_FRACTION / w_max))  # fmt: skip
 
 
 def to_mjcf(
@@ -150,10 +151,7 @@ def to_mjcf(
     rest = _rest_lengths(structure, rest_lengths)
     x = _positions(structure, positions)
     boxes = _plates(plates)
-    if cables not in ("linear", "tension_only"):
-        raise _core.TensegrityInputError(
-            f"cables: must be 'linear' or 'tension_only', got {cables!r}"
-        )
+    tension_only = _tension_only(structure, cables)
     scales = time_scales(structure, node_mass=node_mass, damping_ratio=damping_ratio)
     diameter = _diameter(structure)
     radius = RADIUS_FRACTION * diameter if node_radius is None else node_radius
@@ -187,7 +185,7 @@ def to_mjcf(
         ]
     lines += ["  </worldbody>", "  <tendon>"]
     for e, ((i, j), rod) in enumerate(zip(structure.members, structure.is_rod)):
-        band = f(rest[e]) if rod or cables == "linear" else f"0 {f(rest[e])}"
+        band = f"0 {f(rest[e])}" if tension_only[e] else f(rest[e])
         colour, width = ("0.55 0.18 0.02 1", 0.02) if rod else ("0.13 0.44 0.71 1", 0.006)
         lines += [
             f'    <spatial name="{"rod" if rod else "cable"}_{e}" '
@@ -249,11 +247,11 @@ def settle(
 ) -> NDArray[np.float64]:
     """Node positions MuJoCo comes to rest at, for rest lengths (m,) or (B, m), starting at
     rest from ``initial`` (n, 3) (default the nominal shape) and simulating
-    ``time_constants`` time constants of the nominal slowest mode (60 leaves room for
-    samples whose slowest mode is softer than nominal: the six-bar's cables at 0.25 +/- 0.05
-    go down to 0.72 of its stiffness). One compiled model serves the batch: only its spring
-    lengths change. Positions are MuJoCo's world frame, rest-length-independent of ours up to
-    a rigid motion, so compare pairwise distances.
+    ``time_constants`` time constants ``tau`` of the nominal slowest mode (the default 60
+    leaves room for rest lengths whose slowest mode is softer than the nominal one). One
+    compiled model serves the batch: only its spring lengths change. Positions are in
+    MuJoCo's world frame, which differs from our body frame by a rigid motion: compare
+    pairwise distances (:func:`pairwise_distances`).
 
     Example:
         >>> import tensegrity_rs as tr
@@ -449,6 +447,10 @@ def replay_course(
             f"result: must be a tensegrity_rs.course.CourseResult, got {type(result).__name__}"
         )
     speed = _positive(speed, "speed")
+    if not isinstance(hold_orientation, bool | np.bool_):
+        raise _core.TensegrityInputError(
+            f"hold_orientation: must be True or False, got {hold_orientation!r}"
+        )
     structure, course = result.structure, result.course
     diameter = _diameter(structure)
     v = diameter if travel_speed is None else _positive(travel_speed, "travel_speed")
