@@ -202,6 +202,11 @@ def test_fastest_speed_brackets_the_first_failure(one) -> None:
     # Critically damped, this opening passes every speed of the ladder.
     found = tm.fastest_speed(one, slowest=0.4, factor=8, fastest=3.2)
     assert (found.passing, found.failing) == (3.2, None)
+    # The report of a search (the demo's and `tensegrity course --mujoco fastest`).
+    lines, replay = tm.course_report(one, None, damping_ratio=0.1, slowest=0.05, factor=8,
+                                     fastest=3.2, refine=1)  # fmt: skip
+    assert replay.passed and f"{replay.speed:.3g} rest length/s" in lines[0]
+    assert "fails" in lines[0] and "opening 0 end error" in lines[0]
 
 
 @needs_mujoco
@@ -229,3 +234,17 @@ def test_course_command_replays_in_mujoco(capsys, tmp_path) -> None:
     out = capsys.readouterr().out
     assert "MuJoCo replay of slots at 0.5 rest length/s (damping ratio 1): passed=True" in out
     assert (tmp_path / "run" / "slots-mujoco-opening-3.png").exists()
+
+
+@needs_mujoco
+def test_render_falls_back_to_matplotlib_views_of_mujoco_states(one, tmp_path, monkeypatch) -> None:
+    from PIL import Image
+
+    def no_context(*args, **kwargs):
+        raise RuntimeError("no OpenGL context")
+
+    monkeypatch.setattr(tm, "_render_mujoco", no_context)
+    replay = tm.replay_course(one, 1.0)
+    (path,) = tm.render_frames(replay, tmp_path, name="fallback")
+    assert tm.LAST_RENDERER == "matplotlib" and path.name == "fallback-opening-0.png"
+    assert np.asarray(Image.open(path)).std() > 0
