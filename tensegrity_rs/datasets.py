@@ -18,9 +18,12 @@ Example:
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
-from collections.abc import Callable, Iterator
+import secrets
+import shutil
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Literal
@@ -145,6 +148,8 @@ def _read(
     """Reads a dataset file and checks it (the checks of docs/dataset-schema.md, Reading)
     with the one Rust reader, which turns a damaged file into an error where another
     reader could abort the process. Returns the frame, the metadata text and the structure."""
+    if Path(path).is_dir():
+        return _read_folder(Path(path), kinds, structure)
     given = None if structure is None else structure_arg(structure)._core
     core, (columns, valid, text) = _core.read_dataset("path", os.fspath(path), list(kinds), given)
     structure = structure if structure is not None else Structure._wrap(core)
@@ -317,6 +322,10 @@ class Pool(_Dataset):
         """Reads and validates a pool file: a regular file, its schema version, kind,
         structure, columns (no extra ones, no nulls), counts and content digest.
 
+        ``path`` may also be a dataset folder (:func:`write_folder`): its shards are read
+        and checked one by one and joined in shard order, which gives the rows and
+        metadata of the unsharded file (plus the ``shards`` list).
+
         With ``structure=None`` the structure is rebuilt from the file's metadata.
         """
         return cls._trusted(*_read(path, ("pool",), structure))
@@ -372,8 +381,9 @@ class Openings(_Dataset):
         structure: Structure | None = None,
         pool: Pool | None = None,
     ) -> Openings:
-        """Reads and validates a labels file (the checks of :meth:`Pool.read`); with
-        ``pool``, checks it was made from that pool (by its content digest)."""
+        """Reads and validates a labels file or dataset folder (the checks of
+        :meth:`Pool.read`); with ``pool``, checks it was made from that pool (by its
+        content digest)."""
         if pool is not None:
             structure = pool.structure if structure is None else structure
         out = cls._trusted(*_read(path, ("openings", "inverse"), structure))
@@ -577,3 +587,266 @@ def training_arrays(openings: Openings, pool: Pool) -> dict[str, NDArray]:
     }
 
 
+
+
+# Dataset folders ------------------------------------------------------------------------
+MANIFEST = "manifest.json"
+"""The file of a dataset folder that lists its shards; written last, so a folder without
+it is never taken for a dataset."""
+FOLDER_FORMAT = "tensegrity_rs.dataset-folder"
+# What differs between the shards of one job: the rest of the metadata is the job.
+_SHARD_SAMPLING = ("shard", "start", "stop", "candidate_start", "candidate_stop", "drawn")
+_SHARD_FIELDS = ("counts", "digest", "shards")
+
+
+def shard_file(index: int, count: int) -> str:
+    """The file name of shard ``index`` of ``count`` in a dataset folder.
+
+    Example:
+        >>> shard_file(2, 16)
+        'shard-00002-of-00016.parquet'
+    """
+    return f"shard-{index:05d}-of-{count:05d}.parquet"
+
+
+def job_identity(dataset: _Dataset) -> dict[str, Any]:
+    """What a shard's metadata says about its job: everything but the shard's own range,
+    counts and digest, with the structure by its digest. All shards of a job agree on it.
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> a = tr.generate_pool(tr.six_bar(), 8, shard="0/2", progress=False)
+        >>> b = tr.generate_pool(tr.six_bar(), 8, shard="1/2", progress=False)
+        >>> job_identity(a) == job_identity(b), b.metadata["sampling"]["start"]
+        (True, 4)
+    """
+    return _identity(dataset.metadata, dataset.structure)
+
+
+def _identity(metadata: dict[str, Any], structure: Structure) -> dict[str, Any]:
+    job = {k: v for k, v in metadata.items() if k not in _SHARD_FIELDS}
+    job["sampling"] = {k: v for k, v in job["sampling"].items() if k not in _SHARD_SAMPLING}
+    job["structure"] = structure.digest
+    return job
+
+
+def _job_id(job: dict[str, Any]) -> str:
+    text = json.dumps(job, sort_keys=True, separators=(",", ":"))
+    return "sha256:" + hashlib.sha256(text.encode()).hexdigest()
+
+
+def _file_digest(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return "sha256:" + h.hexdigest()
+
+
+def write_folder(
+    path: str | os.PathLike,
+    shards: int,
+    parts: Iterable[tuple[int, _Dataset]],
+    *,
+    overwrite: bool = False,
+    progress: bool = True,
+) -> Path:
+    """Writes the ``shards`` shards of one job as a dataset folder: one Parquet file per
+    shard (each a complete dataset file, readable alone) and ``manifest.json`` (the job,
+    its id, every shard's row count, content digest and file SHA-256).
+
+    ``parts`` yields ``(index, dataset)`` in any order (as a cluster finishes them). The
+    folder is filled under a temporary sibling name and renamed into place only when every
+    shard is there and the manifest is written, so an interrupted job leaves no folder
+    that looks complete (and removes its temporary one). An existing ``path`` is an error
+    unless ``overwrite``, and then only a dataset folder (one with a manifest) is replaced.
+
+    Example:
+        >>> import tempfile, pathlib, tensegrity_rs as tr
+        >>> s = tr.six_bar()
+        >>> parts = ((i, tr.generate_pool(s, 10, shard=f"{i}/3", progress=False))
+        ...          for i in range(3))
+        >>> out = write_folder(pathlib.Path(tempfile.mkdtemp()) / "pool", 3, parts,
+        ...                    progress=False)
+        >>> sorted(p.name for p in out.iterdir())[:2], len(tr.Pool.read(out))
+        (['manifest.json', 'shard-00000-of-00003.parquet'], 10)
+    """
+    shards = integer(shards, "shards", 1)
+    path = Path(path)
+    _check_folder_destination(path, overwrite)
+    tmp = path.with_name(f".{path.name}.tensegrity-{os.getpid()}-{secrets.token_hex(8)}.tmp")
+    tmp.mkdir()
+    try:
+        entries: dict[int, dict[str, Any]] = {}
+        job = None
+        with tqdm(total=shards, desc="shards", unit="shard", disable=not progress) as bar:
+            for index, part in parts:
+                spec = f"{index}/{shards}"
+                got = part.metadata["sampling"].get("shard")
+                if got != spec:
+                    raise _Error(f"shards: part {index} is shard {got!r}, expected {spec!r}")
+                if index in entries:
+                    raise _Error(f"shards: shard {spec} was given twice")
+                this = job_identity(part)
+                if job is not None and this != job:
+                    raise _Error(f"shards: shard {spec} belongs to another job than shard 0's")
+                job = this
+                name = shard_file(index, shards)
+                part.write(tmp / name)
+                entries[index] = {
+                    "index": index,
+                    "shard": spec,
+                    "file": name,
+                    "rows": len(part),
+                    "digest": part.metadata["digest"],
+                    "sha256": _file_digest(tmp / name),
+                }
+                bar.update()
+        missing = sorted(set(range(shards)) - set(entries))
+        if missing:
+            raise _Error(f"shards: the job ended without shard(s) {missing} of {shards}")
+        manifest = {
+            "format": FOLDER_FORMAT,
+            "version": 1,
+            "kind": job["kind"] if job else None,
+            "job_id": _job_id(job or {}),
+            "job": job,
+            "shards": [entries[i] for i in range(shards)],
+        }
+        (tmp / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
+        _publish_folder(tmp, path, overwrite)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return path
+
+
+def _check_folder_destination(path: Path, overwrite: bool) -> None:
+    """A dataset folder may be made where nothing is, or (with ``overwrite``) replace a
+    dataset folder; its parent directory must exist."""
+    if not path.parent.is_dir():
+        raise _Error(f"path: the directory {path.parent} does not exist")
+    if path.exists() or path.is_symlink():
+        if not overwrite:
+            raise _Error(f"path: {path} exists; pass --force (overwrite=True) to replace it")
+        if not (path.is_dir() and (path / MANIFEST).is_file()):
+            raise _Error(f"path: {path} exists and is not a dataset folder; not replacing it")
+
+
+def _publish_folder(tmp: Path, path: Path, overwrite: bool) -> None:
+    """Moves the complete folder ``tmp`` to ``path`` (renames are atomic on one file
+    system); an old dataset folder is moved aside first and removed after."""
+    _check_folder_destination(path, overwrite)  # again: another writer may have finished
+    old = None
+    if path.exists():
+        old = tmp.with_name(tmp.name + ".old")
+        path.rename(old)
+    try:
+        tmp.rename(path)
+    except OSError:
+        if old is not None:
+            old.rename(path)
+        raise
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def _manifest(path: Path) -> tuple[dict[str, Any], list[Path]]:
+    """A dataset folder's manifest checked against the folder: shards ``0..N-1`` listed
+    once each, every file there with its SHA-256, and no other Parquet file in the
+    folder. Returns the manifest and the shard files in shard order."""
+    where = path / MANIFEST
+    fail = lambda problem: _Error(f"path: {path}: {problem}")  # noqa: E731
+    if not where.is_file():
+        raise fail(f"is a directory without {MANIFEST}: not a dataset folder (or unfinished)")
+    try:
+        manifest = json.loads(where.read_text())
+        entries = manifest["shards"]
+        indices = [int(e["index"]) for e in entries]
+        files = [path / str(e["file"]) for e in entries]
+    except (ValueError, KeyError, TypeError) as e:
+        raise fail(f"{MANIFEST} is not a dataset folder manifest ({e!r})") from None
+    if manifest.get("format") != FOLDER_FORMAT:
+        raise fail(f"{MANIFEST} has format {manifest.get('format')!r}, not {FOLDER_FORMAT!r}")
+    doubled = sorted({i for i in indices if indices.count(i) > 1})
+    missing = sorted(set(range(len(indices))) - set(indices))
+    if doubled or missing:
+        raise fail(f"{MANIFEST} lists shard(s) {doubled} twice and misses {missing}")
+    order = sorted(range(len(indices)), key=indices.__getitem__)
+    entries, files = [entries[k] for k in order], [files[k] for k in order]
+    listed = {f.name for f in files}
+    foreign = sorted(p.name for p in path.glob("*.parquet") if p.name not in listed)
+    if foreign:
+        raise fail(f"holds Parquet file(s) the manifest does not list (foreign shards): {foreign}")
+    for entry, file in zip(entries, files):
+        if not file.is_file():
+            raise fail(f"shard {entry['index']} ({file.name}) is missing")
+        if _file_digest(file) != entry["sha256"]:
+            raise fail(
+                f"shard {entry['index']} ({file.name}) is not the file the job wrote "
+                "(its SHA-256 differs from the manifest's): damaged, or a shard of another job"
+            )
+    return manifest, files
+
+
+def _read_folder(
+    path: Path, kinds: tuple[str, ...], structure: Structure | None
+) -> tuple[pl.DataFrame, str, Structure]:
+    """Reads a dataset folder (:func:`write_folder`): the manifest's checks, then every
+    shard through the one reader, each checked to be shard ``i/N`` of the manifest's job.
+    The rows are joined in shard order and the metadata is the unsharded job's: its
+    sampling range the whole job, counts and digest of all rows, plus ``shards``."""
+    manifest, files = _manifest(path)
+    frames, metas = [], []
+    for index, file in enumerate(files):
+        frame, text, structure = _read(file, kinds, structure)
+        meta = json.loads(text)
+        spec = f"{index}/{len(files)}"
+        if meta["sampling"].get("shard") != spec:
+            raise _Error(
+                f"path: {file}: is shard {meta['sampling'].get('shard')!r}, the manifest "
+                f"lists it as {spec!r}"
+            )
+        if _job_id(_identity(meta, structure)) != manifest.get("job_id"):
+            raise _Error(f"path: {file}: is a shard of another job than the manifest's")
+        frames.append(frame)
+        metas.append(meta)
+    assert structure is not None  # a manifest lists at least one shard
+    merged = dict(metas[0])
+    sampling = dict(merged["sampling"])
+    sampling.update(shard=None, start=0, stop=sampling["count"])
+    if "candidate_start" in sampling:  # authors' openings: the shards' candidate ranges tile
+        sampling["candidate_start"] = metas[0]["sampling"]["candidate_start"]
+        sampling["candidate_stop"] = metas[-1]["sampling"]["candidate_stop"]
+        sampling["drawn"] = sampling["candidate_stop"] - sampling["candidate_start"]
+    merged["sampling"] = sampling
+    merged["shards"] = [
+        {"shard": e["shard"], "file": e["file"], "digest": e["digest"]}
+        for e in manifest["shards"]
+    ]
+    frame = pl.concat(frames)
+    kind = merged["kind"]
+    columns, valid = _columns(kind, frame, structure)
+    text = _core.seal_metadata("path", json.dumps(merged), structure._core, columns, valid)
+    return frame, text, structure
+
+
+def scan(path: str | os.PathLike) -> pl.LazyFrame:
+    """A lazy polars frame over a dataset folder's shards in shard order, for data larger
+    than memory. The manifest is checked first (shards ``0..N-1`` once each, no foreign
+    file) and every shard file's SHA-256 against it, so polars reads exactly the bytes the
+    job wrote; the rows' own checks are :meth:`Pool.read`'s.
+
+    Example:
+        >>> import tempfile, pathlib, tensegrity_rs as tr
+        >>> s = tr.six_bar()
+        >>> parts = ((i, tr.generate_pool(s, 6, shard=f"{i}/2", progress=False))
+        ...          for i in range(2))
+        >>> out = write_folder(pathlib.Path(tempfile.mkdtemp()) / "p", 2, parts, progress=False)
+        >>> scan(out).select("sample_id").collect()["sample_id"].to_list()
+        [0, 1, 2, 3, 4, 5]
+    """
+    path = Path(path)
+    if not path.is_dir():
+        raise _Error(f"path: {path} is not a dataset folder")
+    _, files = _manifest(path)
+    return pl.scan_parquet(files)

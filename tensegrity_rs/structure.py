@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -177,6 +178,19 @@ class Structure:
 
     def __hash__(self) -> int:
         return hash(self.digest)
+
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
+        """Pickled as its model arrays and nominal positions, read back bit for bit
+        (:meth:`from_nominal`), so a structure travels to other processes (Ray tasks).
+
+        Example:
+            >>> import pickle
+            >>> s = six_bar(); back = pickle.loads(pickle.dumps(s))
+            >>> back == s, bool((back.nominal_positions == s.nominal_positions).all())
+            (True, True)
+        """
+        arrays = (self.members, self.is_rod, self.stiffness, self.rest_lengths)
+        return Structure.from_nominal, (*arrays, self.nominal_positions, self.actuated)
 
     # Properties -------------------------------------------------------------------------
     @property
