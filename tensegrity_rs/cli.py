@@ -70,11 +70,61 @@ def _job_options(p: argparse.ArgumentParser, what: str) -> None:
     )
 
 
+def positive_int(text: str) -> int:
+    """An argparse type: a positive integer (``--shards``, ``--num-cpus``).
+
+    Example:
+        >>> positive_int("4")
+        4
+    """
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
+    return value
+
+
+def add_ray_options(p: argparse.ArgumentParser) -> None:
+    """``--ray [ADDRESS]`` and ``--num-cpus``: run on Ray (docs/cluster.md)."""
+    p.add_argument(
+        "--ray",
+        nargs="?",
+        const="",
+        default=None,
+        metavar="ADDRESS",
+        help="run as Ray tasks (pip install tensegrity_rs[cluster]): alone, on a local Ray "
+        "instance started for the run (or the cluster named by RAY_ADDRESS); with ADDRESS "
+        "(HOST:PORT of `ray start --head`, ray://HOST:PORT, auto), on that cluster",
+    )
+    p.add_argument(
+        "--num-cpus",
+        type=positive_int,
+        default=None,
+        help="CPUs of the local Ray instance of --ray (default: all cores)",
+    )
+
+
+def _shard_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--shards",
+        type=positive_int,
+        default=None,
+        metavar="N",
+        help="make the job as N shards and write OUT as a dataset folder (one Parquet file "
+        "per shard and manifest.json); with --ray the shards run as Ray tasks",
+    )
+    add_ray_options(p)
+
+
 def _output_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threads", type=int, default=None, help="worker threads (default: all cores)")
     p.add_argument("--force", action="store_true", help="replace OUT if it exists")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("out", type=Path, metavar="OUT.parquet", help="output Parquet file")
+    p.add_argument(
+        "out", type=Path, metavar="OUT", help="output Parquet file (a folder with --shards)"
+    )
 
 
 def _check_out(args: argparse.Namespace, folder: bool = False) -> None:
@@ -96,42 +146,102 @@ def _done(args: argparse.Namespace, counts: dict) -> int:
     return 0
 
 
+def _sharded(args: argparse.Namespace, job: Callable, source: object, **kwargs: object) -> int:
+    """``--shards N`` (with ``--ray`` or not): the job's shards written as a dataset folder.
+    Without Ray the shards run one after another in this process, with Ray as tasks; the
+    folders are the same."""
+    from tensegrity_rs.datasets import Pool, _check_folder_destination, write_folder
+
+    if args.shard is not None:
+        raise _core.TensegrityInputError("--shard: is one shard; --shards N makes all N")
+    _check_folder_destination(args.out, args.force)
+    if args.shards > args.count:
+        raise _core.TensegrityInputError(
+            f"--shards: {args.shards} shards of a job of {args.count} would leave some empty"
+        )
+    write = lambda parts: write_folder(  # noqa: E731
+        args.out, args.shards, parts, overwrite=args.force, progress=not args.quiet
+    )
+    if args.ray is None:
+        n = args.shards
+        spec = lambda i: f"{i}/{n}"  # noqa: E731
+        kw = dict(kwargs, threads=args.threads, progress=False)
+        write((i, job(source, args.count, shard=spec(i), **kw)) for i in range(n))
+    else:
+        from tensegrity_rs import cluster
+
+        with cluster.session(args.ray or None, num_cpus=args.num_cpus):
+            write(cluster.map_shards(job, source, args.count, shards=args.shards, **kwargs))
+    reader = Pool.read if job.__name__ == "generate_pool" else _read_openings
+    return _done(args, reader(args.out).counts)
+
+
+def _read_openings(path: Path) -> object:
+    from tensegrity_rs.datasets import Openings
+
+    return Openings.read(path)
+
+
 def _run_pool(args: argparse.Namespace) -> int:
     from tensegrity_rs.datasets import generate_pool
 
+    settings = {
+        "spread": args.spread,
+        "seed": args.seed,
+        "tol": args.tol,
+        "max_iter": args.max_iter,
+    }
+    if args.shards is not None or args.ray is not None:
+        _need_shards(args)
+        return _sharded(args, generate_pool, _structure(args.structure), **settings)
     _check_out(args)
     pool = generate_pool(
         _structure(args.structure),
         args.count,
-        spread=args.spread,
-        seed=args.seed,
         shard=args.shard,
         threads=args.threads,
-        tol=args.tol,
-        max_iter=args.max_iter,
         progress=not args.quiet,
+        **settings,
     )
     pool.write(args.out, overwrite=args.force)
     return _done(args, pool.counts)
 
 
+def _need_shards(args: argparse.Namespace) -> None:
+    if args.shards is None:
+        raise _core.TensegrityInputError("--ray: runs a job's shards; pass --shards N too")
+
+
 def _run_openings(args: argparse.Namespace) -> int:
     from tensegrity_rs.datasets import Pool, label_openings
 
-    _check_out(args)
+    sharded = args.shards is not None or args.ray is not None
+    if sharded:
+        _need_shards(args)
+        from tensegrity_rs.datasets import _check_folder_destination
+
+        _check_folder_destination(args.out, args.force)
+    else:
+        _check_out(args)
     width_range = None if args.width_range is None else _core.parse_width_range(args.width_range)
+    settings = {
+        "seed": args.seed,
+        "distribution": args.distribution,
+        "width_range": width_range,
+        "max_draws": args.max_draws,
+        "criterion": args.criterion,
+        "clearance": args.clearance,
+    }
+    pool = Pool.read(args.pool, _expected(args))
+    if sharded:
+        return _sharded(args, label_openings, pool, **settings)
     labels = label_openings(
-        Pool.read(args.pool, _expected(args)),
+        pool,
         args.count,
-        seed=args.seed,
-        distribution=args.distribution,
-        width_range=width_range,
-        max_draws=args.max_draws,
-        criterion=args.criterion,
-        clearance=args.clearance,
         shard=args.shard,
         threads=args.threads,
         progress=not args.quiet,
+        **settings,
     )
     labels.write(args.out, overwrite=args.force)
     return _done(args, labels.counts)
@@ -194,6 +304,7 @@ def add_generate(subparsers: argparse._SubParsersAction) -> None:
         help="Newton iterations before a sample counts as not converged (default: %(default)s)",
     )
     _job_options(pool, "samples")
+    _shard_options(pool)
     _output_options(pool)
     pool.set_defaults(run=_run_pool)
 
@@ -206,7 +317,9 @@ def add_generate(subparsers: argparse._SubParsersAction) -> None:
         "uniform in --width-range, only openings the pool fits kept) and label each with the "
         "best usable configuration that fits.",
     )
-    openings.add_argument("--pool", type=Path, required=True, help="the pool file to label against")
+    openings.add_argument(
+        "--pool", type=Path, required=True, help="the pool file or folder to label against"
+    )
     add_structure_option(openings, None)
     openings.add_argument(
         "--count",
@@ -250,6 +363,7 @@ def add_generate(subparsers: argparse._SubParsersAction) -> None:
         help="label with the best configuration fitting (1 - clearance) x width (default: 0)",
     )
     _job_options(openings, "openings")
+    _shard_options(openings)
     _output_options(openings)
     openings.set_defaults(run=_run_openings)
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import io
 import json
 import time
 import zipfile
@@ -33,7 +34,7 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
         >>> p.parse_args(["train", "--profile", "quick"]).profile
         'quick'
     """
-    from tensegrity_rs.cli import add_structure_option
+    from tensegrity_rs.cli import add_ray_options, add_structure_option
 
     train = subparsers.add_parser("train", help="train Table-1 layouts and evaluate them")
     add_structure_option(train)
@@ -52,6 +53,7 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     train.add_argument("--out", default="runs/predictor", help="results directory")
     train.add_argument("--device", default=None, help="cpu or cuda (default: cuda if there)")
     train.add_argument("--no-progress", action="store_true")
+    add_ray_options(train)
     train.set_defaults(run=train_command)
 
     ev = subparsers.add_parser("evaluate", help="FK-verified accuracy of a saved predictor")
@@ -239,6 +241,127 @@ def _fractions(text: str) -> list[float]:
     return fractions
 
 
+def train_task(
+    structure: Structure,
+    arrays: dict,
+    provenance: dict[str, Any],
+    profile: Any,
+    label: str,
+    layout: str,
+    fraction: float,
+    device: Any,
+    baseline: bool,
+    progress: bool = False,
+) -> dict[str, Any]:
+    """One task of the grid: all repeats of ``layout`` at training share ``fraction``,
+    trained and evaluated (with the protocol's baselines where ``baseline``). Returns the
+    ``runs`` and ``history`` frames and the best repeat's checkpoint as file contents
+    (``checkpoint``: name -> bytes), so a task on another machine ships its results back
+    to the driver that writes them. The single-process grid and the Ray grid both run it.
+    """
+    import tempfile
+
+    import polars as pl
+
+    from tensegrity_rs.evaluation import baseline_runs, evaluate, history_frame
+    from tensegrity_rs.training import train_layout
+
+    res = train_layout(
+        structure,
+        arrays,
+        layout,
+        profile,
+        train_fraction=fraction,
+        device=device,
+        progress=progress,
+        provenance=provenance,
+    )
+    run = evaluate([res], arrays, label)
+    runs = pl.concat([baseline_runs(res, arrays, label), run]) if baseline else run
+    with tempfile.TemporaryDirectory() as tmp:
+        saved = res.predictor().save(Path(tmp) / "model")
+        checkpoint = {f.name: f.read_bytes() for f in sorted(saved.iterdir())}
+    return {"runs": runs, "history": history_frame([res], label), "checkpoint": checkpoint}
+
+
+def _model_name(label: str, layout: str, fraction: float) -> str:
+    return f"{label}-{layout}" + ("" if fraction == 1.0 else f"-{fraction:g}")
+
+
+def _write_tree(files: dict[str, bytes], path: Path) -> None:
+    """Writes ``files`` as the folder ``path``: filled under a temporary sibling name and
+    renamed into place, so a folder that exists is complete; an old one is replaced."""
+    import secrets
+    import shutil
+
+    tmp = path.with_name(f".{path.name}.{secrets.token_hex(6)}.tmp")
+    tmp.mkdir(parents=True)
+    try:
+        for name, data in files.items():
+            (tmp / name).write_bytes(data)
+        if path.exists():
+            shutil.rmtree(path)
+        tmp.rename(path)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _save_checkpoint(files: dict[str, bytes], out: Path, name: str) -> None:
+    (out / "models").mkdir(parents=True, exist_ok=True)
+    _write_tree(files, out / "models" / name)
+
+
+def _arrays_digest(arrays: dict) -> str:
+    """SHA-256 of the training arrays (keys, dtypes, shapes, bytes): the data of a job."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for key in sorted(arrays):
+        a = np.ascontiguousarray(arrays[key])
+        h.update(f"{key}:{a.dtype.str}:{a.shape};".encode())
+        h.update(a.tobytes())
+    return "sha256:" + h.hexdigest()
+
+
+def _grid_job(structure: Structure, arrays: dict, profile: Any, provenance: dict, device: str):
+    """What a grid's results folder belongs to: resuming into it needs the same."""
+    return {
+        "structure": structure.digest,
+        "arrays": _arrays_digest(arrays),
+        "profile": dataclasses.asdict(profile),
+        "dataset": provenance,
+        "device": device,
+    }
+
+
+def _open_results(folder: Path, job: dict) -> Path:
+    """The task folder of a resumable grid in ``folder``; ``job.json`` there must name
+    this job (else an error: the folder holds another job's results)."""
+    tasks = folder / "tasks"
+    stamp = folder / "job.json"
+    text = json.dumps(job, indent=1, sort_keys=True, default=str)
+    if stamp.is_file():
+        stored = json.loads(stamp.read_text())
+        fresh = json.loads(text)
+        if stored != fresh:
+            keys = fresh.keys() | stored.keys()
+            differs = sorted(k for k in keys if fresh.get(k) != stored.get(k))
+            raise _core.TensegrityInputError(
+                f"--out: {folder} holds the results of another job (its {', '.join(differs)} "
+                "differ); pass another --out or --label"
+            )
+    elif folder.exists() and any(folder.iterdir()):
+        raise _core.TensegrityInputError(
+            f"--out: {folder} holds results that are not of a resumable (--ray) grid; "
+            "pass another --out or --label"
+        )
+    else:
+        folder.mkdir(parents=True, exist_ok=True)
+        stamp.write_text(text)
+    tasks.mkdir(exist_ok=True)
+    return tasks
+
+
 def train_command(args: argparse.Namespace) -> int:
     """Train the chosen layouts, save the best predictor of each, write the results table.
 
@@ -247,25 +370,20 @@ def train_command(args: argparse.Namespace) -> int:
     so a long grid (``--layouts all`` with the paper profile, ``--device cuda``) leaves
     its finished layouts behind if it is stopped. Every protocol's table carries the
     baselines (always nominal, nearest neighbour, the label itself) on the same split.
+    With ``--ray`` every (training share, layout) is a Ray task, written at once to
+    ``OUT/LABEL/tasks/`` as it finishes; rerunning the command skips the finished tasks
+    (docs/cluster.md).
     """
     import polars as pl
 
     from tensegrity_rs.cli import _structure
-    from tensegrity_rs.evaluation import (
-        baseline_runs,
-        evaluate,
-        headline_table,
-        history_frame,
-        table1,
-        write_results,
-    )
+    from tensegrity_rs.evaluation import headline_table, table1, write_results
     from tensegrity_rs.training import (
         LAYOUTS,
         estimate_seconds,
         get_layout,
         get_profile,
         resolve_device,
-        train_layout,
     )
 
     structure = _structure(args.structure)
@@ -273,55 +391,134 @@ def train_command(args: argparse.Namespace) -> int:
     layouts = list(LAYOUTS) if args.layouts == "all" else args.layouts.split(",")
     layouts = [get_layout(name)[0] for name in layouts]
     fractions = _fractions(args.train_fractions)
-    device = resolve_device(args.device)
+    if args.ray is not None:
+        from tensegrity_rs.cluster import require_ray
+
+        require_ray()  # before the data are made
+    device = resolve_device(args.device) if args.ray is None else None
     arrays, provenance = load_arrays(args, structure)
     out = Path(args.out)
     label = args.label or profile.name
-    estimate = sum(estimate_seconds(structure, arrays, layouts, profile, device=device).values())
-    print(
-        f"{label}: {len(layouts)} layout(s) x {len(fractions)} training share(s), "
-        f"{profile.repeats} repeats, {profile.epochs} epochs on {device}: about "
-        f"{estimate * len(fractions) / 60:.1f} min of training, measured from a few steps "
-        "(early stopping may end it sooner)",
-        flush=True,
-    )
-    (out / label).mkdir(parents=True, exist_ok=True)
-    (out / label / "profile.json").write_text(
-        json.dumps({"profile": dataclasses.asdict(profile), "dataset": provenance}, indent=1)
-    )
-    runs, hist = [], []
-    for fraction in fractions:
-        for name in layouts:
+    grid = [(fraction, name) for fraction in fractions for name in layouts]
+    if args.ray is not None:
+        results = _ray_grid(args, structure, arrays, provenance, profile, label, grid, out)
+        runs = [results[task]["runs"] for task in grid]
+        hist = [results[task]["history"] for task in grid]
+        paths = write_results(pl.concat(runs), pl.concat(hist), out / label)
+    else:
+        estimate = sum(
+            estimate_seconds(structure, arrays, layouts, profile, device=device).values()
+        )
+        print(
+            f"{label}: {len(layouts)} layout(s) x {len(fractions)} training share(s), "
+            f"{profile.repeats} repeats, {profile.epochs} epochs on {device}: about "
+            f"{estimate * len(fractions) / 60:.1f} min of training, measured from a few steps "
+            "(early stopping may end it sooner)",
+            flush=True,
+        )
+        _write_profile(out / label, profile, provenance)
+        runs, hist = [], []
+        for fraction, name in grid:
             t0 = time.perf_counter()
-            res = train_layout(
-                structure,
-                arrays,
-                name,
-                profile,
-                train_fraction=fraction,
-                device=device,
+            done = train_task(
+                structure, arrays, provenance, profile, label, name, fraction, device,
+                baseline=name == layouts[0],  # the split does not depend on the layout
                 progress=not args.no_progress,
-                provenance=provenance,
-            )
-            if name == layouts[0]:  # the split does not depend on the layout
-                runs.append(baseline_runs(res, arrays, label))
-            run = evaluate([res], arrays, label)
-            runs.append(run)
-            hist.append(history_frame([res], label))
-            suffix = "" if fraction == 1.0 else f"-{fraction:g}"
-            res.predictor().save(out / "models" / f"{label}-{name}{suffix}")
+            )  # fmt: skip
+            runs.append(done["runs"])
+            hist.append(done["history"])
+            _save_checkpoint(done["checkpoint"], out, _model_name(label, name, fraction))
             paths = write_results(pl.concat(runs), pl.concat(hist), out / label)
-            print(
-                f"{label} [{name}] share {fraction:g}: accuracy "
-                f"{run['accuracy'].mean():.4f} +/- {run['accuracy'].std() or 0:.4f}, "
-                f"mse {run['mse'].mean():.4f} ({time.perf_counter() - t0:.0f} s)",
-                flush=True,
-            )
+            _print_task(label, name, fraction, done, time.perf_counter() - t0)
     all_runs = pl.concat(runs)
     print(table1(all_runs))
     print(headline_table(all_runs, "80-80-60-50" if "80-80-60-50" in layouts else layouts[0]))
     print(f"results: {paths['runs']}, {paths['history']}, {paths['table']}")
     return 0
+
+
+def _write_profile(folder: Path, profile: Any, provenance: dict) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "profile.json").write_text(
+        json.dumps({"profile": dataclasses.asdict(profile), "dataset": provenance}, indent=1)
+    )
+
+
+def _print_task(label: str, name: str, fraction: float, done: dict, seconds: float) -> None:
+    import polars as pl
+
+    run = done["runs"].filter(pl.col("method") == "network")
+    print(
+        f"{label} [{name}] share {fraction:g}: accuracy "
+        f"{run['accuracy'].mean():.4f} +/- {run['accuracy'].std() or 0:.4f}, "
+        f"mse {run['mse'].mean():.4f} ({seconds:.0f} s)",
+        flush=True,
+    )
+
+
+def _ray_grid(
+    args: argparse.Namespace,
+    structure: Structure,
+    arrays: dict,
+    provenance: dict,
+    profile: Any,
+    label: str,
+    grid: list[tuple[float, str]],
+    out: Path,
+) -> dict[tuple[float, str], dict[str, Any]]:
+    """The grid as Ray tasks, one per (training share, layout) with all its repeats (they
+    train as one stacked network and share its early stopping, so splitting them would
+    change the numbers). Finished tasks of an earlier run of the same job are read back
+    from ``OUT/LABEL/tasks/``; each new one is written there (and its checkpoint to
+    ``OUT/models/``) as soon as it finishes."""
+    import polars as pl
+
+    from tensegrity_rs.cluster import gpus_per_task, run_tasks, session
+
+    folder = out / label
+    with session(args.ray or None, num_cpus=args.num_cpus) as ray:
+        options, device = gpus_per_task(args.device)
+        tasks = _open_results(folder, _grid_job(structure, arrays, profile, provenance, device))
+        _write_profile(folder, profile, provenance)
+        first = {fraction: name for fraction, name in reversed(grid)}
+        results: dict[tuple[float, str], dict[str, Any]] = {}
+        todo = []
+        for fraction, name in grid:
+            where = tasks / _model_name(label, name, fraction)
+            if where.is_dir():
+                results[fraction, name] = {
+                    key: pl.read_parquet(where / f"{key}.parquet") for key in ("runs", "history")
+                }
+            else:
+                todo.append((fraction, name))
+        print(
+            f"{label}: {len(grid)} task(s) on Ray ({device}), {len(results)} already finished "
+            f"in {tasks}, {len(todo)} to run",
+            flush=True,
+        )
+        if todo:
+            ref = ray.put(arrays)  # shipped once, read by every task
+            calls = [
+                (
+                    (structure, ref, provenance, profile, label, name, fraction, device),
+                    {"baseline": first[fraction] == name},
+                )
+                for fraction, name in todo
+            ]
+            t0 = time.perf_counter()
+            for index, done in run_tasks(train_task, calls, options=options):
+                fraction, name = todo[index]
+                model = _model_name(label, name, fraction)
+                _save_checkpoint(done["checkpoint"], out, model)
+                frames = {}
+                for key in ("runs", "history"):
+                    buffer = io.BytesIO()
+                    done[key].write_parquet(buffer)
+                    frames[f"{key}.parquet"] = buffer.getvalue()
+                _write_tree(frames, tasks / model)
+                results[fraction, name] = done
+                _print_task(label, name, fraction, done, time.perf_counter() - t0)
+    return results
 
 
 def evaluate_command(args: argparse.Namespace) -> int:
