@@ -118,13 +118,30 @@ def _shard_options(p: argparse.ArgumentParser) -> None:
     add_ray_options(p)
 
 
-def _output_options(p: argparse.ArgumentParser) -> None:
+def _output_options(p: argparse.ArgumentParser, sharded: bool = False) -> None:
     p.add_argument("--threads", type=int, default=None, help="worker threads (default: all cores)")
     p.add_argument("--force", action="store_true", help="replace OUT if it exists")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    if not sharded:
+        p.add_argument("out", type=Path, metavar="OUT.parquet", help="output Parquet file")
+        return
+    # Optional for argparse only: in `--ray OUT` the option takes OUT as its address, and
+    # _ray_out gives it back.
     p.add_argument(
-        "out", type=Path, metavar="OUT", help="output Parquet file (a folder with --shards)"
+        "out",
+        type=Path,
+        nargs="?",
+        metavar="OUT",
+        help="output Parquet file (a folder with --shards)",
     )
+
+
+def _ray_out(args: argparse.Namespace) -> None:
+    """OUT is required: where it is missing, ``--ray`` took it for an address."""
+    if args.out is None:
+        if not args.ray:
+            raise _core.TensegrityInputError("OUT: the output path is missing")
+        args.out, args.ray = Path(args.ray), ""
 
 
 def _check_out(args: argparse.Namespace, folder: bool = False) -> None:
@@ -191,6 +208,7 @@ def _run_pool(args: argparse.Namespace) -> int:
         "tol": args.tol,
         "max_iter": args.max_iter,
     }
+    _ray_out(args)
     if args.shards is not None or args.ray is not None:
         _need_shards(args)
         return _sharded(args, generate_pool, _structure(args.structure), **settings)
@@ -215,6 +233,7 @@ def _need_shards(args: argparse.Namespace) -> None:
 def _run_openings(args: argparse.Namespace) -> int:
     from tensegrity_rs.datasets import Pool, label_openings
 
+    _ray_out(args)
     sharded = args.shards is not None or args.ray is not None
     if sharded:
         _need_shards(args)
@@ -305,7 +324,7 @@ def add_generate(subparsers: argparse._SubParsersAction) -> None:
     )
     _job_options(pool, "samples")
     _shard_options(pool)
-    _output_options(pool)
+    _output_options(pool, sharded=True)
     pool.set_defaults(run=_run_pool)
 
     openings = kinds.add_parser(
@@ -364,7 +383,7 @@ def add_generate(subparsers: argparse._SubParsersAction) -> None:
     )
     _job_options(openings, "openings")
     _shard_options(openings)
-    _output_options(openings)
+    _output_options(openings, sharded=True)
     openings.set_defaults(run=_run_openings)
 
     inverse = kinds.add_parser(

@@ -225,4 +225,3 @@ def gpus_per_task(device: str | None) -> tuple[dict[str, Any], str]:
     if gpus and device != "cpu":
         return {"num_cpus": 1, "num_gpus": 1}, "cuda"
     return {"num_cpus": 1}, "cpu"
-

@@ -587,8 +587,6 @@ def training_arrays(openings: Openings, pool: Pool) -> dict[str, NDArray]:
     }
 
 
-
-
 # Dataset folders ------------------------------------------------------------------------
 MANIFEST = "manifest.json"
 """The file of a dataset folder that lists its shards; written last, so a folder without
@@ -820,8 +818,7 @@ def _read_folder(
         sampling["drawn"] = sampling["candidate_stop"] - sampling["candidate_start"]
     merged["sampling"] = sampling
     merged["shards"] = [
-        {"shard": e["shard"], "file": e["file"], "digest": e["digest"]}
-        for e in manifest["shards"]
+        {"shard": e["shard"], "file": e["file"], "digest": e["digest"]} for e in manifest["shards"]
     ]
     frame = pl.concat(frames)
     kind = merged["kind"]

@@ -1,0 +1,178 @@
+"""Ray execution on a local Ray instance the module starts and stops itself (2 CPUs, no
+dashboard): dataset folders and the training grid equal the single-process results, a
+killed worker is retried, a grid resumes, bad input is refused. Skipped, with the reason,
+only where Ray is not installed."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import socket
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+import pytest
+
+import tensegrity_rs as tr
+from tensegrity_rs import cluster
+from tensegrity_rs.cli import main
+from tensegrity_rs.datasets import shard_file
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_importing_the_package_does_not_import_ray() -> None:
+    modules = "tensegrity_rs, tensegrity_rs.cluster, tensegrity_rs.cli, tensegrity_rs.datasets"
+    code = f"import sys, {modules}; print('ray' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    assert out.stdout.strip() == "False", out.stderr
+
+
+def test_without_ray_the_ray_paths_say_how_to_install(monkeypatch, tmp_path, capsys) -> None:
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray now fails
+    with pytest.raises(tr.TensegrityInputError, match=r"pip install tensegrity_rs\[cluster\]"):
+        cluster.require_ray()
+    argv = ["generate", "pool", "--count", "4", "--shards", "2", "--ray", "--quiet"]
+    assert main([*argv, str(tmp_path / "pool")]) == 2
+    assert "pip install tensegrity_rs[cluster]" in capsys.readouterr().err
+    assert not (tmp_path / "pool").exists()
+
+
+@pytest.fixture(scope="module")
+def ray():
+    ray = pytest.importorskip(
+        "ray", reason="Ray is not installed: pip install tensegrity_rs[cluster]"
+    )
+    # A short temporary directory of our own: Ray's socket paths must stay under 107 bytes.
+    temp = tempfile.mkdtemp(prefix="ray-", dir="/tmp")
+    ray.init(num_cpus=2, include_dashboard=False, _temp_dir=temp, log_to_driver=False)
+    yield ray
+    ray.shutdown()
+    shutil.rmtree(temp, ignore_errors=True)
+
+
+def without(frame: pl.DataFrame, column: str) -> pl.DataFrame:
+    return frame.drop(column) if column in frame.columns else frame
+
+
+def test_shards_on_ray_equal_the_unsharded_files(ray, tmp_path: Path, monkeypatch) -> None:
+    pool_args = ["generate", "pool", "--count", "90", "--seed", "3", "--quiet"]
+    assert main([*pool_args, str(tmp_path / "pool.parquet")]) == 0
+    assert main([*pool_args, "--shards", "3", "--ray", str(tmp_path / "pool")]) == 0
+    assert main([*pool_args, "--shards", "3", str(tmp_path / "local")]) == 0
+    whole, folder = tr.Pool.read(tmp_path / "pool.parquet"), tr.Pool.read(tmp_path / "pool")
+    assert folder.frame.equals(whole.frame)
+    assert {k: v for k, v in folder.metadata.items() if k != "shards"} == whole.metadata
+    for i in range(3):  # Ray tasks and the single process write the same shard bytes
+        name = shard_file(i, 3)
+        assert (tmp_path / "pool" / name).read_bytes() == (tmp_path / "local" / name).read_bytes()
+
+    # Labelling on the cluster puts the pool into the object store once, for all tasks.
+    puts = []
+    real_put = ray.put
+    monkeypatch.setattr(ray, "put", lambda value: puts.append(type(value)) or real_put(value))
+    label_args = ["generate", "openings", "--count", "50", "--seed", "8", "--quiet"]
+    assert main([*label_args, "--pool", str(tmp_path / "pool.parquet"),
+                 str(tmp_path / "labels.parquet")]) == 0  # fmt: skip
+    assert main([*label_args, "--pool", str(tmp_path / "pool"), "--shards", "3", "--ray",
+                 str(tmp_path / "labels")]) == 0  # fmt: skip
+    assert puts == [tr.Pool]
+    one = tr.Openings.read(tmp_path / "labels.parquet")
+    labels = tr.Openings.read(tmp_path / "labels", pool=whole)
+    assert labels.frame.equals(one.frame)
+    assert {k: v for k, v in labels.metadata.items() if k != "shards"} == one.metadata
+
+
+def closed_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]  # nothing listens there once closed
+
+
+def test_bad_cluster_input_is_refused_before_any_work(ray, tmp_path, capsys) -> None:
+    port = closed_port()
+    out = tmp_path / "pool"
+    # The instance of this module is running, so the address is checked by a fresh process.
+    cmd = [sys.executable, "-m", "tensegrity_rs.cli", "generate", "pool", "--count", "4",
+           "--shards", "2", "--ray", f"127.0.0.1:{port}", str(out)]  # fmt: skip
+    run = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert run.returncode == 2 and "cannot reach a Ray cluster at 127.0.0.1" in run.stderr
+    with pytest.raises(tr.TensegrityInputError, match="not a Ray cluster address"):
+        cluster._check_reachable("headnode")
+    for bad in ("0", "-2", "two"):
+        with pytest.raises(SystemExit):
+            main(["generate", "pool", "--shards", bad, "--ray", str(out)])
+        assert f"--shards: must be a positive integer, got '{bad}'" in capsys.readouterr().err
+    assert main(["generate", "pool", "--count", "2", "--shards", "3", "--ray", str(out)]) == 2
+    assert "would leave some empty" in capsys.readouterr().err
+    assert main(["generate", "pool", "--count", "4", "--ray", str(out)]) == 2
+    assert "pass --shards N" in capsys.readouterr().err
+    assert not out.exists()
+
+
+GRID = ["train", "--profile", "quick", "--set", "epochs=4", "--layouts", "10,20",
+        "--pool-size", "300", "--openings", "400", "--no-progress"]  # fmt: skip
+
+
+def results(out: Path) -> dict[str, object]:
+    """What a grid run wrote: the table, runs (less timings), histories, checkpoints."""
+    import torch
+
+    got: dict[str, object] = {"table": (out / "quick" / "table1.md").read_text()}
+    got["runs"] = without(pl.read_parquet(out / "quick" / "runs.parquet"), "seconds")
+    got["history"] = pl.read_parquet(out / "quick" / "history.parquet")
+    for model in ("quick-10", "quick-20"):
+        weights = torch.load(out / "models" / model / "weights.pt")
+        got[model] = {k: v.numpy() for k, v in weights.items()}
+        got[model + "/metadata"] = (out / "models" / model / "metadata.json").read_text()
+    return got
+
+
+def assert_same(a: dict, b: dict) -> None:
+    assert a.keys() == b.keys()
+    for key in a:
+        if isinstance(a[key], pl.DataFrame):
+            assert a[key].equals(b[key]), key
+        elif isinstance(a[key], dict):
+            assert all(np.array_equal(a[key][k], b[key][k]) for k in a[key]), key
+        else:
+            assert a[key] == b[key], key
+
+
+def test_grid_on_ray_equals_one_process_survives_a_dead_worker_and_resumes(
+    ray, tmp_path: Path, monkeypatch, capsys
+) -> None:
+    assert main([*GRID, "--out", str(tmp_path / "single")]) == 0
+    single = results(tmp_path / "single")
+
+    # The first task's worker dies (os._exit) on its first attempt; Ray retries it.
+    marker = tmp_path / "killed"
+    monkeypatch.setenv(cluster.FAULT_MARKER_ENV, str(marker))
+    out = tmp_path / "ray"
+    assert main([*GRID, "--out", str(out), "--ray"]) == 0
+    assert marker.read_text().startswith("killed worker")
+    assert_same(results(out), single)
+    monkeypatch.delenv(cluster.FAULT_MARKER_ENV)
+
+    # Rerunning skips the finished tasks; a missing one is filled in, the other kept.
+    kept = out / "quick" / "tasks" / "quick-10" / "runs.parquet"
+    stamp = kept.stat().st_mtime_ns
+    shutil.rmtree(out / "quick" / "tasks" / "quick-20")
+    capsys.readouterr()
+    assert main([*GRID, "--out", str(out), "--ray"]) == 0
+    assert "1 already finished" in capsys.readouterr().out
+    assert kept.stat().st_mtime_ns == stamp
+    assert_same(results(out), single)
+
+    # Another job's results folder is refused, and so is the single-process run's.
+    other = [*GRID[:4], "epochs=3", *GRID[5:]]
+    assert main([*other, "--out", str(out), "--ray"]) == 2
+    assert "holds the results of another job (its profile differ" in capsys.readouterr().err
+    assert main([*GRID, "--out", str(tmp_path / "single"), "--ray"]) == 2
+    assert "not of a resumable" in capsys.readouterr().err
+    job = json.loads((out / "quick" / "job.json").read_text())
+    assert job["profile"]["epochs"] == 4 and job["device"] == "cpu"
