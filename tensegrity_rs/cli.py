@@ -163,11 +163,13 @@ def _done(args: argparse.Namespace, counts: dict) -> int:
     return 0
 
 
-def _sharded(args: argparse.Namespace, job: Callable, source: object, **kwargs: object) -> int:
-    """``--shards N`` (with ``--ray`` or not): the job's shards written as a dataset folder.
-    Without Ray the shards run one after another in this process, with Ray as tasks; the
-    folders are the same."""
-    from tensegrity_rs.datasets import Pool, _check_folder_destination, write_folder
+def _sharded(
+    args: argparse.Namespace, job: Callable, source: object, read: Callable, **kwargs: object
+) -> int:
+    """``--shards N`` (with ``--ray`` or not): the job's shards written as a dataset folder,
+    then read back with ``read`` for the counts. Without Ray the shards run one after
+    another in this process, with Ray as tasks; the folders are the same."""
+    from tensegrity_rs.datasets import _check_folder_destination, write_folder
 
     if args.shard is not None:
         raise _core.TensegrityInputError("--shard: is one shard; --shards N makes all N")
@@ -189,18 +191,11 @@ def _sharded(args: argparse.Namespace, job: Callable, source: object, **kwargs: 
 
         with cluster.session(args.ray or None, num_cpus=args.num_cpus):
             write(cluster.map_shards(job, source, args.count, shards=args.shards, **kwargs))
-    reader = Pool.read if job.__name__ == "generate_pool" else _read_openings
-    return _done(args, reader(args.out).counts)
-
-
-def _read_openings(path: Path) -> object:
-    from tensegrity_rs.datasets import Openings
-
-    return Openings.read(path)
+    return _done(args, read(args.out).counts)
 
 
 def _run_pool(args: argparse.Namespace) -> int:
-    from tensegrity_rs.datasets import generate_pool
+    from tensegrity_rs.datasets import Pool, generate_pool
 
     settings = {
         "spread": args.spread,
@@ -211,7 +206,7 @@ def _run_pool(args: argparse.Namespace) -> int:
     _ray_out(args)
     if args.shards is not None or args.ray is not None:
         _need_shards(args)
-        return _sharded(args, generate_pool, _structure(args.structure), **settings)
+        return _sharded(args, generate_pool, _structure(args.structure), Pool.read, **settings)
     _check_out(args)
     pool = generate_pool(
         _structure(args.structure),
@@ -231,7 +226,7 @@ def _need_shards(args: argparse.Namespace) -> None:
 
 
 def _run_openings(args: argparse.Namespace) -> int:
-    from tensegrity_rs.datasets import Pool, label_openings
+    from tensegrity_rs.datasets import Openings, Pool, label_openings
 
     _ray_out(args)
     sharded = args.shards is not None or args.ray is not None
@@ -253,7 +248,7 @@ def _run_openings(args: argparse.Namespace) -> int:
     }
     pool = Pool.read(args.pool, _expected(args))
     if sharded:
-        return _sharded(args, label_openings, pool, **settings)
+        return _sharded(args, label_openings, pool, Openings.read, **settings)
     labels = label_openings(
         pool,
         args.count,

@@ -18,12 +18,17 @@ import time
 import zipfile
 import zlib
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from tensegrity_rs import _core
 from tensegrity_rs.structure import Structure
+
+if TYPE_CHECKING:
+    import torch
+
+    from tensegrity_rs.training import Profile
 
 
 def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
@@ -245,11 +250,11 @@ def train_task(
     structure: Structure,
     arrays: dict,
     provenance: dict[str, Any],
-    profile: Any,
+    profile: Profile,
     label: str,
     layout: str,
     fraction: float,
-    device: Any,
+    device: str | torch.device | None,
     baseline: bool,
     progress: bool = False,
 ) -> dict[str, Any]:
@@ -323,7 +328,9 @@ def _arrays_digest(arrays: dict) -> str:
     return "sha256:" + h.hexdigest()
 
 
-def _grid_job(structure: Structure, arrays: dict, profile: Any, provenance: dict, device: str):
+def _grid_job(
+    structure: Structure, arrays: dict, profile: Profile, provenance: dict, device: str
+) -> dict[str, Any]:
     """What a grid's results folder belongs to: resuming into it needs the same."""
     return {
         "structure": structure.digest,
@@ -437,7 +444,7 @@ def train_command(args: argparse.Namespace) -> int:
     return 0
 
 
-def _write_profile(folder: Path, profile: Any, provenance: dict) -> None:
+def _write_profile(folder: Path, profile: Profile, provenance: dict) -> None:
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "profile.json").write_text(
         json.dumps({"profile": dataclasses.asdict(profile), "dataset": provenance}, indent=1)
@@ -461,7 +468,7 @@ def _ray_grid(
     structure: Structure,
     arrays: dict,
     provenance: dict,
-    profile: Any,
+    profile: Profile,
     label: str,
     grid: list[tuple[float, str]],
     out: Path,
