@@ -398,21 +398,22 @@ def train_command(args: argparse.Namespace) -> int:
     layouts = list(LAYOUTS) if args.layouts == "all" else args.layouts.split(",")
     layouts = [get_layout(name)[0] for name in layouts]
     fractions = _fractions(args.train_fractions)
-    if args.ray is not None:
-        from tensegrity_rs.cluster import require_ray
-
-        require_ray()  # before the data are made
-    device = resolve_device(args.device) if args.ray is None else None
-    arrays, provenance = load_arrays(args, structure)
     out = Path(args.out)
     label = args.label or profile.name
     grid = [(fraction, name) for fraction in fractions for name in layouts]
     if args.ray is not None:
-        results = _ray_grid(args, structure, arrays, provenance, profile, label, grid, out)
+        from tensegrity_rs.cluster import session
+
+        # Joined (or started) before the data are made: a bad address fails at once.
+        with session(args.ray or None, num_cpus=args.num_cpus):
+            arrays, provenance = load_arrays(args, structure)
+            results = _ray_grid(args, structure, arrays, provenance, profile, label, grid, out)
         runs = [results[task]["runs"] for task in grid]
         hist = [results[task]["history"] for task in grid]
         paths = write_results(pl.concat(runs), pl.concat(hist), out / label)
     else:
+        device = resolve_device(args.device)
+        arrays, provenance = load_arrays(args, structure)
         estimate = sum(
             estimate_seconds(structure, arrays, layouts, profile, device=device).values()
         )
@@ -480,51 +481,51 @@ def _ray_grid(
     ``OUT/models/``) as soon as it finishes."""
     import polars as pl
 
-    from tensegrity_rs.cluster import gpus_per_task, run_tasks, session
+    from tensegrity_rs.cluster import gpus_per_task, require_ray, run_tasks
 
+    ray = require_ray()
     folder = out / label
-    with session(args.ray or None, num_cpus=args.num_cpus) as ray:
-        options, device = gpus_per_task(args.device)
-        tasks = _open_results(folder, _grid_job(structure, arrays, profile, provenance, device))
-        _write_profile(folder, profile, provenance)
-        first = {fraction: name for fraction, name in reversed(grid)}
-        results: dict[tuple[float, str], dict[str, Any]] = {}
-        todo = []
-        for fraction, name in grid:
-            where = tasks / _model_name(label, name, fraction)
-            if where.is_dir():
-                results[fraction, name] = {
-                    key: pl.read_parquet(where / f"{key}.parquet") for key in ("runs", "history")
-                }
-            else:
-                todo.append((fraction, name))
-        print(
-            f"{label}: {len(grid)} task(s) on Ray ({device}), {len(results)} already finished "
-            f"in {tasks}, {len(todo)} to run",
-            flush=True,
-        )
-        if todo:
-            ref = ray.put(arrays)  # shipped once, read by every task
-            calls = [
-                (
-                    (structure, ref, provenance, profile, label, name, fraction, device),
-                    {"baseline": first[fraction] == name},
-                )
-                for fraction, name in todo
-            ]
-            t0 = time.perf_counter()
-            for index, done in run_tasks(train_task, calls, options=options):
-                fraction, name = todo[index]
-                model = _model_name(label, name, fraction)
-                _save_checkpoint(done["checkpoint"], out, model)
-                frames = {}
-                for key in ("runs", "history"):
-                    buffer = io.BytesIO()
-                    done[key].write_parquet(buffer)
-                    frames[f"{key}.parquet"] = buffer.getvalue()
-                _write_tree(frames, tasks / model)
-                results[fraction, name] = done
-                _print_task(label, name, fraction, done, time.perf_counter() - t0)
+    options, device = gpus_per_task(args.device)
+    tasks = _open_results(folder, _grid_job(structure, arrays, profile, provenance, device))
+    _write_profile(folder, profile, provenance)
+    first = {fraction: name for fraction, name in reversed(grid)}
+    results: dict[tuple[float, str], dict[str, Any]] = {}
+    todo = []
+    for fraction, name in grid:
+        where = tasks / _model_name(label, name, fraction)
+        if where.is_dir():
+            results[fraction, name] = {
+                key: pl.read_parquet(where / f"{key}.parquet") for key in ("runs", "history")
+            }
+        else:
+            todo.append((fraction, name))
+    print(
+        f"{label}: {len(grid)} task(s) on Ray ({device}), {len(results)} already finished "
+        f"in {tasks}, {len(todo)} to run",
+        flush=True,
+    )
+    if todo:
+        ref = ray.put(arrays)  # shipped once, read by every task
+        calls = [
+            (
+                (structure, ref, provenance, profile, label, name, fraction, device),
+                {"baseline": first[fraction] == name},
+            )
+            for fraction, name in todo
+        ]
+        t0 = time.perf_counter()
+        for index, done in run_tasks(train_task, calls, options=options):
+            fraction, name = todo[index]
+            model = _model_name(label, name, fraction)
+            _save_checkpoint(done["checkpoint"], out, model)
+            frames = {}
+            for key in ("runs", "history"):
+                buffer = io.BytesIO()
+                done[key].write_parquet(buffer)
+                frames[f"{key}.parquet"] = buffer.getvalue()
+            _write_tree(frames, tasks / model)
+            results[fraction, name] = done
+            _print_task(label, name, fraction, done, time.perf_counter() - t0)
     return results
 
 

@@ -755,7 +755,10 @@ def _manifest(path: Path) -> tuple[dict[str, Any], list[Path]]:
     where = path / MANIFEST
     fail = lambda problem: _Error(f"path: {path}: {problem}")  # noqa: E731
     if not where.is_file():
-        raise fail(f"is a directory without {MANIFEST}: not a dataset folder (or unfinished)")
+        raise fail(
+            f"is not a regular file, and a directory without {MANIFEST}: not a dataset folder "
+            "(or an unfinished one)"
+        )
     try:
         manifest = json.loads(where.read_text())
         entries = manifest["shards"]

@@ -153,7 +153,11 @@ def test_grid_on_ray_equals_one_process_survives_a_dead_worker_and_resumes(
     marker = tmp_path / "killed"
     monkeypatch.setenv(cluster.FAULT_MARKER_ENV, str(marker))
     out = tmp_path / "ray"
+    puts = []
+    real_put = ray.put
+    monkeypatch.setattr(ray, "put", lambda value: puts.append(type(value)) or real_put(value))
     assert main([*GRID, "--out", str(out), "--ray"]) == 0
+    assert puts == [dict]  # the training arrays, once for both tasks
     assert marker.read_text().startswith("killed worker")
     assert_same(results(out), single)
     monkeypatch.delenv(cluster.FAULT_MARKER_ENV)
