@@ -2,7 +2,7 @@
 run, in one run: the overhead per Ray task and the speed-up.
 
 Run with ``PYTHONPATH=$PWD python bench/cluster.py [COUNT SHARDS REPEATS]`` from the
-repository root (defaults 40000 8 3; needs the ``cluster`` extra). Every configuration
+repository root (defaults 80000 8 3; needs the ``cluster`` extra). Every configuration
 makes the same job and writes it (a file, or a dataset folder), timed end to end:
 
 - ``single, 2 threads``: ``generate_pool(threads=2)`` and ``Pool.write``, what a user runs
@@ -13,8 +13,11 @@ makes the same job and writes it (a file, or a dataset folder), timed end to end
   ``cluster.map_shards`` then ``write_folder`` (the driver writes shards as they finish).
 
 The Ray instance's start (``ray.init`` and one warm-up job that starts the workers and
-imports the package in them) is timed separately, not in the job. Overhead per task:
-(Ray with 1 worker - shards in-process) / shards. Each configuration runs REPEATS times,
+imports the package in them) is timed separately, not in the job. Overhead per task, two
+ways: (Ray with 1 worker - shards in-process) / shards on the job, and on a job of
+``TINY`` shards of one sample each, where the work is negligible and the difference is the
+cost of a task (submit, schedule, run, return the table through the object store, write
+its file). Each configuration runs REPEATS times,
 interleaved; the minimum and the range are printed. The folders are checked equal to the
 single-process pool (rows and metadata).
 """
@@ -31,6 +34,8 @@ import tensegrity_rs as tr
 from tensegrity_rs import cluster
 from tensegrity_rs.datasets import write_folder
 
+TINY = 64
+
 
 def timed(fn, *args) -> float:
     t0 = time.perf_counter()
@@ -40,7 +45,7 @@ def timed(fn, *args) -> float:
 
 def main() -> None:
     given = [int(a) for a in sys.argv[1:4]]
-    count, shards, repeats = given + [40000, 8, 3][len(given) :]
+    count, shards, repeats = given + [80000, 8, 3][len(given) :]
     ray = cluster.require_ray()
     s = tr.six_bar()
     work = Path(tempfile.mkdtemp(prefix="bench-cluster-"))
@@ -61,11 +66,22 @@ def main() -> None:
         parts = cluster.map_shards(tr.generate_pool, s, count, shards=shards, seed=0)
         write_folder(work / f"{tag}-{k}", shards, parts, progress=False)
 
+    def tiny_local(k: int) -> None:
+        parts = ((i, tr.generate_pool(s, TINY, shard=f"{i}/{TINY}", threads=1, progress=False))
+                 for i in range(TINY))  # fmt: skip
+        write_folder(work / f"tiny-local-{k}", TINY, parts, progress=False)
+
+    def tiny_ray(tag: str, k: int) -> None:
+        parts = cluster.map_shards(tr.generate_pool, s, TINY, shards=TINY)
+        write_folder(work / f"tiny-{tag}-{k}", TINY, parts, progress=False)
+
     times: dict[str, list[float]] = {}
-    starts = {}
+    starts: dict[str, list[float]] = {}
+    tiny: dict[str, list[float]] = {}
     for k in range(repeats):
         times.setdefault("single, 2 threads", []).append(timed(run_single, k))
         times.setdefault("shards in-process, 1 thread", []).append(timed(run_local, k))
+        tiny.setdefault("in-process", []).append(timed(tiny_local, k))
         for workers in (1, 2):
             tag = f"Ray, {workers} worker{'s' if workers > 1 else ''}"
             temp = tempfile.mkdtemp(prefix="ray-", dir="/tmp")
@@ -76,6 +92,7 @@ def main() -> None:
             write_folder(work / f"warm-{workers}-{k}", workers, warm, progress=False)
             starts.setdefault(tag, []).append(time.perf_counter() - t0)
             times.setdefault(tag, []).append(timed(run_ray, tag, k))
+            tiny.setdefault(tag, []).append(timed(tiny_ray, tag, k))
             ray.shutdown()
             shutil.rmtree(temp, ignore_errors=True)
     for tag in ("Ray, 1 worker", "Ray, 2 workers"):
@@ -91,6 +108,11 @@ def main() -> None:
     one, two = min(times["Ray, 1 worker"]), min(times["Ray, 2 workers"])
     print(f"overhead per task (Ray 1 worker - in-process shards) / {shards}: "
           f"{1000 * (one - base) / shards:.0f} ms")  # fmt: skip
+    for tag in ("Ray, 1 worker", "Ray, 2 workers"):
+        base_ms = 1000 * min(tiny["in-process"]) / TINY
+        per = [1000 * t / TINY - base_ms for t in tiny[tag]]
+        print(f"overhead per task, {TINY} one-sample shards on {tag}: {min(per):.1f} ms "
+              f"({min(per):.1f}-{max(per):.1f}; in-process {base_ms:.1f} ms a shard)")  # fmt: skip
     print(f"speed-up 2 workers / 1 worker: {one / two:.2f}x; against the single process "
           f"(2 threads): {min(times['single, 2 threads']) / two:.2f}x")  # fmt: skip
     print("folders equal to the single-process pool: rows and metadata (less the shard list)")
