@@ -13,11 +13,12 @@ makes the same job and writes it (a file, or a dataset folder), timed end to end
   ``cluster.map_shards`` then ``write_folder`` (the driver writes shards as they finish).
 
 The Ray instance's start (``ray.init`` and one warm-up job that starts the workers and
-imports the package in them) is timed separately, not in the job. Overhead per task, two
-ways: (Ray with 1 worker - shards in-process) / shards on the job, and on a job of
-``TINY`` shards of one sample each, where the work is negligible and the difference is the
-cost of a task (submit, schedule, run, return the table through the object store, write
-its file). Each configuration runs REPEATS times,
+imports the package in them) is timed separately, not in the job. Overhead per task: on a
+job of ``TINY`` shards of one sample each, where the work is negligible, the time per
+shard on Ray less the time per shard in-process (submit, schedule, run, return the table
+through the object store; both write the shard files). On the big job the difference says
+little: with Ray the driver writes shard i while a worker solves shard i + 1, so even one
+worker overlaps writing with solving. Each configuration runs REPEATS times,
 interleaved; the minimum and the range are printed. The folders are checked equal to the
 single-process pool (rows and metadata).
 """
@@ -104,10 +105,7 @@ def main() -> None:
     for tag, ts in times.items():
         start = f"; instance start {min(starts[tag]):.2f} s" if tag in starts else ""
         print(f"  {tag:30s} {min(ts):6.2f} s  ({min(ts):.2f}-{max(ts):.2f}){start}")
-    base = min(times["shards in-process, 1 thread"])
     one, two = min(times["Ray, 1 worker"]), min(times["Ray, 2 workers"])
-    print(f"overhead per task (Ray 1 worker - in-process shards) / {shards}: "
-          f"{1000 * (one - base) / shards:.0f} ms")  # fmt: skip
     for tag in ("Ray, 1 worker", "Ray, 2 workers"):
         base_ms = 1000 * min(tiny["in-process"]) / TINY
         per = [1000 * t / TINY - base_ms for t in tiny[tag]]

@@ -481,11 +481,11 @@ def _ray_grid(
     ``OUT/models/``) as soon as it finishes."""
     import polars as pl
 
-    from tensegrity_rs.cluster import gpus_per_task, require_ray, run_tasks
+    from tensegrity_rs.cluster import require_ray, run_tasks, task_resources
 
     ray = require_ray()
     folder = out / label
-    options, device = gpus_per_task(args.device)
+    options, device = task_resources(args.device)
     tasks = _open_results(folder, _grid_job(structure, arrays, profile, provenance, device))
     _write_profile(folder, profile, provenance)
     first = {fraction: name for fraction, name in reversed(grid)}

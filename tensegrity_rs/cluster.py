@@ -35,9 +35,10 @@ from tensegrity_rs import _core
 INSTALL_HINT = "pip install tensegrity_rs[cluster]"
 FAULT_MARKER_ENV = "TENSEGRITY_RS_FAULT_MARKER"
 """Fault injection for the tests only: when this variable names a file that does not exist
-yet, the first task to start creates it and kills its worker (``os._exit(1)``), as a
-machine dying mid-task would; Ray retries the task (``max_retries``) and the retry runs
-normally. Read in the driver when tasks are submitted."""
+yet, the first task to finish its work creates it and kills its worker (``os._exit(1)``)
+before its result is returned, as a machine dying mid-task would; Ray retries the task
+(``max_retries``) and the retry runs normally. Read in the driver when tasks are
+submitted."""
 MAX_RETRIES = 3
 """Retries of a task whose worker died (Ray's ``max_retries``)."""
 CONNECT_TIMEOUT_S = 5.0
@@ -128,9 +129,11 @@ def _die_once(marker: str | None) -> None:
 
 
 def _call(marker: str | None, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
-    """The body of every task: the fault hook, then the job's own function."""
+    """The body of every task: the job's own function, then the fault hook (a worker that
+    dies there has done the work and loses it, as a machine dying mid-task would)."""
+    result = fn(*args, **kwargs)
     _die_once(marker)
-    return fn(*args, **kwargs)
+    return result
 
 
 def _unwrap(ray: ModuleType, error: Exception) -> Exception:
@@ -207,13 +210,13 @@ def map_shards(
     yield from run_tasks(job, calls, options={"num_cpus": cpus_per_task})
 
 
-def gpus_per_task(device: str | None) -> tuple[dict[str, Any], str]:
+def task_resources(device: str | None) -> tuple[dict[str, Any], str]:
     """Ray resources and the torch device of one training task: one GPU where the cluster
     has GPUs (and ``device`` is not ``cpu``), otherwise one CPU.
 
     Example:
         >>> with session(num_cpus=1):  # doctest: +SKIP
-        ...     gpus_per_task(None)
+        ...     task_resources(None)
         ({'num_cpus': 1}, 'cpu')
     """
     ray = require_ray()

@@ -180,3 +180,14 @@ def test_grid_on_ray_equals_one_process_survives_a_dead_worker_and_resumes(
     assert "not of a resumable" in capsys.readouterr().err
     job = json.loads((out / "quick" / "job.json").read_text())
     assert job["profile"]["epochs"] == 4 and job["device"] == "cpu"
+
+
+def test_training_tasks_take_a_gpu_where_the_cluster_has_gpus(ray, monkeypatch) -> None:
+    assert cluster.task_resources(None) == ({"num_cpus": 1}, "cpu")  # this instance: CPUs
+    with pytest.raises(tr.TensegrityInputError, match="the Ray cluster has no GPU"):
+        cluster.task_resources("cuda")
+    monkeypatch.setattr(ray, "cluster_resources", lambda: {"CPU": 32.0, "GPU": 4.0})
+    assert cluster.task_resources(None) == ({"num_cpus": 1, "num_gpus": 1}, "cuda")
+    assert cluster.task_resources("cpu") == ({"num_cpus": 1}, "cpu")
+    with pytest.raises(tr.TensegrityInputError, match="must be cpu or cuda"):
+        cluster.task_resources("tpu")
