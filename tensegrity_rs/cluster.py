@@ -62,8 +62,8 @@ def require_ray() -> ModuleType:
 
 def _check_reachable(address: str) -> None:
     """Fails fast, naming the address, where nothing listens at ``host:port`` (Ray itself
-    would retry for a minute and more); ``auto`` and ``local`` are Ray's to resolve."""
-    if address in ("auto", "local"):
+    would retry for a minute and more); ``auto`` is Ray's to resolve."""
+    if address == "auto":
         return
     hostport = address.removeprefix("ray://")
     host, sep, port = hostport.rpartition(":")
@@ -85,8 +85,9 @@ def _check_reachable(address: str) -> None:
 def session(address: str | None = None, *, num_cpus: int | None = None) -> Iterator[ModuleType]:
     """Ray for the duration of a job: the running instance if this process has one, else
     the cluster at ``address`` (``HOST:PORT`` of ``ray start --head``, ``ray://HOST:PORT``
-    or ``auto``; ``None`` reads ``RAY_ADDRESS``), else a local instance of ``num_cpus``
-    CPUs (default: all) started for the job and stopped after it (no dashboard).
+    or ``auto``; ``None`` reads ``RAY_ADDRESS``), else (or for ``"local"``) a new local
+    instance of ``num_cpus`` CPUs (default: all) started for the job and stopped after it
+    (no dashboard).
 
     Example:
         >>> with session(num_cpus=1) as ray:  # doctest: +SKIP
@@ -97,16 +98,17 @@ def session(address: str | None = None, *, num_cpus: int | None = None) -> Itera
     if ray.is_initialized():
         yield ray
         return
-    address = address or os.environ.get("RAY_ADDRESS") or None
-    if address is not None:
-        _check_reachable(address)
-        kwargs: dict[str, Any] = {"address": address}
+    address = address or os.environ.get("RAY_ADDRESS") or "local"
+    if address == "local":  # a new instance, whatever Ray would find otherwise
+        cpus = num_cpus or os.cpu_count() or 1
+        kwargs: dict[str, Any] = {"address": "local", "num_cpus": cpus, "include_dashboard": False}
     else:
-        kwargs = {"num_cpus": num_cpus or os.cpu_count() or 1, "include_dashboard": False}
+        _check_reachable(address)
+        kwargs = {"address": address}
     try:
         ray.init(**kwargs, log_to_driver=False, configure_logging=False)
     except (ConnectionError, RuntimeError, ValueError) as e:
-        where = f"the Ray cluster at {address}" if address else "a local Ray instance"
+        where = "a local Ray instance" if address == "local" else f"the Ray cluster at {address}"
         raise _Error(f"--ray: cannot start or join {where} ({e})") from None
     try:
         yield ray

@@ -49,7 +49,9 @@ def ray():
     )
     # A short temporary directory of our own: Ray's socket paths must stay under 107 bytes.
     temp = tempfile.mkdtemp(prefix="ray-", dir="/tmp")
-    ray.init(num_cpus=2, include_dashboard=False, _temp_dir=temp, log_to_driver=False)
+    # address="local": a new instance even where RAY_ADDRESS names a cluster.
+    ray.init(address="local", num_cpus=2, include_dashboard=False, _temp_dir=temp,
+             log_to_driver=False)  # fmt: skip
     yield ray
     ray.shutdown()
     shutil.rmtree(temp, ignore_errors=True)
