@@ -139,10 +139,14 @@ def _call(marker: str | None, fn: Callable[..., Any], *args: Any, **kwargs: Any)
 
 
 def _unwrap(ray: ModuleType, error: Exception) -> Exception:
-    """A task's TensegrityInputError as itself (not wrapped with a remote traceback)."""
+    """A task's TensegrityInputError as one (its message, without the remote traceback).
+    Compared by name: the class comes back unpickled as ``_core.TensegrityInputError``,
+    the extension's own module name, which is not the class this process imported."""
     cause = getattr(error, "cause", None)
-    if isinstance(error, ray.exceptions.RayTaskError) and isinstance(cause, _Error):
-        return cause
+    if isinstance(error, ray.exceptions.RayTaskError) and (
+        type(cause).__name__ == _Error.__name__
+    ):
+        return _Error(*cause.args)
     return error
 
 

@@ -114,6 +114,15 @@ def test_bad_cluster_input_is_refused_before_any_work(ray, tmp_path, capsys) -> 
     assert main(["generate", "pool", "--count", "4", "--ray", str(out)]) == 2
     assert "pass --shards N" in capsys.readouterr().err
     assert not out.exists()
+    # A task's own input error comes back as the one-line error, and no folder is left.
+    tr.generate_pool(tr.six_bar(), 20, progress=False).write(tmp_path / "pool.parquet")
+    pool = str(tmp_path / "pool.parquet")
+    impossible = ["generate", "openings", "--pool", pool, "--quiet", "--count", "4",
+                  "--distribution", "authors", "--width-range", "0.01,0.02"]  # fmt: skip
+    assert main([*impossible, "--shards", "2", "--ray", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("tensegrity: error: count: only 0 of the") and err.count("\n") == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["pool.parquet"]
 
 
 GRID = ["train", "--profile", "quick", "--set", "epochs=4", "--layouts", "10,20",
