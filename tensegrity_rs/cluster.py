@@ -139,13 +139,9 @@ def _call(marker: str | None, fn: Callable[..., Any], *args: Any, **kwargs: Any)
 
 
 def _unwrap(ray: ModuleType, error: Exception) -> Exception:
-    """A task's TensegrityInputError as one (its message, without the remote traceback).
-    Compared by name: the class comes back unpickled as ``_core.TensegrityInputError``,
-    the extension's own module name, which is not the class this process imported."""
+    """A task's TensegrityInputError as one (its message, without the remote traceback)."""
     cause = getattr(error, "cause", None)
-    if isinstance(error, ray.exceptions.RayTaskError) and (
-        type(cause).__name__ == _Error.__name__
-    ):
+    if isinstance(error, ray.exceptions.RayTaskError) and isinstance(cause, _Error):
         return _Error(*cause.args)
     return error
 

@@ -32,6 +32,15 @@ def test_importing_the_package_does_not_import_ray() -> None:
     assert out.stdout.strip() == "False", out.stderr
 
 
+def test_input_errors_travel_to_workers_and_back_as_themselves() -> None:
+    # Ray pickles a task's exception: the class must be found again under its module name.
+    import pickle
+
+    error = pickle.loads(pickle.dumps(tr.TensegrityInputError("count: must be > 0")))
+    assert type(error) is tr.TensegrityInputError and error.args == ("count: must be > 0",)
+    assert type(error).__module__ == "tensegrity_rs._core"
+
+
 def test_without_ray_the_ray_paths_say_how_to_install(monkeypatch, tmp_path, capsys) -> None:
     monkeypatch.setitem(sys.modules, "ray", None)  # import ray now fails
     with pytest.raises(tr.TensegrityInputError, match=r"pip install tensegrity_rs\[cluster\]"):

@@ -15,7 +15,7 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
 pyo3::create_exception!(
-    _core,
+    tensegrity_rs._core,
     TensegrityInputError,
     PyValueError,
     "Bad input: the message names the argument and what is wrong with it."
