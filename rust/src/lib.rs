@@ -21,6 +21,7 @@ pub mod sensitivity;
 pub mod structure;
 pub mod structure_file;
 pub mod validity;
+pub mod window;
 
 #[cfg(feature = "python")]
 mod python;

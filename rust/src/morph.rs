@@ -15,6 +15,14 @@
 //! Jacobian of `sensitivity`. Each trial is the next step of the path and is accepted only
 //! when valid and narrower. If the proposal cannot be repaired, the same is tried from a
 //! fallback (the nearest fitting pool configuration).
+//!
+//! Windows (`Passage::Window`, a prism of faces parallel to the travel direction, see
+//! `window`) are certified by the same search on every face at once: the measure is the
+//! prism's excess instead of the width, the free slab centre becomes the free in-plane
+//! translation (the centre of the translations of least excess, which for a slab is the
+//! slab centre), and every node outside every face of the goal prism (offsets less
+//! `margin` times the inradius, as a slab's goal is `h` less `margin h / 2` on each side)
+//! is a residual.
 
 use crate::equilibrium::{solve, SolverSettings, Workspace};
 use crate::error::{InputError, Result};
@@ -23,6 +31,7 @@ use crate::lm::{check_iterations, minimise, LmProblem};
 use crate::sensitivity::equilibrium_jacobian;
 use crate::structure::Structure;
 use crate::validity::{actuatable, cables_taut, check_bounds, project_actuatable};
+use crate::window::Prism;
 use nalgebra::{DMatrix, DVector};
 
 #[derive(Clone, Debug)]
@@ -85,13 +94,49 @@ crate::names::named_enum!(MorphSource, "source", {
     CannotFit => "cannot_fit",
 });
 
+/// What the last step of a certificate must pass.
+#[derive(Clone, Copy, Debug)]
+pub enum Passage<'a> {
+    /// Two parallel planes of unit normal `a`, `h` apart: the width along `a` at most `h`.
+    Slab { a: [f64; 3], h: f64 },
+    /// A window: every node inside the prism after some in-plane translation (excess <= 0).
+    Window(&'a Prism),
+}
+
+impl Passage<'_> {
+    /// What a configuration is judged by: its width along `a` (slab), its excess (window).
+    pub fn measure(&self, x: &[f64]) -> f64 {
+        match self {
+            Passage::Slab { a, .. } => width(x, a),
+            Passage::Window(prism) => prism.excess(x).excess,
+        }
+    }
+
+    /// The largest measure that passes: `h` (slab), 0 (window).
+    pub fn limit(&self) -> f64 {
+        match self {
+            Passage::Slab { h, .. } => *h,
+            Passage::Window(_) => 0.0,
+        }
+    }
+
+    /// The measure a repair aims at, leaving clearance.
+    fn goal(&self, margin: f64) -> f64 {
+        match self {
+            Passage::Slab { h, .. } => (1.0 - margin) * h,
+            Passage::Window(prism) => -margin * prism.inradius(),
+        }
+    }
+}
+
 #[derive(Clone, Debug)]
 pub struct MorphOutcome {
     /// The last step of `path`.
     pub rest_lengths: Vec<f64>,
     /// Body-frame equilibrium at the end of `path`, replayed from the nominal shape.
     pub positions: Vec<f64>,
-    pub width: f64,
+    /// The passage's measure of `positions` (see [`Passage::measure`]).
+    pub measure: f64,
     pub fitted: bool,
     /// Every step of `path` is valid (see [`StepCheck`]).
     pub stable: bool,
@@ -125,8 +170,8 @@ impl StepCheck {
 pub struct Replay {
     /// Body-frame equilibrium of every step (K * 3n).
     pub positions: Vec<f64>,
-    /// Width along the direction at every step (K).
-    pub widths: Vec<f64>,
+    /// The passage's measure at every step (K): the width along the direction of a slab.
+    pub measures: Vec<f64>,
     pub checks: Vec<StepCheck>,
 }
 
@@ -136,17 +181,18 @@ impl Replay {
         self.checks.iter().all(StepCheck::valid)
     }
 
-    /// Valid, and the last step is at most `h` wide: what a certificate states.
-    pub fn fits(&self, h: f64) -> bool {
-        self.valid() && self.final_width() <= h
+    /// Valid, and the last step's measure at most `limit` (a slab's `h`): what a
+    /// certificate states.
+    pub fn fits(&self, limit: f64) -> bool {
+        self.valid() && self.final_measure() <= limit
     }
 
-    pub fn final_width(&self) -> f64 {
-        self.widths.last().copied().unwrap_or(f64::NAN)
+    pub fn final_measure(&self) -> f64 {
+        self.measures.last().copied().unwrap_or(f64::NAN)
     }
 
     pub fn final_positions(&self) -> &[f64] {
-        let dof = self.positions.len() / self.widths.len().max(1);
+        let dof = self.positions.len() / self.measures.len().max(1);
         &self.positions[self.positions.len() - dof..]
     }
 }
@@ -179,7 +225,8 @@ fn advance(
 }
 
 /// Replays `path` (validated with [`check_path`]) from the nominal positions: step k is
-/// solved warm-started from step k-1's equilibrium. `a` is a unit direction.
+/// solved warm-started from step k-1's equilibrium. `a` is a unit direction; the measures
+/// are the widths along it.
 pub fn replay(
     structure: &Structure,
     path: &[f64],
@@ -188,33 +235,46 @@ pub fn replay(
     solver: &SolverSettings,
     ws: &mut Workspace,
 ) -> Replay {
+    let slab = Passage::Slab { a: *a, h: f64::NAN };
+    replay_through(structure, path, &slab, bounds, solver, ws)
+}
+
+/// [`replay`] measured by any passage (see [`Passage::measure`]).
+pub fn replay_through(
+    structure: &Structure,
+    path: &[f64],
+    passage: &Passage,
+    bounds: (f64, f64),
+    solver: &SolverSettings,
+    ws: &mut Workspace,
+) -> Replay {
     let m = structure.num_members();
     let mut x = structure.nominal_positions().to_vec();
     let mut out = Replay {
         positions: Vec::with_capacity(path.len() / m * x.len()),
-        widths: Vec::new(),
+        measures: Vec::new(),
         checks: Vec::new(),
     };
     for rest in path.chunks_exact(m) {
         out.checks
             .push(advance(structure, rest, &mut x, bounds, solver, ws));
-        out.widths.push(width(&x, a));
+        out.measures.push(passage.measure(&x));
         out.positions.extend_from_slice(&x);
     }
     out
 }
 
-/// An accepted repair step: rest lengths, their equilibrium and its width.
+/// An accepted repair step: rest lengths, their equilibrium and its measure.
 struct Candidate {
     rest: Vec<f64>,
     x: Vec<f64>,
-    width: f64,
+    measure: f64,
 }
 
-/// Narrowing along `a` to `goal` by slab violations (see the module notes).
+/// Narrowing to the passage's `goal` measure by its violations (see the module notes).
 struct Repair<'a> {
     structure: &'a Structure,
-    a: &'a [f64; 3],
+    passage: &'a Passage<'a>,
     goal: f64,
     actuated: Vec<usize>,
     settings: &'a MorphSettings,
@@ -229,17 +289,38 @@ impl LmProblem for Repair<'_> {
     }
 
     fn cost(&self, c: &Candidate) -> f64 {
-        c.width
+        c.measure
     }
 
     fn done(&self, c: &Candidate) -> bool {
-        c.width <= self.goal
+        c.measure <= self.goal
     }
 
     fn linearise(&mut self, c: &Candidate) -> Option<(DMatrix<f64>, DVector<f64>)> {
-        let (a, goal) = (self.a, self.goal);
-        let (k, dof) = (self.actuated.len(), self.structure.dof());
         let jac = equilibrium_jacobian(self.structure, &c.rest, &c.x, &self.actuated, self.ws)?;
+        Some(match self.passage {
+            Passage::Slab { a, .. } => self.slab_rows(a, c, &jac),
+            Passage::Window(prism) => self.window_rows(prism, c, &jac),
+        })
+    }
+
+    fn trial(&mut self, from: &Candidate, rest: Vec<f64>) -> Option<Candidate> {
+        let mut x = from.x.clone();
+        let (bounds, solver) = (self.settings.bounds, &self.settings.solver);
+        let check = advance(self.structure, &rest, &mut x, bounds, solver, self.ws);
+        check.valid().then(|| Candidate {
+            measure: self.passage.measure(&x),
+            rest,
+            x,
+        })
+    }
+}
+
+impl Repair<'_> {
+    /// Slab violations along `a` with the slab centre free (one column of -1).
+    fn slab_rows(&self, a: &[f64; 3], c: &Candidate, jac: &[f64]) -> (DMatrix<f64>, DVector<f64>) {
+        let goal = self.goal;
+        let (k, dof) = (self.actuated.len(), self.structure.dof());
         let s: Vec<f64> =
             c.x.chunks_exact(3)
                 .map(|p| a[0] * p[0] + a[1] * p[1] + a[2] * p[2])
@@ -269,18 +350,43 @@ impl LmProblem for Repair<'_> {
                 .sum()
         });
         let residual = DVector::from_iterator(rows.len(), rows.iter().map(|r| r.1));
-        Some((jm, residual))
+        (jm, residual)
     }
 
-    fn trial(&mut self, from: &Candidate, rest: Vec<f64>) -> Option<Candidate> {
-        let mut x = from.x.clone();
-        let (bounds, solver) = (self.settings.bounds, &self.settings.solver);
-        let check = advance(self.structure, &rest, &mut x, bounds, solver, self.ws);
-        check.valid().then(|| Candidate {
-            width: width(&x, self.a),
-            rest,
-            x,
-        })
+    /// Every node outside every face of the goal prism (offsets less `-goal`), at the
+    /// translation of least excess, with that translation free (two in-plane columns).
+    fn window_rows(
+        &self,
+        prism: &Prism,
+        c: &Candidate,
+        jac: &[f64],
+    ) -> (DMatrix<f64>, DVector<f64>) {
+        let (k, dof) = (self.actuated.len(), self.structure.dof());
+        let t = prism.excess(&c.x).translation;
+        let basis = prism.basis();
+        let dot = |e: &[f64; 3], p: &[f64]| e[0] * p[0] + e[1] * p[1] + e[2] * p[2];
+        // (node, face normal, residual goal offset - e.(r + t)).
+        let mut rows: Vec<(usize, [f64; 3], f64)> = Vec::new();
+        for (e, b) in prism.faces() {
+            let bound = b + self.goal;
+            for (node, p) in c.x.chunks_exact(3).enumerate() {
+                let q = dot(&e, p) + dot(&e, &t);
+                if q > bound {
+                    rows.push((node, e, bound - q));
+                }
+            }
+        }
+        let jm = DMatrix::from_fn(rows.len(), k + 2, |r, col| {
+            let (node, e, _) = rows[r];
+            if col >= k {
+                return dot(&e, &basis[col - k]);
+            }
+            (0..3)
+                .map(|ax| e[ax] * jac[col * dof + 3 * node + ax])
+                .sum()
+        });
+        let residual = DVector::from_iterator(rows.len(), rows.iter().map(|r| r.2));
+        (jm, residual)
     }
 }
 
@@ -296,7 +402,7 @@ fn outcome(
     MorphOutcome {
         rest_lengths: path[path.len() - m..].to_vec(),
         positions: replayed.final_positions().to_vec(),
-        width: replayed.final_width(),
+        measure: replayed.final_measure(),
         fitted: source != MorphSource::CannotFit,
         stable: replayed.valid(),
         source,
@@ -315,7 +421,21 @@ pub fn certify(
     settings: &MorphSettings,
     ws: &mut Workspace,
 ) -> MorphOutcome {
+    let slab = Passage::Slab { a: *a, h };
+    certify_passage(structure, proposal, fallback, &slab, settings, ws)
+}
+
+/// [`certify`] for any passage: a slab or a window.
+pub fn certify_passage(
+    structure: &Structure,
+    proposal: &[f64],
+    fallback: Option<&[f64]>,
+    passage: &Passage,
+    settings: &MorphSettings,
+    ws: &mut Workspace,
+) -> MorphOutcome {
     let (bounds, solver) = (settings.bounds, &settings.solver);
+    let limit = passage.limit();
     let nominal = structure.rest_lengths();
     let mut best: Option<(Vec<f64>, Replay)> = None;
     let mut iterations = 0;
@@ -335,22 +455,22 @@ pub fn certify(
             repaired
         };
         let mut path = [nominal.as_slice(), &rest].concat();
-        let first = replay(structure, &path, a, bounds, solver, ws);
+        let first = replay_through(structure, &path, passage, bounds, solver, ws);
         if !first.valid() {
             continue;
         }
-        if first.fits(h) {
+        if first.fits(limit) {
             return outcome(structure, path, &first, as_is, iterations);
         }
         let start = Candidate {
             x: first.final_positions().to_vec(),
-            width: first.final_width(),
+            measure: first.final_measure(),
             rest,
         };
         let mut problem = Repair {
             structure,
-            a,
-            goal: (1.0 - settings.margin) * h,
+            passage,
+            goal: passage.goal(settings.margin),
             actuated: structure.actuated_indices(),
             settings,
             ws,
@@ -365,13 +485,13 @@ pub fn certify(
         );
         iterations += run.iterations;
         // The certificate is the path alone: replayed from nominal, not the repair's state.
-        let checked = replay(structure, &path, a, bounds, solver, ws);
-        if checked.fits(h) {
+        let checked = replay_through(structure, &path, passage, bounds, solver, ws);
+        if checked.fits(limit) {
             return outcome(structure, path, &checked, repaired, iterations);
         }
         let narrower = best
             .as_ref()
-            .is_none_or(|(_, b)| checked.final_width() < b.final_width());
+            .is_none_or(|(_, b)| checked.final_measure() < b.final_measure());
         if checked.valid() && narrower {
             best = Some((path, checked));
         }
@@ -386,7 +506,7 @@ pub fn certify(
         ),
         // No start was valid: the nominal shape, stated as the empty path from nominal.
         None => {
-            let stay = replay(structure, &nominal, a, bounds, solver, ws);
+            let stay = replay_through(structure, &nominal, passage, bounds, solver, ws);
             outcome(
                 structure,
                 nominal,
@@ -409,27 +529,60 @@ pub fn certify_batch(
     settings: &MorphSettings,
     threads: usize,
 ) -> Vec<MorphOutcome> {
+    let slab = |b: usize| Passage::Slab {
+        a: [
+            directions[3 * b],
+            directions[3 * b + 1],
+            directions[3 * b + 2],
+        ],
+        h: widths[b],
+    };
+    certify_passages(
+        structure,
+        proposals,
+        fallbacks,
+        widths.len(),
+        slab,
+        settings,
+        threads,
+    )
+}
+
+/// `certify_passage` over windows (one per proposal) on std threads.
+pub fn certify_windows_batch(
+    structure: &Structure,
+    proposals: &[f64],
+    fallbacks: Option<&[f64]>,
+    windows: &[Prism],
+    settings: &MorphSettings,
+    threads: usize,
+) -> Vec<MorphOutcome> {
+    let window = |b: usize| Passage::Window(&windows[b]);
+    let count = windows.len();
+    certify_passages(
+        structure, proposals, fallbacks, count, window, settings, threads,
+    )
+}
+
+/// The one batch loop of both: passage `b` for proposal `b`.
+fn certify_passages<'p>(
+    structure: &Structure,
+    proposals: &[f64],
+    fallbacks: Option<&[f64]>,
+    count: usize,
+    passage: impl Fn(usize) -> Passage<'p> + Sync,
+    settings: &MorphSettings,
+    threads: usize,
+) -> Vec<MorphOutcome> {
     let m = structure.num_members();
     crate::batch::map_batch(
-        widths.len(),
+        count,
         threads,
         || Workspace::with_settings(structure, &settings.solver),
         |ws, b| {
-            let a = [
-                directions[3 * b],
-                directions[3 * b + 1],
-                directions[3 * b + 2],
-            ];
             let fallback = fallbacks.map(|f| &f[b * m..(b + 1) * m]);
-            certify(
-                structure,
-                &proposals[b * m..(b + 1) * m],
-                fallback,
-                &a,
-                widths[b],
-                settings,
-                ws,
-            )
+            let proposal = &proposals[b * m..(b + 1) * m];
+            certify_passage(structure, proposal, fallback, &passage(b), settings, ws)
         },
     )
 }
@@ -492,7 +645,7 @@ mod tests {
         }
         let gap = max_gap(again.final_positions(), &out.positions);
         assert!(gap <= 1e-9, "replay moved {gap}");
-        assert_eq!(again.final_width(), out.width);
+        assert_eq!(again.final_measure(), out.measure);
     }
 
     #[test]
@@ -510,7 +663,7 @@ mod tests {
             let out = certify(&s, &s.rest_lengths(), None, &a, h, &settings, &mut ws);
             assert!(out.fitted && out.stable, "direction {k}: {out:?}");
             assert_eq!(out.source, MorphSource::Repaired);
-            assert!(out.width <= h && out.path.len() > 2 * s.num_members());
+            assert!(out.measure <= h && out.path.len() > 2 * s.num_members());
             assert_replays(&s, &out, &a, settings.bounds);
             // The passive rods keep their rest length.
             assert!(out.rest_lengths[24..].iter().all(|&r| r == 0.5));
@@ -593,7 +746,7 @@ mod tests {
             let out = certify(&s, &s.rest_lengths(), None, &a, 1e-6, &settings, &mut ws);
             // Either no certificate, or one whose cables all pull (a flat net in tension
             // is a stable equilibrium of the linear law).
-            assert!(out.stable && (out.width <= 1e-6) == out.fitted, "{out:?}");
+            assert!(out.stable && (out.measure <= 1e-6) == out.fitted, "{out:?}");
             let slack = slack_cables(&s, &out.rest_lengths, &out.positions);
             assert!(slack.is_empty(), "slack cables {slack:?}");
             assert_replays(&s, &out, &a, settings.bounds);
@@ -617,7 +770,7 @@ mod tests {
         ] {
             let out = certify(&s, &proposal, None, &a, h, &settings, &mut ws);
             assert_eq!(out.source, MorphSource::CannotFit);
-            assert!(!out.fitted && !out.stable && out.width.is_finite());
+            assert!(!out.fitted && !out.stable && out.measure.is_finite());
             assert_eq!(
                 (out.path.clone(), out.rest_lengths.clone()),
                 (s.rest_lengths(), s.rest_lengths())
@@ -631,7 +784,7 @@ mod tests {
                 &mut ws,
             );
             let gap = max_gap(again.final_positions(), &out.positions);
-            assert!(gap <= 1e-9 && (again.final_width() - out.width).abs() <= 1e-12);
+            assert!(gap <= 1e-9 && (again.final_measure() - out.measure).abs() <= 1e-12);
         }
     }
 
@@ -657,6 +810,119 @@ mod tests {
         assert!(check_path(&s, "path", &[0.25; 29]).is_err());
     }
 
+    /// A regular polygon of `sides` around the travel direction `n`, inradius `r`.
+    fn polygon(n: [f64; 3], sides: usize, r: f64, turn: f64) -> Prism {
+        let h = if n[0].abs() < 0.9 {
+            [1.0, 0.0, 0.0]
+        } else {
+            [0.0, 1.0, 0.0]
+        };
+        let u = unit([
+            n[1] * h[2] - n[2] * h[1],
+            n[2] * h[0] - n[0] * h[2],
+            n[0] * h[1] - n[1] * h[0],
+        ]);
+        let v = [
+            n[1] * u[2] - n[2] * u[1],
+            n[2] * u[0] - n[0] * u[2],
+            n[0] * u[1] - n[1] * u[0],
+        ];
+        let faces: Vec<f64> = (0..sides)
+            .flat_map(|k| {
+                let t = turn + k as f64 * std::f64::consts::TAU / sides as f64;
+                (0..3).map(move |ax| t.cos() * u[ax] + t.sin() * v[ax])
+            })
+            .collect();
+        Prism::new(&n, &faces, &vec![r; sides]).unwrap()
+    }
+
+    #[test]
+    fn windows_are_certified_on_every_face_at_once() {
+        let s = six_bar();
+        let mut ws = Workspace::new(&s);
+        let settings = MorphSettings {
+            bounds: (0.15, 0.35),
+            ..MorphSettings::default()
+        };
+        let nominal = s.nominal_positions();
+        let mut repaired = 0;
+        for (k, (n, sides)) in [
+            ([1.0, 0.0, 0.0], 4),
+            ([0.3, 1.0, -0.2], 3),
+            ([0.0, 0.4, 1.0], 6),
+            ([1.0, 1.0, 1.0], 5),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let n = unit(n);
+            // Just too small for the nominal shape: its excess is 5% of the inradius.
+            let probe = polygon(n, sides, 1.0, 0.3 * k as f64);
+            let r = 1.0 + probe.excess(nominal).excess;
+            let window = polygon(n, sides, r / 1.05, 0.3 * k as f64);
+            assert!(window.excess(nominal).excess > 0.0);
+            let passage = Passage::Window(&window);
+            let out = certify_passage(&s, &s.rest_lengths(), None, &passage, &settings, &mut ws);
+            assert!(out.fitted && out.stable, "window {k}: {out:?}");
+            repaired += usize::from(out.source == MorphSource::Repaired);
+            // The replay from nominal reproduces it, and every node is inside every face.
+            let again = replay_through(
+                &s,
+                &out.path,
+                &passage,
+                settings.bounds,
+                &settings.solver,
+                &mut ws,
+            );
+            assert!(again.fits(0.0) && max_gap(again.final_positions(), &out.positions) <= 1e-9);
+            let e = window.excess(&out.positions);
+            assert!(e.excess <= -0.5 * settings.margin * window.inradius());
+            for (f, b) in window.faces() {
+                for p in out.positions.chunks_exact(3) {
+                    let q: f64 = (0..3).map(|ax| f[ax] * (p[ax] + e.translation[ax])).sum();
+                    assert!(q <= b, "window {k}: a node {} outside", q - b);
+                }
+            }
+        }
+        assert_eq!(repaired, 4);
+    }
+
+    #[test]
+    fn a_rectangular_window_certifies_both_of_its_slabs() {
+        let s = six_bar();
+        let mut ws = Workspace::new(&s);
+        let settings = MorphSettings::default();
+        let (ay, az) = ([0.0, 1.0, 0.0], [0.0, 0.0, 1.0]);
+        let (hy, hz) = (
+            0.93 * width(s.nominal_positions(), &ay),
+            0.95 * width(s.nominal_positions(), &az),
+        );
+        let faces = [0.0, 1.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, -1.0];
+        let window = Prism::new(
+            &[1.0, 0.0, 0.0],
+            &faces,
+            &[hy / 2.0, hy / 2.0, hz / 2.0, hz / 2.0],
+        )
+        .unwrap();
+        let out = certify_passage(
+            &s,
+            &s.rest_lengths(),
+            None,
+            &Passage::Window(&window),
+            &settings,
+            &mut ws,
+        );
+        assert!(out.fitted);
+        let (wy, wz) = (width(&out.positions, &ay), width(&out.positions, &az));
+        assert!(wy <= hy && wz <= hz, "{wy} <= {hy}, {wz} <= {hz}");
+        // The excess is the larger slab excess, so the clearance is the smaller slab's.
+        let slab_excess = f64::max((wy - hy) / 2.0, (wz - hz) / 2.0);
+        assert!((out.measure - slab_excess).abs() < 1e-12);
+        // One slab alone is narrowed along its own direction only.
+        let one = certify(&s, &s.rest_lengths(), None, &ay, hy, &settings, &mut ws);
+        assert!(one.fitted && width(&one.positions, &az) > hz);
+    }
+
     #[test]
     fn an_impossible_opening_reports_cannot_fit_with_the_narrowest_width() {
         let s = six_bar();
@@ -669,7 +935,7 @@ mod tests {
         let out = certify(&s, &s.rest_lengths(), None, &a, 0.05, &settings, &mut ws);
         assert!(!out.fitted && out.stable);
         assert_eq!(out.source, MorphSource::CannotFit);
-        assert!(out.width < width(s.nominal_positions(), &a));
+        assert!(out.measure < width(s.nominal_positions(), &a));
         assert!(out.rest_lengths[..24]
             .iter()
             .all(|&r| (0.2..=0.3).contains(&r)));
