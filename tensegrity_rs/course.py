@@ -1,7 +1,10 @@
-"""Obstacle course: plate pairs along a path, certified configurations, quasi-static transitions.
+"""Obstacle course: plate pairs and windows along a path, certified configurations,
+quasi-static transitions.
 
 A plate pair is an opening: two parallel plates with unit normal ``a`` and a gap ``h`` centred
-at a point of the path. The robot keeps its body-frame orientation (it translates), takes a
+at a point of the path. A window (:class:`~tensegrity_rs.windows.Window`) is a convex hole
+in a wall crossed by the path; it is certified against all of its faces at once, from the
+proposal for its most restrictive slab. The robot keeps its body-frame orientation (it translates), takes a
 certified configuration for every opening, and between openings morphs quasi-statically:
 the actuated rest lengths are interpolated in small steps, each solved warm-started from the
 last, checked stable and continuous (a step that moves the nodes far more than its neighbours,
@@ -25,6 +28,7 @@ from tensegrity_rs.equilibrium import solve_equilibrium
 from tensegrity_rs.morphing import MorphResult, Proposer, certify
 from tensegrity_rs.openings import unit_directions, width
 from tensegrity_rs.structure import Structure
+from tensegrity_rs.windows import Window, certify_windows, slab_of, take
 
 # The generated scenes in units of the robot's nominal diameter d (its largest width over
 # all directions, the largest distance between two nodes): openings SPACING d apart (room to
@@ -37,20 +41,38 @@ PLATE_THICKNESS = 0.075
 
 @dataclass(frozen=True)
 class Opening:
-    """One plate pair: gap centre ``position`` (3,), plate normal ``normal`` (3,), gap ``width``."""
+    """One plate pair: gap centre ``position`` (3,), plate normal ``normal`` (3,), gap
+    ``width``; ``plate_size`` and ``plate_thickness`` override the course's."""
 
     position: NDArray[np.float64]
     normal: NDArray[np.float64]
     width: float
+    plate_size: float | None = None
+    plate_thickness: float | None = None
+
+    @property
+    def narrowest(self) -> tuple[NDArray[np.float64], float]:
+        """The slab to fit: the normal and the gap (as :attr:`Window.narrowest`)."""
+        return self.normal, self.width
+
+    def size(self) -> str:
+        """A short description, ``gap 0.432``."""
+        return f"gap {self.width:.3f}"
+
+
+Obstacle = Opening | Window
+"""What a course is made of: plate pairs and windows."""
 
 
 @dataclass(frozen=True)
 class Course:
-    """Openings in the order the robot meets them, with the path's start and end points.
+    """Obstacles (plate pairs and windows) in the order the robot meets them, with the
+    path's start and end points; ``waypoints`` (P, 3), when given, is the whole path (a
+    course file's), otherwise it runs from the start through every obstacle to the end.
 
     ``plate_size`` is the side of each square plate and ``plate_thickness`` its thickness.
-    Validation: at least one opening, a path of at least two distinct points, finite
-    positive widths, unit-normalisable normals, and no two plates that intersect.
+    Validation: at least one obstacle, a path of at least two distinct points, finite
+    positive widths, unit-normalisable normals, and no two obstacles whose solids intersect.
 
     Example:
         >>> c = Course.from_arrays([[0, 0, 0], [2, 0, 0]], [[0, 0, 1], [0, 1, 0]], [0.4, 0.45])
@@ -58,18 +80,23 @@ class Course:
         (2, (4, 3))
     """
 
-    openings: tuple[Opening, ...]
+    openings: tuple[Obstacle, ...]
     start: NDArray[np.float64]
     end: NDArray[np.float64]
     name: str = "course"
     plate_size: float = 1.0
     plate_thickness: float = 0.04
+    waypoints: NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
         if not self.openings:
             raise _core.TensegrityInputError("openings: a course needs at least one opening")
         for k, o in enumerate(self.openings):
-            if not (np.isfinite(o.width) and o.width > 0):
+            if not isinstance(o, (Opening, Window)):
+                raise _core.TensegrityInputError(
+                    f"openings: obstacle {k} is a {type(o).__name__}, not an Opening or Window"
+                )
+            if isinstance(o, Opening) and not (np.isfinite(o.width) and o.width > 0):
                 raise _core.TensegrityInputError(
                     f"widths: opening {k} has width {o.width} (must be finite and > 0)"
                 )
@@ -78,12 +105,13 @@ class Course:
             raise _core.TensegrityInputError("positions: the path needs two distinct points")
         if not np.isfinite(path).all():
             raise _core.TensegrityInputError("positions: must be finite")
-        boxes = [box for k in range(len(self.openings)) for box in self.plates(k)]
-        for i in range(len(boxes)):
-            for j in range(i + 1, len(boxes)):
-                if i // 2 != j // 2 and boxes_intersect(boxes[i], boxes[j]):
+        owned = [(k, box) for k in range(len(self.openings)) for box in self.plates(k)]
+        for i in range(len(owned)):
+            for j in range(i + 1, len(owned)):
+                (p, first), (q, second) = owned[i], owned[j]
+                if p != q and boxes_intersect(first, second):
                     raise _core.TensegrityInputError(
-                        f"openings: the plates of openings {i // 2} and {j // 2} intersect"
+                        f"openings: the plates of openings {p} and {q} intersect"
                     )
 
     @classmethod
@@ -118,28 +146,83 @@ class Course:
 
     @property
     def path(self) -> NDArray[np.float64]:
-        """(K + 2, 3) points: start, every gap centre, end."""
+        """The path's points: ``waypoints`` when given, else (K + 2, 3): start, every
+        obstacle's centre, end."""
+        if self.waypoints is not None:
+            return np.asarray(self.waypoints, dtype=float)
         return np.vstack([self.start, [o.position for o in self.openings], self.end])
+
+    def arc(self, point: NDArray[np.float64]) -> tuple[float, float]:
+        """``(s, d)``: arc length along the path of the point nearest ``point``, and the
+        distance to it (0 for a point on the path)."""
+        p = self.path
+        seg = np.diff(p, axis=0)
+        length = np.einsum("ij,ij->i", seg, seg)
+        t = np.clip(np.einsum("ij,ij->i", point - p[:-1], seg) / np.maximum(length, 1e-300), 0, 1)
+        gap = np.linalg.norm(p[:-1] + t[:, None] * seg - point, axis=1)
+        j = int(np.argmin(gap))
+        before = np.concatenate([[0.0], np.cumsum(np.sqrt(length))])[j]
+        return float(before + t[j] * np.sqrt(length[j])), float(gap[j])
 
     def tangent(self, k: int) -> NDArray[np.float64]:
         """Unit travel direction through opening k (the path's mean direction there)."""
         p = self.path
-        t = p[k + 2] - p[k]
+        if self.waypoints is None:
+            t = p[k + 2] - p[k]
+            return t / np.linalg.norm(t)
+        s, _ = self.arc(self.openings[k].position)
+        ds = 1e-6 * float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
+        t = self._at(s + ds) - self._at(s - ds)
         return t / np.linalg.norm(t)
 
+    def _at(self, s: float) -> NDArray[np.float64]:
+        """The point at arc length ``s`` (clamped to the path)."""
+        p = self.path
+        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
+        return np.array([np.interp(s, arc, p[:, ax]) for ax in range(3)])
+
+    def between(self, k: int | None, j: int | None) -> NDArray[np.float64]:
+        """(P, 3) waypoints strictly between obstacle k (None: the start) and obstacle j
+        (None: the end) along the path: where the robot travels between them."""
+        if self.waypoints is None:
+            return np.empty((0, 3))
+        p = self.path
+        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
+        lo = 0.0 if k is None else self.arc(self.openings[k].position)[0]
+        hi = arc[-1] if j is None else self.arc(self.openings[j].position)[0]
+        tol = 1e-9 * max(arc[-1], 1.0)
+        return p[(arc > lo + tol) & (arc < hi - tol)]
+
     def plates(self, k: int) -> tuple[tuple[NDArray, NDArray, NDArray], ...]:
-        """The two plates of opening k as boxes (centre, axes (3, 3) rows, half extents)."""
+        """The solid boxes of obstacle k (centre, axes (3, 3) rows, half extents): the two
+        plates of a plate pair, one box per edge of a window's wall (:meth:`Window.boxes`)."""
         o = self.openings[k]
+        if isinstance(o, Window):
+            return o.boxes()
         a = o.normal
+        u = self.passage_axis(k)[0]
+        axes = np.array([a, u, np.cross(a, u)])
+        size = self.plate_size if o.plate_size is None else o.plate_size
+        thick = self.plate_thickness if o.plate_thickness is None else o.plate_thickness
+        half = np.array([thick / 2, size / 2, size / 2])
+        offset = (o.width + thick) / 2
+        return tuple((o.position + sign * offset * a, axes, half) for sign in (-1.0, 1.0))
+
+    def passage_axis(self, k: int) -> tuple[NDArray[np.float64], float]:
+        """The direction the robot moves through obstacle k without changing its shape,
+        and how far the obstacle reaches along it from its centre: a plate pair's travel
+        direction within its plates (half the plate size), a window's normal pointing along
+        the path (half the wall's thickness)."""
+        o = self.openings[k]
         t = self.tangent(k)
+        if isinstance(o, Window):
+            return (o.normal if o.normal @ t >= 0 else -o.normal), o.thickness / 2
+        a = o.normal
         u = t - (t @ a) * a
         if np.linalg.norm(u) < 1e-9:  # travel along the normal: any in-plane axis
             u = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
-        u /= np.linalg.norm(u)
-        axes = np.array([a, u, np.cross(a, u)])
-        half = np.array([self.plate_thickness / 2, self.plate_size / 2, self.plate_size / 2])
-        offset = (o.width + self.plate_thickness) / 2
-        return tuple((o.position + sign * offset * a, axes, half) for sign in (-1.0, 1.0))
+        size = self.plate_size if o.plate_size is None else o.plate_size
+        return u / np.linalg.norm(u), size / 2
 
 
 def boxes_intersect(first: tuple, second: tuple) -> bool:
@@ -340,23 +423,29 @@ class CourseResult(Summary):
         }
 
     def _details(self) -> list[dict[str, object]]:
-        gaps = [f"{self.course.openings[r.index].width:.4f}" for r in self.openings]
-        return [{"gap_h": h, **r._summary()} for h, r in zip(gaps, self.openings)]
+        sizes = [self.course.openings[r.index].size() for r in self.openings]
+        return [{"obstacle": h, **r._summary()} for h, r in zip(sizes, self.openings)]
 
     def table(self) -> str:
-        """A markdown table, one row per opening."""
+        """A markdown table, one row per obstacle: its type and size, and its certificate
+        (source, the robot's width along the narrowest direction, clearance: ``h - width``
+        for plates, twice the least depth of a node inside the window's faces for a window
+        (the smaller slab's ``h - width`` for a rectangle), the certificate's path steps),
+        then the transition into it."""
         rows = [
-            "| opening | normal | width h | robot width | clearance | source | route | steps "
-            "| continuous | collisions |",
-            "|---|---|---|---|---|---|---|---|---|---|",
+            "| obstacle | type | normal | size | robot width | clearance | source "
+            "| certificate steps | route | steps | continuous | collisions |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for r in self.openings:
             o = self.course.openings[r.index]
+            kind = "window" if isinstance(o, Window) else "plates"
             rows.append(
-                f"| {r.index} | ({o.normal[0]:+.2f}, {o.normal[1]:+.2f}, {o.normal[2]:+.2f}) "
-                f"| {o.width:.4f} | {r.morph.width[0]:.4f} | {r.clearance:+.4f} "
-                f"| {r.morph.source[0]} | {r.transition.route} | {r.transition.steps} "
-                f"| {r.transition.continuous} | {r.collisions} |"
+                f"| {r.index} | {kind} | ({o.normal[0]:+.2f}, {o.normal[1]:+.2f}, "
+                f"{o.normal[2]:+.2f}) | {o.size()} | {r.morph.width[0]:.4f} "
+                f"| {r.clearance:+.4f} | {r.morph.source[0]} | {len(r.morph.path[0]) - 1} "
+                f"| {r.transition.route} | {r.transition.steps} | {r.transition.continuous} "
+                f"| {r.collisions} |"
             )
         return "\n".join(rows)
 
@@ -380,8 +469,11 @@ def run_course(
 
     ``proposer(directions, widths)`` gives full rest lengths (K, m) for the openings (a
     predictor, say); ``fallbacks`` likewise (e.g. nearest fitting pool configurations).
-    Openings nothing can fit are reported (``fitted`` False) and the rest of the course is
-    still computed. Every frame of the animation is checked against every plate.
+    A window is asked for by its most restrictive slab (:attr:`Window.narrowest`) and
+    certified against the whole window (:func:`~tensegrity_rs.windows.certify_windows`),
+    then placed at the certificate's translation. Openings nothing can fit are reported
+    (``fitted`` False) and the rest of the course is still computed. Every frame of the
+    animation is checked against every plate and wall.
 
     Example:
         >>> import tensegrity_rs as tr
@@ -394,24 +486,24 @@ def run_course(
     proposer = proposer or nominal_proposer(structure)
     steps = integer(steps, "steps", 1)
     frames_per_segment = integer(frames_per_segment, "frames_per_segment", 1)
-    a = np.array([o.normal for o in course.openings])
-    h = np.array([o.width for o in course.openings])
-    proposals = floats(proposer(a, h), "proposer")
-    backs = None if fallbacks is None else floats(fallbacks(a, h), "fallbacks")
-    morphs = certify(structure, proposals, a, h, fallbacks=backs, bounds=bounds)
+    a, h = slab_of(course.openings)
+    proposals = np.atleast_2d(floats(proposer(a, h), "proposer"))
+    backs = None if fallbacks is None else np.atleast_2d(floats(fallbacks(a, h), "fallbacks"))
+    morphs = _certify_obstacles(structure, course, proposals, backs, bounds)
     rest, x = structure.rest_lengths, structure.nominal_positions
     results, frames = [], []
     place_prev = course.start - x.mean(axis=0)
     for k, o in enumerate(course.openings):
-        one = MorphResult(
-            **{f: getattr(morphs, f)[k : k + 1] for f in MorphResult.__dataclass_fields__}
-        )
+        one = morphs[k]
         x_to = one.positions[0]
         transition = morph_path(
             structure, rest, x, one.rest_lengths[0], x_to, steps, path=one.path[0]
         )
-        s = x_to @ o.normal
-        place = o.position - o.normal * (s.max() + s.min()) / 2
+        if isinstance(o, Window):  # the certificate's in-plane translation
+            place = o.position + one.translation[0] - o.normal * (x_to.mean(axis=0) @ o.normal)
+        else:
+            s = x_to @ o.normal
+            place = o.position - o.normal * (s.max() + s.min()) / 2
         leave = k - 1 if k else None
         segment = _travel(course, place_prev, place, transition.positions, frames_per_segment,
                           leave, k)  # fmt: skip
@@ -425,25 +517,53 @@ def run_course(
     return CourseResult(course, structure, results, np.array(frames))
 
 
+def _certify_obstacles(structure, course, proposals, backs, bounds) -> list[MorphResult]:
+    """One-row certificates of every obstacle: plate pairs by their slab, windows whole."""
+    is_window = np.array([isinstance(o, Window) for o in course.openings])
+    out: list[MorphResult | None] = [None] * len(course.openings)
+    pick = lambda rows, keep: None if rows is None else rows[keep]  # noqa: E731
+    slabs, windows = np.flatnonzero(~is_window), np.flatnonzero(is_window)
+    if len(slabs):
+        a = np.array([course.openings[k].normal for k in slabs])
+        h = np.array([course.openings[k].width for k in slabs])
+        got = certify(structure, proposals[slabs], a, h, fallbacks=pick(backs, slabs),
+                      bounds=bounds)  # fmt: skip
+        for row, k in enumerate(slabs):
+            out[k] = take(got, row)
+    if len(windows):
+        ws = [course.openings[k] for k in windows]
+        got = certify_windows(structure, proposals[windows], ws,
+                              fallbacks=pick(backs, windows), bounds=bounds)  # fmt: skip
+        for row, k in enumerate(windows):
+            out[k] = take(got, row)
+    return out  # type: ignore[return-value]
+
+
 def _travel(course, p0, p1, shapes, count, leave=None, enter=None):
-    """World frames from placement p0 to p1: leave opening ``leave`` (None: the start)
-    straight along its plates holding the old shape until clear of them, morph through
-    ``shapes`` on the way, then enter opening ``enter`` (None: the end) straight along its
-    plates holding the new one. Straight along the plates is the travel direction projected
-    onto them, so a robot whose placements differ across the gaps (an elongated one) does
-    not cut through a plate on the diagonal between them.
+    """World frames from placement p0 to p1: leave obstacle ``leave`` (None: the start)
+    straight along its passage axis holding the old shape until clear of it, follow the
+    path's waypoints between the two, morphing through ``shapes`` on the way, then enter
+    obstacle ``enter`` (None: the end) straight along its passage axis holding the new one.
+    The passage axis of a plate pair is the travel direction projected onto its plates, so
+    a robot whose placements differ across the gaps (an elongated one) does not cut through
+    a plate on the diagonal between them; that of a window is its normal.
     """
-    reach = course.plate_size / 2 + np.linalg.norm(shapes, axis=-1).max()
-    along = lambda k: course.plates(k)[0][1][1]  # noqa: E731  (in-plane travel axis)
-    a = p0 if leave is None else p0 + reach * along(leave)
-    b = p1 if enter is None else p1 - reach * along(enter)
-    points = np.array([p0, a, b, p1])
+    radius = np.linalg.norm(shapes, axis=-1).max()
+    a, b = p0, p1
+    if leave is not None:
+        axis, half = course.passage_axis(leave)
+        a = p0 + (half + radius) * axis
+    if enter is not None:
+        axis, half = course.passage_axis(enter)
+        b = p1 - (half + radius) * axis
+    points = np.array([p0, a, *course.between(leave, enter), b, p1])
     arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
+    last = len(points) - 2
     out = []
     for t in np.linspace(0, arc[-1], count, endpoint=False):
-        leg = min(int(np.searchsorted(arc, t, side="right")) - 1, 2)
+        leg = min(int(np.searchsorted(arc, t, side="right")) - 1, last)
         f = (t - arc[leg]) / max(arc[leg + 1] - arc[leg], 1e-12)
-        m = np.clip((t - arc[1]) / max(arc[2] - arc[1], 1e-12), 0, 1)
+        m = np.clip((t - arc[1]) / max(arc[last] - arc[1], 1e-12), 0, 1)
         shape = shapes[int(round(m * (len(shapes) - 1)))]
         out.append(shape + (1 - f) * points[leg] + f * points[leg + 1])
     return out
@@ -481,18 +601,47 @@ def _scene(structure: Structure, normals: NDArray, fractions: NDArray, name: str
     return Course.from_arrays(positions, normals, h, name=name, lead=SPACING * d, **plates)
 
 
-def preset_course(structure: Structure, name: str = "slots") -> Course:
-    """Named scenes: ``slots`` (a low gap, a vertical slot, a slanted slot, a tight low gap).
+def _windows_scene(structure: Structure) -> Course:
+    """A low gap, then a rectangular window and a hexagonal one in walls across x, each
+    at 0.9 of the size at which the nominal shape just passes it (translating)."""
+    from tensegrity_rs.windows import passing_scale
 
-    Widths are fractions of the robot's nominal width along each normal, and distances and
-    plates multiples of its nominal diameter (:data:`SPACING`, :data:`PLATE_SIZE`), so the
-    scene adapts to the structure.
+    d = nominal_diameter(structure)
+    wall = {"thickness": PLATE_THICKNESS * d, "extent": PLATE_SIZE * d / 2}
+    x = structure.nominal_positions
+    low = Opening(np.zeros(3), np.array([0.0, 0.0, 1.0]), 0.92 * width(x, [0.0, 0.0, 1.0]))
+    t = np.linspace(0, 2 * np.pi, 6, endpoint=False) + np.pi / 6
+    shapes = [np.array([[1.2, -1], [1.2, 1], [-1.2, 1], [-1.2, -1]]),
+              np.stack([1.1 * np.cos(t), np.sin(t)], axis=1)]  # fmt: skip
+    obstacles: list[Obstacle] = [low]
+    for k, shape in enumerate(shapes, start=1):
+        centre = np.array([SPACING * d * k, 0.0, 0.0])
+        probe = Window(centre, [1.0, 0.0, 0.0], shape, **wall)
+        scale = 0.9 * passing_scale(structure, probe)
+        obstacles.append(Window(centre, [1.0, 0.0, 0.0], scale * shape, **wall))
+    lead = SPACING * d * np.array([1.0, 0.0, 0.0])
+    return Course(tuple(obstacles), -lead, obstacles[-1].position + lead, "windows",
+                  plate_size=PLATE_SIZE * d, plate_thickness=PLATE_THICKNESS * d)  # fmt: skip
+
+
+def preset_course(structure: Structure, name: str = "slots") -> Course:
+    """Named scenes: ``slots`` (a low gap, a vertical slot, a slanted slot, a tight low gap)
+    and ``windows`` (a low gap, a rectangular window, a hexagonal window).
+
+    Widths are fractions of the robot's nominal width along each normal (windows: 0.9 of
+    the size at which the nominal shape just passes), and distances and plates multiples
+    of its nominal diameter (:data:`SPACING`, :data:`PLATE_SIZE`), so the scene adapts to
+    the structure.
 
     Example:
         >>> import tensegrity_rs as tr
         >>> [round(o.width, 3) for o in preset_course(tr.six_bar()).openings]
         [0.432, 0.395, 0.488, 0.418]
+        >>> [o.size() for o in preset_course(tr.six_bar(), "windows").openings]
+        ['gap 0.432', 'rectangle 0.507 x 0.423', '6-gon, narrowest 0.481']
     """
+    if name == "windows":
+        return _windows_scene(structure)
     scenes = {
         "slots": (
             [[0, 0, 1], [0, 1, 0], [0, 1, 1], [0, 0.3, 1]],
@@ -500,7 +649,8 @@ def preset_course(structure: Structure, name: str = "slots") -> Course:
         ),
     }
     if name not in scenes:
-        raise _core.TensegrityInputError(f"name: unknown scene {name!r}; known: {sorted(scenes)}")
+        known = sorted([*scenes, "windows"])
+        raise _core.TensegrityInputError(f"name: unknown scene {name!r}; known: {known}")
     normals, fractions = scenes[name]
     return _scene(structure, unit_directions(normals), np.array(fractions), name)
 

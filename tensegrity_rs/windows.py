@@ -243,7 +243,7 @@ class Window:
             sides = np.linalg.norm(o - np.roll(o, -1, axis=0), axis=1)
             d = o - np.roll(o, -1, axis=0)
             if abs(d[0] @ d[1]) <= 1e-9 * sides[0] * sides[1] and np.allclose(sides[:2], sides[2:]):
-                return f"rectangle {sides[0]:.3f} x {sides[1]:.3f}"
+                return f"rectangle {sides[1]:.3f} x {sides[0]:.3f}"
         return f"{len(o)}-gon, narrowest {self.width:.3f}"
 
     def boxes(self) -> tuple[tuple[NDArray, NDArray, NDArray], ...]:
@@ -389,9 +389,18 @@ def random_outline(rng: np.random.Generator, polygon: bool) -> NDArray[np.float6
             return np.stack([aspect * np.cos(t), np.sin(t)], axis=1)
 
 
-def _passing_scale(structure: Structure, window: Window) -> float:
+def passing_scale(structure: Structure, window: Window) -> float:
     """The scale of the window's outline at which the nominal shape just passes (excess 0),
-    by bisection (the excess falls as the outline grows, since it contains the origin)."""
+    by bisection (the excess falls as the outline grows, since it contains the origin).
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> w = Window.rectangle([0, 0, 0], [1, 0, 0], 1.0, 1.0)
+        >>> s = tr.six_bar()
+        >>> round(passing_scale(s, w), 6) == round(max(tr.width(s.nominal_positions, a)
+        ...     for a in ([0, 1.0, 0], [0, 0, 1.0])), 6)
+        True
+    """
     x = structure.nominal_positions + window.position
 
     def excess(scale: float) -> float:
@@ -451,7 +460,7 @@ def window_study(
             rot = np.array([[np.cos(turn), -np.sin(turn)], [np.sin(turn), np.cos(turn)]])
             shape = random_outline(rng, polygon=k % 2 == 1) @ rot.T
             probe = Window(np.zeros(3), n, shape)
-            scale = f * _passing_scale(structure, probe)
+            scale = f * passing_scale(structure, probe)
             windows.append(Window(np.zeros(3), n, scale * shape))
         proposals = np.tile(rest, (count, 1))
         out = certify_windows(structure, proposals, windows, bounds=bounds, threads=threads)
