@@ -14,6 +14,7 @@ __all__ = [
     "TensegrityInputError",
     "best_fit",
     "certify",
+    "certify_windows",
     "check_columns",
     "check_destination",
     "check_openings",
@@ -49,6 +50,7 @@ __all__ = [
     "unit_directions",
     "verify_content",
     "widths",
+    "window_excess",
     "write_structure_file",
 ]
 
@@ -151,6 +153,25 @@ def certify(
     max_iter: int,
     bounds: tuple[float, float],
     threads: int | None,
+) -> dict[str, Any]: ...
+def certify_windows(
+    structure: Structure,
+    proposals: NDArray[np.float64],
+    fallbacks: NDArray[np.float64] | None,
+    normals: NDArray[np.float64],
+    faces: list[NDArray[np.float64]],
+    offsets: list[NDArray[np.float64]],
+    margin: float,
+    max_iter: int,
+    bounds: tuple[float, float],
+    threads: int | None,
+) -> dict[str, Any]: ...
+def window_excess(
+    positions: NDArray[np.float64],
+    nodes: int,
+    normal: NDArray[np.float64],
+    faces: NDArray[np.float64],
+    offsets: NDArray[np.float64],
 ) -> dict[str, Any]: ...
 def replay_path(
     structure: Structure,

@@ -286,13 +286,19 @@ def _run_course(args: argparse.Namespace) -> int:
             require_plotly()
         except ImportError as e:
             raise _core.TensegrityInputError(f"--html: {e}") from None
-    structure = _structure(args.structure)
+    scene = None
+    if args.scene not in ("random", "slots", "windows"):
+        from tensegrity_rs.scene import read_scene
+
+        scene = read_scene(args.scene)  # a course file: refused before any work
+    structure = _structure(args.structure or (scene and scene.structure) or "six-bar")
     bounds = actuator_bounds(structure, args.spread)  # bad --spread: refused before any work
-    course = (
-        random_course(structure, args.count, args.seed)
-        if args.scene == "random"
-        else preset_course(structure, args.scene)
-    )
+    if scene is not None:
+        course = scene.course
+    elif args.scene == "random":
+        course = random_course(structure, args.count, args.seed)
+    else:
+        course = preset_course(structure, args.scene)
     proposer = fallbacks = None
     if args.predictor is not None:
         from tensegrity_rs.predictor import Predictor
@@ -320,15 +326,22 @@ def add_course(subparsers: argparse._SubParsersAction) -> None:
     """``tensegrity course``: run a robot (``--structure``) through an obstacle course."""
     course = subparsers.add_parser(
         "course",
-        help="run the robot through a course of plate pairs; figures and an animation",
-        description="Certify a configuration for every opening of a course (network proposal "
-        "with --predictor, else the nominal rest lengths; repair; nearest fitting --pool "
-        "configuration as the fallback), morph quasi-statically between them, check every "
-        "frame against every plate, and write the figures. Exit code 1 when the robot does "
-        "not get through.",
+        help="run the robot through a course of plate pairs and windows; figures and an animation",
+        description="Certify a configuration for every obstacle of a course (network proposal "
+        "with --predictor, for a window its most restrictive slab, else the nominal rest "
+        "lengths; repair; nearest fitting --pool configuration as the fallback), morph "
+        "quasi-statically between them, check every frame against every plate and wall, and "
+        "write the figures. Exit code 1 when the robot does not get through.",
     )
-    add_structure_option(course)
-    course.add_argument("--scene", default="slots", help="slots (preset) or random")
+    course.add_argument("--structure", default=None, metavar="SPEC",
+                        help=STRUCTURE_HELP + " (default: the course file's structure, else "
+                        "six-bar)")  # fmt: skip
+    course.add_argument(
+        "--scene",
+        default="slots",
+        help="slots or windows (presets), random, or a course file PATH.json|PATH.toml "
+        "(docs/courses.md)",
+    )
     course.add_argument("--count", type=int, default=6, help="openings of a random scene")
     course.add_argument("--seed", type=int, default=0, help="seed of a random scene")
     course.add_argument("--predictor", type=Path, default=None, help="checkpoint directory")

@@ -4,7 +4,8 @@ quasi-static transitions.
 A plate pair is an opening: two parallel plates with unit normal ``a`` and a gap ``h`` centred
 at a point of the path. A window (:class:`~tensegrity_rs.windows.Window`) is a convex hole
 in a wall crossed by the path; it is certified against all of its faces at once, from the
-proposal for its most restrictive slab. The robot keeps its body-frame orientation (it translates), takes a
+proposal for its most restrictive slab. The robot keeps its body-frame orientation (it
+translates), takes a
 certified configuration for every opening, and between openings morphs quasi-statically:
 the actuated rest lengths are interpolated in small steps, each solved warm-started from the
 last, checked stable and continuous (a step that moves the nodes far more than its neighbours,

@@ -2,7 +2,8 @@
 
 Dataset (pool of equilibria, labelled openings, Parquet), training (the paper's protocol as
 a baseline row and ours), FK-verified evaluation, certified morphing, rotation-aware
-fitting, two obstacle courses, figures, and ``runs/<name>/report.md`` with every number.
+fitting, three obstacle courses (one with windows), random windows, figures, and
+``runs/<name>/report.md`` with every number.
 Run as ``python -m tensegrity_rs.demo [--name NAME] [--pool N] [--openings K] [--epochs E]``.
 """
 
@@ -50,7 +51,7 @@ def main(argv: list[str] | None = None) -> Path:
     Example:
         >>> import tempfile
         >>> report = main(["--out", tempfile.mkdtemp(), "--pool", "300", "--openings", "600",
-        ...                "--epochs", "2", "--no-animation", "--quiet"])
+        ...                "--epochs", "2", "--windows", "4", "--no-animation", "--quiet"])
         >>> report.name
         'report.md'
     """
@@ -64,6 +65,7 @@ def main(argv: list[str] | None = None) -> Path:
     parser.add_argument("--repeats", type=int, default=3, help="repeats per protocol")
     parser.add_argument("--layout", default="80-80-60-50", help="hidden layout (Table 1)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--windows", type=int, default=30, help="random windows per size")
     parser.add_argument("--no-animation", action="store_true", help="skip the GIF")
     parser.add_argument("--quiet", action="store_true", help="no progress bars or echo")
     args = parser.parse_args(argv)
@@ -203,7 +205,9 @@ def main(argv: list[str] | None = None) -> Path:
     # Obstacle courses ------------------------------------------------------------------------
     proposer = predictor_proposer(predictor)
     lines += ["## Obstacle courses", ""]
-    for course in (preset_course(robot, "slots"), random_course(robot, 6, args.seed)):
+    courses = [preset_course(robot, "slots"), random_course(robot, 6, args.seed),
+               preset_course(robot, "windows")]  # fmt: skip
+    for course in courses:
         result = run_course(robot, course, proposer, fallbacks=pool_proposer(pool), bounds=bounds)
         plot_course(result, run / f"course-{course.name}.png")
         for k in range(len(course.openings)):
@@ -221,6 +225,21 @@ def main(argv: list[str] | None = None) -> Path:
             f"![opening 0](course-{course.name}-opening-0.png){gif}",
             "",
         ]
+    # Windows: certified share on random windows of decreasing size -------------------------
+    from tensegrity_rs.windows import study_table, window_study
+
+    t0 = time.perf_counter()
+    rows = window_study(robot, (1.0, 0.9, 0.8, 0.7), args.windows, args.seed, bounds=bounds)
+    lines += [
+        "## Windows (random, translating, from the nominal rest lengths)",
+        "",
+        "Each window at a fraction of the size at which the nominal shape just passes it; "
+        "certified against all its faces at once, beside the certificate of its most "
+        f"restrictive slab alone ({time.perf_counter() - t0:.1f} s):",
+        "",
+        study_table(rows),
+        "",
+    ]
     lines += [f"Total time {time.perf_counter() - clock:.0f} s.", ""]
     report = run / "report.md"
     report.write_text("\n".join(lines))

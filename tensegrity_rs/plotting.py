@@ -159,8 +159,8 @@ def opening_figure(result, k: int) -> Figure:
     side.set_xlabel("")
     side.set_title("along the path (x points at you)", fontsize=9)
     fig.suptitle(
-        f"opening {k}: normal ({o.normal[0]:+.2f}, {o.normal[1]:+.2f}, {o.normal[2]:+.2f}), "
-        f"gap h = {o.width:.3f}, robot width {r.morph.width[0]:.3f}, "
+        f"{'window' if hasattr(o, 'outline') else 'opening'} {k}: normal ({o.normal[0]:+.2f}, "
+        f"{o.normal[1]:+.2f}, {o.normal[2]:+.2f}), {o.size()}, robot width {r.morph.width[0]:.3f}, "
         f"clearance {r.clearance:+.4f} ({r.morph.source[0]})"
     )
     return fig

@@ -90,17 +90,28 @@ def _shape_traces(
         xs, ys, zs = _segments(x, pairs)
         traces.append(
             go.Scatter3d(
-                x=xs, y=ys, z=zs, mode="lines", name=f"{kind} ({len(pairs)})",
-                line={"color": colour, "width": width}, hoverinfo="name",
+                x=xs,
+                y=ys,
+                z=zs,
+                mode="lines",
+                name=f"{kind} ({len(pairs)})",
+                line={"color": colour, "width": width},
+                hoverinfo="name",
                 meta={"kind": kind},
             )  # fmt: skip
         )
     px, py, pz = np.round(x, DECIMALS).T.tolist()  # plain JSON lists, as the members'
     traces.append(
         go.Scatter3d(
-            x=px, y=py, z=pz, mode="markers", name=f"nodes ({len(x)})",
-            marker={"size": node_size, "color": "black"}, meta={"kind": "nodes"},
-            hovertext=[f"node {i}" for i in range(len(x))], hoverinfo="text",
+            x=px,
+            y=py,
+            z=pz,
+            mode="markers",
+            name=f"nodes ({len(x)})",
+            marker={"size": node_size, "color": "black"},
+            meta={"kind": "nodes"},
+            hovertext=[f"node {i}" for i in range(len(x))],
+            hoverinfo="text",
         )  # fmt: skip
     )
     return traces
@@ -227,7 +238,7 @@ def view_course(result: CourseResult, path: str | Path) -> Path:
     above = np.where(np.arange(len(labels)) % 2 == 0, 1.0, -1.0)  # alternate: labels apart
     labels[:, 2] += above * (course.plate_size / 2 + 0.15)
     texts = [
-        f"{r.index}: h {course.openings[r.index].width:.3f}, clearance {r.clearance:+.4f}"
+        f"{r.index}: {course.openings[r.index].size()}, clearance {r.clearance:+.4f}"
         for r in result.openings
     ]
     static = [

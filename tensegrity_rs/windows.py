@@ -55,8 +55,10 @@ def _segments_touch(p, q, r, s, tol: float) -> bool:
         return True
 
     def on(a, b, c, o) -> bool:  # c on segment ab, given cross(b - a, c - a) = o
-        return abs(o) <= tol and min(a[0], b[0]) - tol <= c[0] <= max(a[0], b[0]) + tol and (
-            min(a[1], b[1]) - tol <= c[1] <= max(a[1], b[1]) + tol
+        return (
+            abs(o) <= tol
+            and min(a[0], b[0]) - tol <= c[0] <= max(a[0], b[0]) + tol
+            and (min(a[1], b[1]) - tol <= c[1] <= max(a[1], b[1]) + tol)
         )
 
     return on(p, q, r, o1) or on(p, q, s, o2) or on(r, s, p, o3) or on(r, s, q, o4)
@@ -73,10 +75,10 @@ def check_outline(outline: ArrayLike, name: str = "outline") -> NDArray[np.float
     Example:
         >>> check_outline([[1, -1], [-1, -1], [-1, 1], [1, 1]]).tolist()[0]
         [1.0, 1.0]
-        >>> check_outline([[0, 0], [1, 0], [0, 1], [1, 1]])
+        >>> check_outline([[0, 0], [1, 0], [0, 1], [1, 1]])  # doctest: +ELLIPSIS
         Traceback (most recent call last):
         ...
-        _core.TensegrityInputError: outline: edges 1 and 3 cross (the outline is not a simple polygon)
+        _core.TensegrityInputError: outline: edges 1 and 3 cross (the outline is not a ...)
     """
     p = floats(outline, name)
     if p.ndim != 2 or p.shape[1] != 2:
@@ -97,7 +99,9 @@ def check_outline(outline: ArrayLike, name: str = "outline") -> NDArray[np.float
             if j == i + 1 or (i == 0 and j == v - 1):
                 continue  # neighbours share a vertex
             if _segments_touch(p[i], p[(i + 1) % v], p[j], p[(j + 1) % v], tol * scale):
-                raise _error(f"{name}: edges {i} and {j} cross (the outline is not a simple polygon)")
+                raise _error(
+                    f"{name}: edges {i} and {j} cross (the outline is not a simple polygon)"
+                )
     area = 0.5 * float(_cross2(p, np.roll(p, -1, axis=0)).sum())
     if abs(area) <= 1e-12 * scale**2:
         raise _error(f"{name}: has zero area")
@@ -154,8 +158,10 @@ class Window:
 
     Example:
         >>> w = Window.rectangle([0, 0, 0], [1, 0, 0], 0.4, 0.3)
-        >>> w.faces()[0].round(6).tolist(), w.faces()[1].tolist()
-        ([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]], [0.2, 0.15, 0.2, 0.15])
+        >>> w.faces()[0].round(6).tolist()
+        [[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]
+        >>> w.faces()[1].tolist()
+        [0.2, 0.15, 0.2, 0.15]
         >>> w.narrowest[1], len(w.boxes())
         (0.3, 4)
     """
@@ -215,7 +221,8 @@ class Window:
         return self.position + self.outline @ self._axes
 
     def faces(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Unit outward face normals (V, 3) and offsets (V,): inside is ``A (y - position) <= b``."""
+        """Unit outward face normals ``A`` (V, 3) and offsets ``b`` (V,): inside is
+        ``A (y - position) <= b``."""
         p, q = self.outline, np.roll(self.outline, -1, axis=0)
         d = q - p
         e = np.stack([d[:, 1], -d[:, 0]], axis=1) / np.linalg.norm(d, axis=1, keepdims=True)
@@ -509,8 +516,16 @@ def study_table(rows: list[dict[str, object]]) -> str:
 
 
 def main(argv: list[str] | None = None) -> str:
-    """``python -m tensegrity_rs.windows [--count N] [--seed S] [--spread X]``: prints the
-    study's table for the six-bar (or ``--structure``)."""
+    """``python -m tensegrity_rs.windows [--count N] [--seed S] [--spread X] [--fractions
+    F,F,...] [--structure SPEC]``: prints (and returns) the table of :func:`window_study`
+    for the six-bar or ``--structure``, in the actuator range of ``--spread``.
+
+    Example:
+        >>> table = main(["--count", "2", "--fractions", "0.9"])  # doctest: +ELLIPSIS
+        | size / passing size | ...
+        >>> len(table.splitlines())
+        3
+    """
     from tensegrity_rs.cli import _structure
     from tensegrity_rs.morphing import actuator_bounds
 
