@@ -207,13 +207,16 @@ def main(argv: list[str] | None = None) -> Path:
     lines += ["## Obstacle courses", ""]
     courses = [preset_course(robot, "slots"), random_course(robot, 6, args.seed),
                preset_course(robot, "windows")]  # fmt: skip
+    # Every obstacle's figure for the windows course, the first for the others.
+    shown = lambda c: range(len(c.openings)) if c.name == "windows" else [0]  # noqa: E731
     for course in courses:
         result = run_course(robot, course, proposer, fallbacks=pool_proposer(pool), bounds=bounds)
         plot_course(result, run / f"course-{course.name}.png")
         for k in range(len(course.openings)):
             plot_opening(result, k, run / f"course-{course.name}-opening-{k}.png")
         gif = ""
-        if not args.no_animation:
+        # The windows course adds figures, not a third GIF (that would add about 45 s).
+        if not args.no_animation and course.name != "windows":
             animate_course(result, run / f"course-{course.name}.gif")
             gif = f" ![animation](course-{course.name}.gif)"
         lines += [
@@ -222,7 +225,9 @@ def main(argv: list[str] | None = None) -> Path:
             result.table(),
             "",
             f"![course](course-{course.name}.png) "
-            f"![opening 0](course-{course.name}-opening-0.png){gif}",
+            + " ".join(f"![obstacle {k}](course-{course.name}-opening-{k}.png)"
+                       for k in shown(course))  # fmt: skip
+            + gif,
             "",
         ]
     # Windows: certified share on random windows of decreasing size -------------------------
