@@ -355,6 +355,70 @@ def certify_windows(
                        width=width, **out)  # fmt: skip
 
 
+def turned(window: Window, rotation: ArrayLike) -> Window:
+    """The window as a robot turned by ``rotation`` (3, 3) sees it in its own body frame:
+    the window turned by the inverse rotation about its position. Certifying the turned
+    window certifies the robot turned rigidly (at nominal, before morphing) by
+    ``rotation``: its nodes ``rotation @ r_k + position + rotation @ translation`` lie in
+    the original window, ``translation`` being the turned certificate's.
+
+    Example:
+        >>> w = Window.rectangle([0, 0, 0], [1, 0, 0], 0.5, 0.4)
+        >>> quarter = np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1.0]])  # z by 90 degrees
+        >>> turned(w, quarter).normal.round(12).tolist()
+        [0.0, -1.0, 0.0]
+    """
+    r = floats(rotation, "rotation")
+    if r.shape != (3, 3) or not np.allclose(r @ r.T, np.eye(3), atol=1e-9):
+        raise _error("rotation: must be a (3, 3) rotation matrix")
+    back = r.T
+    return Window(window.position, back @ window.normal, window.outline, back @ window.up,
+                  window.thickness, window.extent)  # fmt: skip
+
+
+def best_turn(positions: ArrayLike, window: Window, samples: int = 36) -> tuple[NDArray, float]:
+    """The paper's eq. 7 for a window: the rotation (3, 3) of the configuration (n, 3)
+    among candidates that leaves the least excess, and that excess (<= 0: the turned
+    configuration passes, which is then certain; > 0 only says that no candidate passes).
+
+    Candidates: no turn; the smallest turn of the configuration's narrowest direction
+    (exact minimum width) onto the window's narrowest direction, followed by ``samples``
+    rolls about that direction; and ``samples`` spins about the window's normal.
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> s = tr.six_bar()
+        >>> w = Window.rectangle([0, 0, 0], [1, 0, 0], 0.6, 0.425)
+        >>> r, e = best_turn(s.nominal_positions, w)
+        >>> bool(w.excess(s.nominal_positions)[0] > 0), bool(e <= 0)
+        (True, True)
+    """
+    from tensegrity_rs.openings import min_width_opening, rotation_between
+
+    x = floats(positions, "positions")
+    if x.ndim != 2 or x.shape[1] != 3:
+        raise _error(f"positions: must have shape (n, 3), got {x.shape}")
+    samples = integer(samples, "samples", 1)
+    centred = x - x.mean(axis=0)
+
+    def about(axis: NDArray, angle: float) -> NDArray:
+        k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+        return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * k @ k
+
+    a = window.narrowest[0]
+    align = rotation_between(min_width_opening(centred)[0], a)
+    angles = np.linspace(0, np.pi, samples, endpoint=False)
+    candidates = np.array(
+        [np.eye(3)]
+        + [about(a, t) @ align for t in angles]
+        + [about(window.normal, t) for t in angles + np.pi / samples]
+    )
+    shapes = np.einsum("cij,nj->cni", candidates, centred) + window.position
+    excess, _ = window.excess(shapes)
+    best = int(np.argmin(excess))
+    return candidates[best], float(excess[best])
+
+
 def slab_of(windows: list[Window] | tuple[Window, ...]) -> tuple[NDArray, NDArray]:
     """Directions (K, 3) and widths (K,) of the windows' most restrictive slabs: what a slab
     predictor is asked for a window's proposal.
@@ -439,7 +503,9 @@ def window_study(
     (:func:`random_outline`), random normals and in-plane rotations. Each is certified
     from the nominal rest lengths (:func:`certify_windows`); for comparison the most
     restrictive slab alone is certified too (:func:`~tensegrity_rs.morphing.certify`), and
-    ``slab_passes`` is the share whose slab certificate also passes the window. ``narrowest``
+    ``slab_passes`` is the share whose slab certificate also passes the window. ``turned``
+    is the share certified translating or after the rigid turn of :func:`best_turn`
+    (certified against the :func:`turned` window). ``narrowest``
     is the windows' median narrowest width over the robot's exact nominal minimum width.
 
     Example:
@@ -471,6 +537,9 @@ def window_study(
             windows.append(Window(np.zeros(3), n, scale * shape))
         proposals = np.tile(rest, (count, 1))
         out = certify_windows(structure, proposals, windows, bounds=bounds, threads=threads)
+        # Eq. 7: turned first (the best candidate turn of the nominal shape), then morphed.
+        facing = [turned(w, best_turn(structure.nominal_positions, w)[0]) for w in windows]
+        turn = certify_windows(structure, proposals, facing, bounds=bounds, threads=threads)
         a, h = slab_of(windows)
         slab = certify(structure, proposals, a, h, bounds=bounds, threads=threads)
         slab_in = np.array([w.excess(x)[0] <= 0 for w, x in zip(windows, slab.positions)])
@@ -483,6 +552,7 @@ def window_study(
                 "certified": float(out.fitted.mean()),
                 "rectangles": float(out.fitted[~polygon].mean()),
                 "polygons": float(out.fitted[polygon].mean()) if polygon.any() else float("nan"),
+                "turned": float((out.fitted | turn.fitted).mean()),
                 "slab_certified": float(slab.fitted.mean()),
                 "slab_passes": float((slab.fitted & slab_in).mean()),
                 "median_steps": float(np.median([len(p) - 1 for p in out.path])),
@@ -496,21 +566,22 @@ def study_table(rows: list[dict[str, object]]) -> str:
 
     Example:
         >>> print(study_table([{"fraction": 0.9, "windows": 2, "narrowest": 1.0,
-        ...     "certified": 1.0, "rectangles": 1.0, "polygons": 1.0, "slab_certified": 1.0,
-        ...     "slab_passes": 0.5, "median_steps": 3.0}]).splitlines()[2])
-        | 0.90 | 2 | 1.000 | 100.0% | 100.0% | 100.0% | 100.0% | 50.0% | 3 |
+        ...     "certified": 1.0, "rectangles": 1.0, "polygons": 1.0, "turned": 1.0,
+        ...     "slab_certified": 1.0, "slab_passes": 0.5, "median_steps": 3.0}]).splitlines()[2])
+        | 0.90 | 2 | 1.000 | 100.0% | 100.0% | 100.0% | 100.0% | 100.0% | 50.0% | 3 |
     """
     out = [
         "| size / passing size | windows | narrowest / nominal min width | certified "
-        "| rectangles | polygons | slab alone certified | slab certificate passes window "
-        "| median path steps |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| rectangles | polygons | with a turn (eq. 7) | slab alone certified "
+        "| slab certificate passes window | median path steps |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         out.append(
             f"| {r['fraction']:.2f} | {r['windows']} | {r['narrowest']:.3f} "
             f"| {r['certified']:.1%} | {r['rectangles']:.1%} | {r['polygons']:.1%} "
-            f"| {r['slab_certified']:.1%} | {r['slab_passes']:.1%} | {r['median_steps']:.0f} |"
+            f"| {r['turned']:.1%} | {r['slab_certified']:.1%} | {r['slab_passes']:.1%} "
+            f"| {r['median_steps']:.0f} |"
         )
     return "\n".join(out)
 

@@ -13,7 +13,14 @@ import tensegrity_rs as tr
 from tensegrity_rs.course import points_in_box, preset_course, run_course
 from tensegrity_rs.morphing import actuator_bounds, certify
 from tensegrity_rs.scene import read_scene, scene_data, write_scene
-from tensegrity_rs.windows import Window, certify_windows, check_outline, passing_scale
+from tensegrity_rs.windows import (
+    Window,
+    best_turn,
+    certify_windows,
+    check_outline,
+    passing_scale,
+    turned,
+)
 
 HALL = Path(__file__).resolve().parent.parent / "examples" / "hall.toml"
 
@@ -308,3 +315,17 @@ def test_a_course_file_with_windows_runs_end_to_end(robot, tmp_path, capsys) -> 
     table = capsys.readouterr().out
     assert code == 0 and table.count("| window |") == 2 and "| plates |" in table
     assert (tmp_path / "hall-opening-2.png").exists()
+
+
+def test_a_turned_certificate_places_the_turned_robot_in_the_window(robot) -> None:
+    # Too small for the nominal shape whichever way it translates, not once it turns.
+    w = Window.rectangle([0.3, 0.0, 0.2], [1.0, 0.2, 0.1], 0.58, 0.41, up=[0.0, 0.3, 1.0])
+    x = robot.nominal_positions
+    assert w.excess(x + w.position)[0] > 0
+    rotation, excess = best_turn(x, w)
+    np.testing.assert_allclose(rotation @ rotation.T, np.eye(3), atol=1e-12)
+    assert excess < w.excess(x + w.position)[0]
+    out = certify_windows(robot, robot.rest_lengths[None], [turned(w, rotation)])
+    assert out.fitted[0]
+    world = out.positions[0] @ rotation.T + w.position + rotation @ out.translation[0]
+    assert numpy_inside(world - w.position, w, np.zeros(3)) <= 0
