@@ -148,7 +148,7 @@ def default_up(normal: ArrayLike) -> NDArray[np.float64]:
     return up / np.linalg.norm(up)
 
 
-@dataclass(frozen=True, repr=False)
+@dataclass(frozen=True, repr=False, eq=False)
 class Window:
     """A convex hole in a wall; see the module notes for the coordinates.
 
@@ -164,6 +164,8 @@ class Window:
         [0.2, 0.15, 0.2, 0.15]
         >>> w.narrowest[1], len(w.boxes())
         (0.3, 4)
+        >>> w
+        Window(rectangle 0.400 x 0.300, position=(0, 0, 0), normal=(+1.000, +0.000, +0.000))
     """
 
     position: NDArray[np.float64]
@@ -194,6 +196,11 @@ class Window:
         object.__setattr__(self, "up", v)
         object.__setattr__(self, "outline", check_outline(self.outline))
         object.__setattr__(self, "_axes", np.array([np.cross(v, n), v]))
+
+    def __repr__(self) -> str:
+        p, n = self.position, self.normal
+        return (f"Window({self.size()}, position=({p[0]:.4g}, {p[1]:.4g}, {p[2]:.4g}), "
+                f"normal=({n[0]:+.3f}, {n[1]:+.3f}, {n[2]:+.3f}))")  # fmt: skip
 
     @classmethod
     def rectangle(

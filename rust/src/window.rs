@@ -160,6 +160,13 @@ impl Prism {
     /// (a point or a segment); the mean of its vertices is returned, so that a direction
     /// with room to spare is centred as the slab repair centres its slab.
     pub fn excess(&self, x: &[f64]) -> Excess {
+        if x.iter().any(|v| !v.is_finite()) {
+            // A diverged configuration passes nothing (max/min would skip its NaNs).
+            return Excess {
+                excess: f64::NAN,
+                translation: [f64::NAN; 3],
+            };
+        }
         let lifted: Vec<[f64; 3]> = self.faces.iter().map(|f| self.lift(f.0)).collect();
         let rows: Vec<([f64; 2], f64)> = self
             .faces
@@ -327,6 +334,8 @@ mod tests {
         tilted[2] = 0.1;
         assert_eq!(bad(&n, &tilted, &[1.0; 4]), "faces");
         assert_eq!(bad(&n, &[f64::NAN; 12], &[1.0; 4]), "faces");
+        let square_prism = Prism::new(&n, &square, &[1.0; 4]).unwrap();
+        assert!(square_prism.excess(&[0.0, f64::NAN, 0.0]).excess.is_nan());
         let many: Vec<f64> = (0..33)
             .flat_map(|k| {
                 let t = k as f64 * std::f64::consts::TAU / 33.0;
