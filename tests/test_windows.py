@@ -329,3 +329,16 @@ def test_a_turned_certificate_places_the_turned_robot_in_the_window(robot) -> No
     assert out.fitted[0]
     world = out.positions[0] @ rotation.T + w.position + rotation @ out.translation[0]
     assert numpy_inside(world - w.position, w, np.zeros(3)) <= 0
+
+
+def test_the_course_command_refuses_a_bad_file_in_one_line(tmp_path, capsys) -> None:
+    from tensegrity_rs.cli import main
+
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(_with(lambda d: d["obstacles"][0].update(position=[-3, 0, 0]))))
+    out = tmp_path / "out"
+    capsys.readouterr()
+    assert main(["course", "--scene", str(bad), "--no-animation", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "bad.json: obstacles[0].position: lies behind" in err
+    assert not out.exists(), "nothing written"
