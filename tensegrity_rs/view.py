@@ -90,28 +90,17 @@ def _shape_traces(
         xs, ys, zs = _segments(x, pairs)
         traces.append(
             go.Scatter3d(
-                x=xs,
-                y=ys,
-                z=zs,
-                mode="lines",
-                name=f"{kind} ({len(pairs)})",
-                line={"color": colour, "width": width},
-                hoverinfo="name",
+                x=xs, y=ys, z=zs, mode="lines", name=f"{kind} ({len(pairs)})",
+                line={"color": colour, "width": width}, hoverinfo="name",
                 meta={"kind": kind},
             )  # fmt: skip
         )
     px, py, pz = np.round(x, DECIMALS).T.tolist()  # plain JSON lists, as the members'
     traces.append(
         go.Scatter3d(
-            x=px,
-            y=py,
-            z=pz,
-            mode="markers",
-            name=f"nodes ({len(x)})",
-            marker={"size": node_size, "color": "black"},
-            meta={"kind": "nodes"},
-            hovertext=[f"node {i}" for i in range(len(x))],
-            hoverinfo="text",
+            x=px, y=py, z=pz, mode="markers", name=f"nodes ({len(x)})",
+            marker={"size": node_size, "color": "black"}, meta={"kind": "nodes"},
+            hovertext=[f"node {i}" for i in range(len(x))], hoverinfo="text",
         )  # fmt: skip
     )
     return traces
