@@ -463,8 +463,9 @@ def replay_course(
                        node_mass=node_mass, damping_ratio=damping_ratio)  # fmt: skip
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
-    plate_of = {mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"plate_{b}"): b // 2
-                for b in range(len(boxes))}  # fmt: skip
+    owners = [k for k in range(len(course.openings)) for _ in course.plates(k)]
+    plate_of = {mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"plate_{b}"): owner
+                for b, owner in enumerate(owners)}  # fmt: skip
     sim = _Simulation(mujoco, model, data, _tension_only(structure, cables), ~structure.is_rod,
                       x0, plate_of, hold_orientation, per_segment)  # fmt: skip
     deviations, ends, morph_times, at_openings, slacks = [], [], [], [], []
@@ -474,9 +475,9 @@ def replay_course(
         points = _waypoints(course, place, run.placement, t.positions, k - 1 if k else None, k)
         sim.deviation, sim.slack = 0.0, False
         sim.hold(shape, points[0], points[1], v)
-        morph_times.append(sim.morph(t.rest_lengths, t.positions, points[1], points[2], speed))
+        morph_times.append(sim.morph(t.rest_lengths, t.positions, points[1:-1], speed))
         target = run.morph.positions[0]
-        sim.hold(target, points[2], points[3], v)
+        sim.hold(target, points[-2], points[-1], v)
         ends.append(float(np.abs(sim.positions() - (target + run.placement)).max()))
         at_openings.append(len(sim.frames))
         sim.frames.append(sim.positions())
@@ -487,8 +488,8 @@ def replay_course(
     end = course.end - shape.mean(axis=0)
     points = _waypoints(course, place, end, shape[None], len(result.openings) - 1)
     sim.deviation, sim.slack = 0.0, False
-    sim.hold(shape, points[0], points[1], v)
-    sim.hold(shape, points[1], points[3], v)
+    for p, q in zip(points[:-1], points[1:], strict=True):
+        sim.hold(shape, p, q, v)
     deviations[-1] = max(deviations[-1], sim.deviation)
     slacks[-1] = slacks[-1] or sim.slack
     openings = [
@@ -592,21 +593,24 @@ class _Simulation:
                 self._compare(shape)
             self._frame(steps, j)
 
-    def morph(self, rests, shapes, p0, p1, speed) -> float:
-        """Travel from p0 to p1 while the spring lengths follow ``rests``, no actuated one
-        faster than ``speed``; travel and morph start and end together, as the plan draws
-        them, so the robot reaches the next plates as the morph ends. Each planned shape is
-        compared when its step is reached. Returns the morph's time."""
+    def morph(self, rests, shapes, route, speed) -> float:
+        """Travel along the polyline ``route`` (P, 3) while the spring lengths follow
+        ``rests``, no actuated one faster than ``speed``; travel and morph start and end
+        together, as the plan draws them, so the robot reaches the next plates as the morph
+        ends. Each planned shape is compared when its step is reached. Returns the morph's
+        time."""
         changes = np.abs(np.diff(rests, axis=0)).max(axis=1)
         counts = np.maximum(np.ceil(changes / speed / self.dt).astype(int), 1)
         steps = int(counts.sum())
-        shift = (p1 - p0) / steps
+        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(route, axis=0), axis=1))])
+        along = [np.interp(np.linspace(0, arc[-1], steps + 1), arc, route[:, c]) for c in range(3)]
+        shifts = np.diff(np.column_stack(along), axis=0)
         j = 0
         for q, count in enumerate(counts):
             for s in range(1, count + 1):
                 rest = rests[q] + s / count * (rests[q + 1] - rests[q])
                 set_rest_lengths(self.model, rest, self.mask)
-                self._step(shift)
+                self._step(shifts[j])
                 self._frame(steps, j)
                 j += 1
             self._compare(shapes[q + 1])

@@ -227,7 +227,7 @@ def view_course(result: CourseResult, path: str | Path) -> Path:
     above = np.where(np.arange(len(labels)) % 2 == 0, 1.0, -1.0)  # alternate: labels apart
     labels[:, 2] += above * (course.plate_size / 2 + 0.15)
     texts = [
-        f"{r.index}: h {course.openings[r.index].width:.3f}, clearance {r.clearance:+.4f}"
+        f"{r.index}: {course.openings[r.index].size()}, clearance {r.clearance:+.4f}"
         for r in result.openings
     ]
     static = [
