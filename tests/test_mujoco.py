@@ -13,6 +13,7 @@ import tensegrity_rs as tr
 import tensegrity_rs.mujoco as tm  # imports without MuJoCo
 from conftest import numpy_forces
 from tensegrity_rs.course import Course, preset_course, run_course
+from tensegrity_rs.windows import Window
 
 try:
     mujoco = tm._mujoco()  # as the module imports it (headless: through EGL)
@@ -152,6 +153,20 @@ def test_slow_replay_passes_and_ends_certified(slots) -> None:
     for o, run in zip(replay.openings, slots.openings):
         change = np.abs(np.diff(run.transition.rest_lengths, axis=0)).max(axis=1).sum()
         assert o.morph_time == pytest.approx(change / 0.05, rel=0.05)
+
+
+@needs_mujoco
+def test_windows_course_replays_through_every_wall(robot) -> None:
+    # Windows own one box per edge and the path has waypoints between obstacles.
+    result = run_course(robot, preset_course(robot, "windows"), steps=10, frames_per_segment=2)
+    replay = tm.replay_course(result, 0.1)
+    assert replay.passed and len(replay.openings) == len(result.openings)
+    assert all(o.certified and o.contacts == 0 for o in replay.openings)
+    # Too fast and lightly damped it swings into the walls: contacts are the windows' own.
+    light = tm.replay_course(result, 1e4, damping_ratio=0.1)
+    windows = [k for k, o in enumerate(result.course.openings) if isinstance(o, Window)]
+    assert windows and not light.passed
+    assert all(light.openings[k].contacts > 0 for k in windows)
 
 
 @needs_mujoco
