@@ -5,12 +5,17 @@ from __future__ import annotations
 import os
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from tensegrity_rs import _core
 from tensegrity_rs._checks import flags, floats, indices, integer, structure_arg
+
+CableLaw = Literal["linear", "tension_only"]
+"""How cables act below their rest length: ``linear`` (they push, the default) or
+``tension_only`` (force ``mu max(0, l - rho)``: they go slack); docs/cables.md."""
 
 
 class Structure:
@@ -27,6 +32,12 @@ class Structure:
     same exactly and their nominal positions agree within 1e-9 in every coordinate; equal
     structures hash alike (:attr:`digest`).
 
+    ``cable_law`` is the cables' force law (:data:`CableLaw`): ``"linear"`` (the default:
+    every member a bilateral spring, so a cable shorter than its rest length pushes) or
+    ``"tension_only"`` (a cable carries ``mu max(0, l - rho)`` and goes slack), see
+    docs/cables.md. The nominal equilibrium is solved under the linear law and then
+    verified under the chosen one, so it is the same shape whenever its cables are taut.
+
     Example:
         >>> import numpy as np, tensegrity_rs as tr
         >>> s = tr.six_bar()
@@ -42,9 +53,11 @@ class Structure:
         rest_lengths: ArrayLike,
         initial_guess: ArrayLike,
         actuated: ArrayLike | None = None,
+        cable_law: CableLaw = "linear",
     ) -> None:
         model = _model_arrays(members, is_rod, stiffness, rest_lengths, actuated)
-        self._core = _core.Structure(*model, _matrix(initial_guess, "initial_guess"))
+        core = _core.Structure(*model, _matrix(initial_guess, "initial_guess"))
+        self._core = _with_law(core, cable_law)
 
     @classmethod
     def from_nominal(
@@ -55,12 +68,13 @@ class Structure:
         rest_lengths: ArrayLike,
         nominal_positions: ArrayLike,
         actuated: ArrayLike | None = None,
+        cable_law: CableLaw = "linear",
     ) -> Structure:
         """A structure from stored arrays, its ``nominal_positions`` (n, 3) kept bit for bit.
 
         Nothing is solved: the positions must be centred, in balance at the nominal rest
-        lengths (net node force at most 1e-8) and stable, or TensegrityInputError names
-        ``nominal_positions``.
+        lengths (net node force at most 1e-8) and stable (under ``cable_law`` too), or
+        TensegrityInputError names ``nominal_positions`` (``cable_law``).
 
         Example:
             >>> s = six_bar()
@@ -71,7 +85,7 @@ class Structure:
         """
         model = _model_arrays(members, is_rod, stiffness, rest_lengths, actuated)
         nominal = _matrix(nominal_positions, "nominal_positions")
-        return cls._wrap(_core.Structure.from_nominal(*model, nominal))
+        return cls._wrap(_with_law(_core.Structure.from_nominal(*model, nominal), cable_law))
 
     @classmethod
     def from_file(cls, path: str | os.PathLike[str]) -> Structure:
@@ -151,8 +165,8 @@ class Structure:
         """The first part in which ``other`` is another structure, or None when it is the same.
 
         The parts: ``num_nodes``, ``members``, ``is_rod``, ``stiffness``, ``rest_lengths``,
-        ``actuated`` (compared exactly) and ``nominal_positions`` (within 1e-9: they are
-        solved, and solves on other CPUs may differ in the last bits).
+        ``actuated``, ``cable_law`` (compared exactly) and ``nominal_positions`` (within
+        1e-9: they are solved, and solves on other CPUs may differ in the last bits).
 
         Example:
             >>> six_bar().difference(six_bar().with_actuated(np.arange(30) < 12))
@@ -223,6 +237,23 @@ class Structure:
     def nominal_positions(self) -> NDArray[np.float64]:
         """(n, 3) equilibrium at the nominal rest lengths, centroid at the origin."""
         return self._core.nominal_positions
+
+    @property
+    def cable_law(self) -> CableLaw:
+        """The cables' force law, ``"linear"`` or ``"tension_only"`` (docs/cables.md)."""
+        return self._core.cable_law
+
+    def with_cable_law(self, cable_law: CableLaw) -> Structure:
+        """The same structure under another cable law, its nominal positions kept bit for
+        bit and verified under the new law (refused, naming ``cable_law``, when a nominal
+        cable would push: then it is no equilibrium of the tension-only law).
+
+        Example:
+            >>> s = six_bar().with_cable_law("tension_only")
+            >>> s.cable_law, s == six_bar(), s.difference(six_bar())
+            ('tension_only', False, 'cable_law')
+        """
+        return Structure._wrap(_with_law(self._core, cable_law))
 
     def with_actuated(self, actuated: ArrayLike) -> Structure:
         """The same structure with another actuated set: an (m,) bool mask.
@@ -350,9 +381,10 @@ class Structure:
 
     def __repr__(self) -> str:
         rods = int(self.is_rod.sum())
+        law = "" if self.cable_law == "linear" else f", cable_law={self.cable_law}"
         return (
             f"Structure(nodes={self.num_nodes}, rods={rods}, cables={self.num_members - rods}, "
-            f"actuated={len(self.actuated_indices)})"
+            f"actuated={len(self.actuated_indices)}{law})"
         )
 
 
@@ -394,6 +426,15 @@ def prism(p: int) -> Structure:
         6
     """
     return Structure._wrap(_core.prism(integer(p, "p", 3, _core.MAX_PRISM_STRUTS)))
+
+
+def _with_law(core: _core.Structure, cable_law: str) -> _core.Structure:
+    """``core`` under ``cable_law`` (itself when the law is already that)."""
+    if not isinstance(cable_law, str):
+        raise _core.TensegrityInputError(
+            f"cable_law: must be 'linear' or 'tension_only', got {cable_law!r}"
+        )
+    return core if core.cable_law == cable_law else core.with_cable_law(cable_law)
 
 
 def _model_arrays(

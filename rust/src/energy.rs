@@ -1,12 +1,34 @@
-//! Linear elastic members: energy, gradient and tangent stiffness (Hessian).
+//! Elastic members: energy, gradient and tangent stiffness (Hessian).
 //!
 //! Member k between nodes i and j with length l, stiffness mu and rest length rho stores
-//! `1/2 mu (l - rho)^2`. Its gradient on node i is `mu (1 - rho/l) (r_i - r_j)` and its
+//! `1/2 mu (l - rho)^2`; under the structure's `CableLaw::TensionOnly` a cable stores
+//! `1/2 mu max(0, l - rho)^2`, so a slack cable (`l < rho`, see [`is_slack`]) adds
+//! nothing to the energy, gradient or Hessian. The energy is then C1 but not C2 at
+//! `l = rho`: Newton on it is semi-smooth, and a cable exactly at its rest length takes
+//! the taut branch's Hessian block `mu d d^T` (its force is zero either way). Its gradient on node i is `mu (1 - rho/l) (r_i - r_j)` and its
 //! Hessian block is `K = mu [(1 - rho/l) I + (rho/l) d d^T]` with `d = (r_i - r_j)/l`,
 //! entering `+K` on the (i,i) and (j,j) blocks and `-K` on (i,j) and (j,i).
 //! Positions are flat: node i occupies `x[3i..3i+3]`. Inputs are validated by the caller.
 
-use crate::structure::Structure;
+use crate::structure::{CableLaw, Member, MemberKind, Structure};
+
+/// Whether member `m` at length `l` carries nothing under `law`: a cable shorter than its
+/// rest length under the tension-only law. Never under the linear law; a NaN length is not
+/// slack, so a diverged solve still shows as NaN.
+#[inline]
+pub fn is_slack(law: CableLaw, m: &Member, l: f64, rho: f64) -> bool {
+    law == CableLaw::TensionOnly && m.kind == MemberKind::Cable && l < rho
+}
+
+/// Tension of member `m` at length `l` under `law` (negative: it pushes).
+#[inline]
+pub fn member_tension(law: CableLaw, m: &Member, l: f64, rho: f64) -> f64 {
+    if is_slack(law, m, l, rho) {
+        0.0
+    } else {
+        m.stiffness * (l - rho)
+    }
+}
 
 /// Member vector `r_i - r_j` and its length.
 #[inline]
@@ -20,15 +42,20 @@ pub(crate) fn member_vector(x: &[f64], i: usize, j: usize) -> ([f64; 3], f64) {
     (d, l)
 }
 
-/// Elastic energy `sum 1/2 mu (l - rho)^2`.
+/// Elastic energy `sum 1/2 mu (l - rho)^2` (slack cables left out, see [`is_slack`]).
 pub fn energy(structure: &Structure, x: &[f64], rest: &[f64]) -> f64 {
+    let law = structure.cable_law();
     structure
         .members()
         .iter()
         .zip(rest)
         .map(|(m, &rho)| {
             let (_, l) = member_vector(x, m.nodes[0], m.nodes[1]);
-            0.5 * m.stiffness * (l - rho) * (l - rho)
+            if is_slack(law, m, l, rho) {
+                0.0
+            } else {
+                0.5 * m.stiffness * (l - rho) * (l - rho)
+            }
         })
         .sum()
 }
@@ -36,10 +63,14 @@ pub fn energy(structure: &Structure, x: &[f64], rest: &[f64]) -> f64 {
 /// Energy, with its gradient written into `grad` (3n). The net node force is `-grad`.
 pub fn energy_gradient(structure: &Structure, x: &[f64], rest: &[f64], grad: &mut [f64]) -> f64 {
     grad.fill(0.0);
+    let law = structure.cable_law();
     let mut e = 0.0;
     for (m, &rho) in structure.members().iter().zip(rest) {
         let [i, j] = m.nodes;
         let (d, l) = member_vector(x, i, j);
+        if is_slack(law, m, l, rho) {
+            continue;
+        }
         e += 0.5 * m.stiffness * (l - rho) * (l - rho);
         let s = m.stiffness * (1.0 - rho / l);
         for a in 0..3 {
@@ -57,7 +88,7 @@ pub fn max_node_force(grad: &[f64]) -> f64 {
         .fold(0.0, f64::max)
 }
 
-/// The 3x3 block `K` of member `k`, with its node pair.
+/// The 3x3 block `K` of member `k`, with its node pair (zero for a slack cable).
 #[inline]
 pub fn member_block(
     structure: &Structure,
@@ -70,6 +101,9 @@ pub fn member_block(
     let (d, l) = member_vector(x, i, j);
     let ratio = rest[k] / l;
     let mut block = [[0.0; 3]; 3];
+    if is_slack(structure.cable_law(), m, l, rest[k]) {
+        return (m.nodes, block);
+    }
     for (a, row) in block.iter_mut().enumerate() {
         for (b, v) in row.iter_mut().enumerate() {
             let identity = if a == b { 1.0 - ratio } else { 0.0 };

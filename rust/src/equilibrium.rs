@@ -41,7 +41,7 @@ use crate::energy::{energy, energy_gradient, max_node_force};
 use crate::error::{InputError, Result};
 use crate::geometry::to_body_frame;
 use crate::linsolve::{check_dense_size, Tangent};
-use crate::structure::{Member, Structure, SAME_NOMINAL_TOLERANCE};
+use crate::structure::{CableLaw, Member, Structure, SAME_NOMINAL_TOLERANCE};
 
 /// Which frame the returned positions are expressed in.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -557,8 +557,13 @@ const CANCELLED_UNSTARTED: SolveReport = SolveReport {
 };
 
 /// Whether `settings` send solves of `structure` down the lock-step dense path.
+///
+/// The lock-step kernel assembles the linear law's member blocks itself, so structures
+/// under the tension-only cable law take the reference path (the law's energy, gradient
+/// and Hessian are written once, in `energy`).
 fn uses_lockstep(structure: &Structure, settings: &SolverSettings) -> bool {
     settings.method == Method::Lockstep
+        && structure.cable_law() == CableLaw::Linear
         && structure.num_nodes() <= settings.dense_max_nodes
         && structure.num_nodes() <= crate::lockstep::LOCKSTEP_MAX_NODES
 }
@@ -803,6 +808,33 @@ impl Structure {
     /// from nominal, would start on it).
     pub fn with_nominal(num_nodes: usize, members: Vec<Member>, nominal: &[f64]) -> Result<Self> {
         let structure = Structure::new(num_nodes, members, nominal)?;
+        structure.verify_nominal()?;
+        Ok(structure)
+    }
+
+    /// The same model under the cable law `law`, its nominal positions kept bit for bit
+    /// and verified under the new law as [`Structure::with_nominal`] verifies them. A
+    /// nominal equilibrium whose cables are all taut is the same equilibrium under both
+    /// laws (same forces, same Hessian); one with a pushing cable is not one under the
+    /// tension-only law, and is refused naming `cable_law`.
+    pub fn with_cable_law(&self, law: CableLaw) -> Result<Self> {
+        let structure = self.set_cable_law(law);
+        structure.verify_nominal().map_err(|e| {
+            let slack = crate::validity::slack_cables(self, &self.rest_lengths(), self.nominal_positions());
+            InputError::new(
+                "cable_law",
+                format!(
+                    "{law}: the nominal positions {} (slack cables at nominal: {slack:?})",
+                    e.problem
+                ),
+            )
+        })?;
+        Ok(structure)
+    }
+
+    /// The checks of [`Structure::with_nominal`] on this structure's nominal positions.
+    fn verify_nominal(&self) -> Result<()> {
+        let (structure, num_nodes, nominal) = (self, self.num_nodes(), self.nominal_positions());
         let fail = |problem: String| Err(InputError::new("nominal_positions", problem));
         let off_centre = (0..3)
             .map(|a| nominal.iter().skip(a).step_by(3).sum::<f64>() / num_nodes as f64)
@@ -833,7 +865,7 @@ impl Structure {
                 report.residual, report.stable
             ));
         }
-        Ok(structure)
+        Ok(())
     }
 }
 

@@ -7,7 +7,7 @@
 //! rotation `w` added that keeps the Kabsch optimality condition `sum p_k x q_k = 0`
 //! (q: nominal shape), i.e. `sum (p_k q_k^T - (p_k . q_k) I) w = -sum dp_k x q_k`.
 
-use crate::energy::{energy_gradient, max_node_force, member_vector};
+use crate::energy::{energy_gradient, is_slack, max_node_force, member_tension, member_vector};
 use crate::equilibrium::{gauge_pins, stiffness_scale, Workspace};
 use crate::error::{InputError, Result};
 use crate::structure::Structure;
@@ -36,7 +36,10 @@ pub fn check_equilibrium(
         .members()
         .iter()
         .zip(rest)
-        .map(|(m, &rho)| (m.stiffness * (member_vector(x, m.nodes[0], m.nodes[1]).1 - rho)).abs())
+        .map(|(m, &rho)| {
+            let l = member_vector(x, m.nodes[0], m.nodes[1]).1;
+            member_tension(structure.cable_law(), m, l, rho).abs()
+        })
         .fold(0.0, f64::max);
     if residual <= (EQUILIBRIUM_RTOL * largest).max(EQUILIBRIUM_ATOL) {
         return Ok(());
@@ -85,7 +88,12 @@ pub fn equilibrium_jacobian(
         let m = &structure.members()[k];
         let [i, j] = m.nodes;
         let d = node(x, i) - node(x, j);
-        let pull = d * (m.stiffness / d.norm());
+        // A slack cable (tension-only law) pulls with nothing, whatever its rest length.
+        let pull = if is_slack(structure.cable_law(), m, d.norm(), rest[k]) {
+            Vector3::zeros()
+        } else {
+            d * (m.stiffness / d.norm())
+        };
         for ax in 0..3 {
             col[3 * i + ax] = pull[ax];
             col[3 * j + ax] = -pull[ax];

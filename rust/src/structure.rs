@@ -14,6 +14,21 @@ pub enum MemberKind {
     Rod,
 }
 
+/// How a cable responds when it is shorter than its rest length.
+///
+/// `Linear` (the default, and every structure before this option): every member is a
+/// bilateral spring, so such a cable pushes. `TensionOnly`: a cable carries
+/// `mu max(0, l - rho)` and goes slack (no force, no stiffness) below its rest length, as a
+/// real cable does; rods stay bilateral. See `docs/cables.md`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum CableLaw {
+    #[default]
+    Linear,
+    TensionOnly,
+}
+
+crate::names::named_enum!(CableLaw, "cable_law", { Linear => "linear", TensionOnly => "tension_only" });
+
 /// A linear elastic member between two nodes.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Member {
@@ -60,6 +75,7 @@ pub struct Structure {
     num_nodes: usize,
     members: Vec<Member>,
     nominal_positions: Vec<f64>,
+    cable_law: CableLaw,
 }
 
 impl Structure {
@@ -133,6 +149,7 @@ impl Structure {
             num_nodes,
             members,
             nominal_positions: Vec::new(),
+            cable_law: CableLaw::Linear,
         };
         let dof = structure.dof();
         if positions.len() != dof {
@@ -184,6 +201,21 @@ impl Structure {
         &self.nominal_positions
     }
 
+    /// The force law of the cables (`Linear` unless set by `Structure::with_cable_law`,
+    /// which verifies the nominal equilibrium under the new law).
+    pub fn cable_law(&self) -> CableLaw {
+        self.cable_law
+    }
+
+    /// The same model under `law`, nominal positions unchanged and unchecked (the
+    /// solver-aware `Structure::with_cable_law` verifies them).
+    pub(crate) fn set_cable_law(&self, law: CableLaw) -> Self {
+        Self {
+            cable_law: law,
+            ..self.clone()
+        }
+    }
+
     /// Same members and nominal shape, another actuated set.
     pub fn with_actuated(&self, actuated: &[bool]) -> Result<Self> {
         if actuated.len() != self.members.len() {
@@ -204,8 +236,8 @@ impl Structure {
     }
 
     /// The first part in which `other` is not the same structure (`"num_nodes"`,
-    /// `"members"`, `"is_rod"`, `"stiffness"`, `"rest_lengths"`, `"actuated"` or
-    /// `"nominal_positions"`), or `None` when it is.
+    /// `"members"`, `"is_rod"`, `"stiffness"`, `"rest_lengths"`, `"actuated"`,
+    /// `"cable_law"` or `"nominal_positions"`), or `None` when it is.
     ///
     /// Same structure means the same model data exactly (what the user chose: topology,
     /// kinds, stiffness, rest lengths, actuated set; `-0.0 == 0.0`) and nominal positions
@@ -228,6 +260,8 @@ impl Structure {
             Some("rest_lengths")
         } else if !same(&|a, b| a.actuated == b.actuated) {
             Some("actuated")
+        } else if self.cable_law != other.cable_law {
+            Some("cable_law")
         } else if self
             .nominal_positions
             .iter()
@@ -242,7 +276,8 @@ impl Structure {
 
     /// `sha256:<64 hex>` over the canonical bytes of the exact model data (node count,
     /// then per member: node pair, rod flag, stiffness, rest length, actuated flag; all
-    /// little-endian, `-0.0` written as `0.0`). Structures that are the same (see
+    /// little-endian, `-0.0` written as `0.0`; then, only for a law other than linear, its
+    /// name, so linear structures keep the digests they had before the option). Structures that are the same (see
     /// [`Structure::difference`]) share it; nominal positions are left out because they
     /// compare within a tolerance, which no hash can respect.
     pub fn digest(&self) -> String {
@@ -256,6 +291,10 @@ impl Structure {
             // Adding 0.0 turns -0.0 into 0.0, which `difference` calls equal.
             h.update((m.stiffness + 0.0).to_le_bytes());
             h.update((m.rest_length + 0.0).to_le_bytes());
+        }
+        if self.cable_law != CableLaw::Linear {
+            h.update(b"cable_law:");
+            h.update(self.cable_law.as_str().as_bytes());
         }
         let hex: String = h.finalize().iter().map(|b| format!("{b:02x}")).collect();
         format!("sha256:{hex}")

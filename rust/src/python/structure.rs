@@ -1,8 +1,9 @@
 use super::array;
+use super::convert::Wrap;
 use crate::equilibrium::nominal_equilibrium;
 use crate::error::InputError;
 use crate::presets;
-use crate::structure::{Member, MemberKind, Structure};
+use crate::structure::{CableLaw, Member, MemberKind, Structure};
 use numpy::{PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::prelude::*;
 use std::sync::Arc;
@@ -200,6 +201,19 @@ impl PyStructure {
             self.inner.nominal_positions().to_vec(),
             &[self.inner.num_nodes(), 3],
         )
+    }
+
+    /// The force law of the cables: `"linear"` or `"tension_only"`.
+    #[getter]
+    fn cable_law(&self) -> &'static str {
+        self.inner.cable_law().as_str()
+    }
+
+    /// The same structure under another cable law, its nominal positions verified.
+    fn with_cable_law(&self, cable_law: Wrap<CableLaw>) -> PyResult<Self> {
+        Ok(Self {
+            inner: Arc::new(self.inner.with_cable_law(cable_law.0)?),
+        })
     }
 
     /// The same structure with another set of actuated members.
