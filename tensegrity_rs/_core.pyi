@@ -42,6 +42,7 @@ __all__ = [
     "replay_path",
     "seal_metadata",
     "six_bar",
+    "slack_flags",
     "solve_equilibrium",
     "stiffness_matrix",
     "structure_from_spec",
@@ -126,6 +127,9 @@ def solve_equilibrium(
     dense_max_nodes: int,
     method: Literal["lockstep", "reference"],
 ) -> dict[str, Any]: ...
+def slack_flags(
+    structure: Structure, rest_lengths: NDArray[np.float64], positions: NDArray[np.float64]
+) -> NDArray[np.bool_]: ...
 def default_settings() -> dict[str, dict[str, Any]]:
     """The Rust defaults of every settings struct, by struct and field."""
 

@@ -27,8 +27,12 @@ class Equilibrium(Summary):
 
     Batched input gives ``positions`` (B, n, 3) and the rest (B,); unbatched input gives
     (n, 3) and scalars. ``status`` is one of ``converged``, ``max_iterations``,
-    ``line_search_failed``, ``diverged`` or ``cancelled``. It prints as a summary (counts,
-    shares, ranges), in a notebook as a table.
+    ``line_search_failed``, ``diverged`` or ``cancelled``. ``slack`` is per member, (B, m)
+    or (m,): True for a cable shorter than its rest length at ``positions`` (under the
+    linear law it pushes, which no real cable does; under the tension-only law it is slack
+    and carries nothing; rods are never flagged, and every cable of a diverged sample is);
+    :attr:`taut` is True where no cable is. It prints as a summary (counts, shares,
+    ranges), in a notebook as a table.
 
     Example:
         >>> import tensegrity_rs as tr
@@ -44,15 +48,22 @@ class Equilibrium(Summary):
     residual: NDArray[np.float64]
     energy: NDArray[np.float64]
     status: NDArray[np.str_]
+    slack: NDArray[np.bool_]
 
     @property
     def ok(self) -> NDArray[np.bool_]:
         """Converged and stable."""
         return self.converged & self.stable
 
+    @property
+    def taut(self) -> NDArray[np.bool_]:
+        """No cable shorter than its rest length (see ``slack``), per sample."""
+        return ~self.slack.any(axis=-1)
+
     def _summary(self) -> dict[str, object]:
         nodes = self.positions.shape[-2]
         if np.ndim(self.converged) == 0:
+            slack = np.flatnonzero(self.slack).tolist()
             return {
                 "nodes": nodes,
                 "converged": bool(self.converged),
@@ -60,7 +71,9 @@ class Equilibrium(Summary):
                 "iterations": int(self.iterations),
                 "residual": f"{float(self.residual):.2g}",
                 "energy": f"{float(self.energy):.4g}",
-            } | ({} if self.status == "converged" else {"status": str(self.status)})
+            } | ({"slack": slack} if slack else {}) | (
+                {} if self.status == "converged" else {"status": str(self.status)}
+            )
         return {
             "samples": len(self.converged),
             "nodes": nodes,
@@ -69,6 +82,7 @@ class Equilibrium(Summary):
             "iterations": span(self.iterations),
             "residual": span(self.residual, ".2g"),
             "energy": span(self.energy),
+            "taut": share(self.taut),
             "status": tally(self.status),
         }
 

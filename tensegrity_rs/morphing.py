@@ -49,7 +49,9 @@ class MorphResult(Summary):
     is opening i's certificate, (K_i, m) full rest lengths from nominal whose last row is
     ``rest_lengths[i]``; :func:`replay_path` reproduces ``positions[i]`` from it.
     ``stable`` says that every step of the path is valid (converged, stable, cables taut,
-    within the bounds).
+    within the bounds). ``slack`` (K, m) flags, per member, the cables of ``positions``
+    shorter than their rest length (as in :class:`~tensegrity_rs.Equilibrium`; a certified
+    configuration has none).
     """
 
     rest_lengths: NDArray[np.float64]
@@ -61,6 +63,7 @@ class MorphResult(Summary):
     source: NDArray[np.str_]
     iterations: NDArray[np.int64]
     path: tuple[NDArray[np.float64], ...]
+    slack: NDArray[np.bool_]
 
     def _summary(self) -> dict[str, object]:
         return {
@@ -139,7 +142,8 @@ def certify(
         integer(max_iter, "max_iter"), _bounds(bounds), _threads(threads),
     )  # fmt: skip
     source, path = np.array(out.pop("source")), tuple(out.pop("path"))
-    return MorphResult(clearance=h - out["width"], source=source, path=path, **out)
+    slack = _core.slack_flags(structure._core, out["rest_lengths"], out["positions"])
+    return MorphResult(clearance=h - out["width"], source=source, path=path, slack=slack, **out)
 
 
 def _actuated_nominal(structure: Structure) -> NDArray[np.float64]:

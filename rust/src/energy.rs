@@ -227,6 +227,78 @@ mod tests {
         }
     }
 
+    /// The six-bar under the tension-only law at a perturbed shape where cables 2, 7 and
+    /// 13 are 10% shorter than their rest length (slack) and every other cable 5% longer:
+    /// no cable within 5% of its kink, so central differences never cross one.
+    fn slack_case() -> (Structure, Vec<f64>, Vec<f64>) {
+        let s = six_bar()
+            .with_cable_law(CableLaw::TensionOnly)
+            .expect("taut nominal");
+        let (x, mut rest) = perturbed(&s);
+        for (k, m) in s.members().iter().enumerate() {
+            if m.kind == MemberKind::Cable {
+                let (_, l) = member_vector(&x, m.nodes[0], m.nodes[1]);
+                rest[k] = l * if [2, 7, 13].contains(&k) { 1.1 } else { 0.95 };
+            }
+        }
+        (s, x, rest)
+    }
+
+    #[test]
+    fn tension_only_energy_drops_slack_cables_and_its_derivatives_match_differences() {
+        let (s, x, rest) = slack_case();
+        let n = s.dof();
+        // The energy written out: cables mu max(0, l - rho)^2 / 2, rods bilateral.
+        let expected: f64 = s
+            .members()
+            .iter()
+            .zip(&rest)
+            .map(|(m, &rho)| {
+                let (_, l) = member_vector(&x, m.nodes[0], m.nodes[1]);
+                let stretch = if m.kind == MemberKind::Cable {
+                    (l - rho).max(0.0)
+                } else {
+                    l - rho
+                };
+                0.5 * m.stiffness * stretch * stretch
+            })
+            .sum();
+        assert!((energy(&s, &x, &rest) - expected).abs() <= 1e-14 * expected);
+        let mut g = vec![0.0; n];
+        energy_gradient(&s, &x, &rest, &mut g);
+        let mut h = vec![0.0; n * n];
+        hessian_dense(&s, &x, &rest, &mut h);
+        let eps = 1e-6;
+        let (mut gp, mut gm) = (vec![0.0; n], vec![0.0; n]);
+        for c in 0..n {
+            let mut xp = x.clone();
+            let mut xm = x.clone();
+            xp[c] += eps;
+            xm[c] -= eps;
+            let fd = (energy(&s, &xp, &rest) - energy(&s, &xm, &rest)) / (2.0 * eps);
+            assert!((fd - g[c]).abs() < 1e-6 * (1.0 + g[c].abs()), "dof {c}");
+            energy_gradient(&s, &xp, &rest, &mut gp);
+            energy_gradient(&s, &xm, &rest, &mut gm);
+            for r in 0..n {
+                let fd = (gp[r] - gm[r]) / (2.0 * eps);
+                assert!((fd - h[c * n + r]).abs() < 1e-4 * (1.0 + fd.abs()), "({r},{c})");
+                assert_eq!(h[c * n + r], h[r * n + c], "symmetry at ({r},{c})");
+            }
+        }
+        // A slack cable adds nothing: its block is zero, and the linear law's differs.
+        for k in [2, 7, 13] {
+            assert!(is_slack(s.cable_law(), &s.members()[k], 0.9, 1.0));
+            assert_eq!(member_block(&s, &x, &rest, k).1, [[0.0; 3]; 3]);
+            assert_ne!(member_block(&six_bar(), &x, &rest, k).1, [[0.0; 3]; 3]);
+        }
+        // At the kink a cable counts as taut (its block `mu d d^T`); rods never slacken.
+        let (cable, rod) = (&s.members()[0], &s.members()[24]);
+        assert!(!is_slack(s.cable_law(), cable, 1.0, 1.0));
+        assert!(!is_slack(s.cable_law(), rod, 0.5, 1.0));
+        assert!(!is_slack(CableLaw::Linear, cable, 0.5, 1.0));
+        assert!(!is_slack(s.cable_law(), cable, f64::NAN, 1.0));
+    }
+
     #[test]
     fn rigid_motions_leave_energy_unchanged() {
         let s = six_bar();

@@ -1393,3 +1393,209 @@ mod tests {
         assert!(e.problem.contains("stable=false"), "{e}");
     }
 }
+
+/// The tension-only cable law through the solver (the energy's own derivatives are tested
+/// in `energy`): the same equilibrium as the linear law while every cable is taut, another
+/// one with no pushing cable where the linear law has one, semi-smooth Newton converging
+/// quadratically once the slack set has settled.
+#[cfg(test)]
+mod tension_only_tests {
+    use super::*;
+    use crate::dataset::pool::sample_rest_lengths;
+    use crate::energy::member_vector;
+    use crate::presets::six_bar;
+    use crate::structure::MemberKind;
+    use crate::validity::slack_cables;
+
+    fn tension_only() -> Structure {
+        six_bar()
+            .with_cable_law(CableLaw::TensionOnly)
+            .expect("the six-bar's nominal cables are taut")
+    }
+
+    /// Sample 255 of a spread-0.1 pool (seed 0): under the linear law cable 9 ends 0.0045
+    /// shorter than its rest length, pushing.
+    fn pushing_sample() -> Vec<f64> {
+        sample_rest_lengths(&six_bar(), 0.1, 0, 255..256)
+    }
+
+    fn reference() -> SolverSettings {
+        SolverSettings {
+            method: Method::Reference,
+            ..SolverSettings::default()
+        }
+    }
+
+    fn solved(s: &Structure, rest: &[f64], settings: &SolverSettings) -> (Vec<f64>, SolveReport) {
+        let mut x = s.nominal_positions().to_vec();
+        let report = solve(s, rest, &mut x, settings, &mut Workspace::new(s));
+        (x, report)
+    }
+
+    /// Net node forces recomputed member by member with the law written out here
+    /// (`mu max(0, l - rho)` for cables, `mu (l - rho)` for rods), not through `energy`.
+    fn net_forces(s: &Structure, rest: &[f64], x: &[f64]) -> Vec<f64> {
+        let mut f = vec![0.0; x.len()];
+        for (m, &rho) in s.members().iter().zip(rest) {
+            let [i, j] = m.nodes;
+            let (d, l) = member_vector(x, i, j);
+            let stretch = l - rho;
+            let t = match m.kind {
+                MemberKind::Cable => m.stiffness * stretch.max(0.0),
+                MemberKind::Rod => m.stiffness * stretch,
+            };
+            for a in 0..3 {
+                f[3 * i + a] -= t * d[a] / l;
+                f[3 * j + a] += t * d[a] / l;
+            }
+        }
+        f
+    }
+
+    #[test]
+    fn with_every_cable_taut_both_laws_give_the_same_equilibrium() {
+        let (linear, taut) = (six_bar(), tension_only());
+        let rest = sample_rest_lengths(&linear, 0.05, 7, 0..20);
+        let m = linear.num_members();
+        // Converged to round-off, so that the answers do not depend on the Newton path
+        // (a cable may go slack on the way under the tension-only law).
+        let tight = SolverSettings {
+            tol: 1e-12,
+            ..reference()
+        };
+        for r in rest.chunks_exact(m) {
+            let (a, ra) = solved(&linear, r, &tight);
+            let (b, rb) = solved(&taut, r, &tight);
+            assert!(slack_cables(&linear, r, &a).is_empty());
+            assert!(ra.converged && ra.stable && rb.converged && rb.stable);
+            let gap = a.iter().zip(&b).map(|(p, q)| (p - q).abs()).fold(0.0, f64::max);
+            assert!(gap <= 1e-12, "gap {gap}");
+        }
+        // A batch under the tension-only law runs the reference path whatever the method.
+        let (xs, reports) = solve_batch(&taut, &rest, Start::Nominal, &SolverSettings::default(), 2);
+        let (ys, _) = solve_batch(&taut, &rest, Start::Nominal, &reference(), 1);
+        assert_eq!(xs, ys);
+        assert!(reports.iter().all(|r| r.converged && r.stable));
+    }
+
+    #[test]
+    fn where_a_linear_cable_pushes_the_tension_only_equilibrium_lets_it_go_slack() {
+        let rest = pushing_sample();
+        let (linear, taut) = (six_bar(), tension_only());
+        let (a, ra) = solved(&linear, &rest, &reference());
+        assert!(ra.converged && ra.stable);
+        assert_eq!(slack_cables(&linear, &rest, &a), vec![9]);
+        let (b, rb) = solved(&taut, &rest, &reference());
+        assert!(rb.converged && rb.stable, "{rb:?}");
+        // Cable 9 stays slack and carries nothing; every node is in balance (an
+        // independent force sum), and no cable pushes.
+        assert_eq!(slack_cables(&taut, &rest, &b), vec![9]);
+        let f = net_forces(&taut, &rest, &b);
+        let worst = f.iter().fold(0.0_f64, |w, v| w.max(v.abs()));
+        assert!(worst <= 1e-9, "net force {worst}");
+        // The shape moved by more than round-off: the laws disagree here.
+        let moved = a.iter().zip(&b).map(|(p, q)| (p - q).abs()).fold(0.0, f64::max);
+        assert!(moved > 1e-3, "moved {moved}");
+        // The linear equilibrium is out of balance under the tension-only law by the
+        // pushing cable's force mu |l - rho|.
+        let (_, l) = member_vector(&a, 4, 11);
+        let g = net_forces(&taut, &rest, &a);
+        let unbalanced = g.iter().fold(0.0_f64, |w, v| w.max(v.abs()));
+        assert!(unbalanced > 0.1 * 100.0 * (rest[9] - l), "{unbalanced}");
+    }
+
+    /// The largest net node force after each Newton iteration `k = 1, 2, ...` from `x0`
+    /// (a solve with `max_iter = k` stops right after iteration k: solves are
+    /// deterministic), until round-off (1e-12).
+    fn residual_history(s: &Structure, rest: &[f64], x0: &[f64]) -> Vec<f64> {
+        let mut history = Vec::new();
+        for k in 1..20 {
+            let settings = SolverSettings {
+                max_iter: k,
+                tol: 1e-15,
+                frame: Frame::Solver,
+                ..reference()
+            };
+            let mut x = x0.to_vec();
+            let r = solve(s, rest, &mut x, &settings, &mut Workspace::new(s)).residual;
+            history.push(r);
+            if r <= 1e-12 {
+                break;
+            }
+        }
+        history
+    }
+
+    #[test]
+    fn semi_smooth_newton_converges_quadratically_away_from_the_kink() {
+        // Start 1e-3 off the tension-only equilibrium (cable 9 slack by 0.0045 there, so
+        // the slack set does not change): pure Newton steps, no Levenberg shift.
+        let (s, rest) = (tension_only(), pushing_sample());
+        let settings = SolverSettings {
+            tol: 1e-13,
+            frame: Frame::Solver,
+            ..reference()
+        };
+        let mut x0 = s.nominal_positions().to_vec();
+        solve(&s, &rest, &mut x0, &settings, &mut Workspace::new(&s));
+        for (k, v) in x0.iter_mut().enumerate() {
+            *v += 1e-3 * (1.7 * k as f64).sin();
+        }
+        assert_eq!(slack_cables(&s, &rest, &x0), vec![9]);
+        let history = residual_history(&s, &rest, &x0);
+        // 0.024, 8.9e-4, 4.7e-8, 1.2e-13 on this machine: each step squares the residual
+        // times at most ~50 (a linearly converging step at rate 1/2 would need 1e7 on the
+        // last one), and round-off is reached in four steps, as under the smooth law.
+        assert!(history.len() <= 4, "{history:?}");
+        for w in history.windows(2) {
+            assert!(w[1] <= 1e3 * w[0] * w[0], "{history:?}");
+        }
+        let linear = residual_history(&six_bar(), &rest, &x0);
+        assert!(history.len().abs_diff(linear.len()) <= 1, "{history:?} {linear:?}");
+    }
+
+    #[test]
+    fn rigid_motions_leave_the_tension_only_equilibrium_unchanged() {
+        let (s, rest) = (tension_only(), pushing_sample());
+        let (body, _) = solved(&s, &rest, &reference());
+        // Start from the nominal shape turned and shifted: the same body-frame answer.
+        let (c, sn) = (0.7f64.cos(), 0.7f64.sin());
+        let mut x: Vec<f64> = s
+            .nominal_positions()
+            .chunks_exact(3)
+            .flat_map(|p| [c * p[0] - sn * p[2] + 0.3, p[1] - 1.0, sn * p[0] + c * p[2]])
+            .collect();
+        let report = solve(&s, &rest, &mut x, &reference(), &mut Workspace::new(&s));
+        assert!(report.converged && report.stable);
+        let gap = x.iter().zip(&body).map(|(p, q)| (p - q).abs()).fold(0.0, f64::max);
+        assert!(gap <= 1e-9, "gap {gap}");
+        let e = crate::energy::energy(&s, &body, &rest);
+        let moved: Vec<f64> = body.iter().enumerate().map(|(k, v)| v + [0.3, -1.0, 2.0][k % 3]).collect();
+        assert!((crate::energy::energy(&s, &moved, &rest) - e).abs() <= 1e-12 * e.max(1.0));
+    }
+
+    #[test]
+    fn a_nominal_with_a_pushing_cable_is_refused_under_the_tension_only_law() {
+        // The six-bar's nominal shape with cable 3's rest length above its span: in balance
+        // under the linear law only with that cable pushing.
+        let s = six_bar();
+        let mut members = s.members().to_vec();
+        members[3].rest_length = 0.31;
+        let guess = s.nominal_positions().to_vec();
+        let pushing = nominal_equilibrium(12, members, &guess).expect("linear nominal");
+        let slack = slack_cables(&pushing, &pushing.rest_lengths(), pushing.nominal_positions());
+        if slack.is_empty() {
+            // The structure relaxed so that cable 3 is taut: then the law changes nothing.
+            let same = pushing.with_cable_law(CableLaw::TensionOnly).expect("taut");
+            assert_eq!(same.nominal_positions(), pushing.nominal_positions());
+        } else {
+            let e = pushing.with_cable_law(CableLaw::TensionOnly).unwrap_err();
+            assert_eq!(e.argument, "cable_law");
+        }
+        let t = tension_only();
+        assert_eq!(t.nominal_positions(), s.nominal_positions());
+        assert_eq!(t.difference(&s), Some("cable_law"));
+        assert_ne!(t.digest(), s.digest());
+        assert_eq!(t.with_cable_law(CableLaw::Linear).unwrap().digest(), s.digest());
+    }
+}

@@ -12,20 +12,35 @@ use crate::structure::{MemberKind, Structure};
 /// carries a force below the solver's tolerance either way.
 const TAUT_RTOL: f64 = 1e-12;
 
-/// Cables of `x` shorter than their rest length (a cable cannot push), in member order.
-pub fn slack_cables(structure: &Structure, rest: &[f64], x: &[f64]) -> Vec<usize> {
+/// Per member of `x`, whether it is a cable shorter than its rest length: under the
+/// linear law it pushes, under the tension-only law it is slack (a cable cannot push).
+/// Rods are never flagged; a NaN length (diverged) counts as slack.
+pub fn slack_flags(structure: &Structure, rest: &[f64], x: &[f64]) -> Vec<bool> {
     structure
         .members()
         .iter()
         .zip(rest)
-        .enumerate()
-        .filter(|(_, (m, &rho))| {
+        .map(|(m, &rho)| {
             let (_, l) = member_vector(x, m.nodes[0], m.nodes[1]);
-            // A NaN length (diverged) counts as slack.
             let taut = l >= rho * (1.0 - TAUT_RTOL);
             m.kind == MemberKind::Cable && !taut
         })
-        .map(|(k, _)| k)
+        .collect()
+}
+
+/// The members flagged by [`slack_flags`], in member order.
+pub fn slack_cables(structure: &Structure, rest: &[f64], x: &[f64]) -> Vec<usize> {
+    let flags = slack_flags(structure, rest, x);
+    (0..flags.len()).filter(|&k| flags[k]).collect()
+}
+
+/// [`slack_flags`] of every sample of a batch (`B * m` rest lengths, `B * 3n` positions),
+/// flat, sample-major.
+pub fn slack_flags_batch(structure: &Structure, rest: &[f64], x: &[f64]) -> Vec<bool> {
+    let (m, dof) = (structure.num_members(), structure.dof());
+    rest.chunks_exact(m)
+        .zip(x.chunks_exact(dof))
+        .flat_map(|(r, p)| slack_flags(structure, r, p))
         .collect()
 }
 

@@ -4,7 +4,7 @@ use super::{array, interruptible, thread_count};
 use crate::energy as model;
 use crate::equilibrium::{solve_batch, Frame, Method, SolverSettings, Start};
 use crate::error::InputError;
-use numpy::{PyArray1, PyReadonlyArrayDyn};
+use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArrayDyn};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
@@ -145,6 +145,11 @@ fn solve_equilibrium<'py>(
         solve_batch(s, rest, start, &settings, threads)
     })?;
     let out = PyDict::new(py);
+    let slack = crate::validity::slack_flags_batch(s, rest, &positions);
+    out.set_item(
+        "slack",
+        PyArray1::from_vec(py, slack).reshape([count, s.num_members()])?,
+    )?;
     out.set_item(
         "positions",
         array(py, positions, &[count, s.num_nodes(), 3])?,
@@ -179,7 +184,39 @@ fn solve_equilibrium<'py>(
     Ok(out)
 }
 
+/// Per sample and member, cables shorter than their rest length (`validity::slack_flags`):
+/// `rest_lengths` (B, m), `positions` (B, n, 3) flat.
+#[pyfunction]
+fn slack_flags<'py>(
+    py: Python<'py>,
+    structure: &PyStructure,
+    rest_lengths: PyReadonlyArrayDyn<'_, f64>,
+    positions: PyReadonlyArrayDyn<'_, f64>,
+) -> PyResult<Bound<'py, PyArray2<bool>>> {
+    let s = &structure.inner;
+    let (rest, x) = (
+        flat("rest_lengths", &rest_lengths)?,
+        flat("positions", &positions)?,
+    );
+    s.check_rest_lengths("rest_lengths", rest)?;
+    let count = rest.len() / s.num_members();
+    if x.len() != count * s.dof() {
+        return Err(InputError::new(
+            "positions",
+            format!(
+                "has {} values for {count} samples of {} nodes x 3",
+                x.len(),
+                s.num_nodes()
+            ),
+        )
+        .into());
+    }
+    let flags = crate::validity::slack_flags_batch(s, rest, x);
+    Ok(PyArray1::from_vec(py, flags).reshape([count, s.num_members()])?)
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(slack_flags, m)?)?;
     m.add_function(wrap_pyfunction!(energy, m)?)?;
     m.add_function(wrap_pyfunction!(forces, m)?)?;
     m.add_function(wrap_pyfunction!(stiffness_matrix, m)?)?;
