@@ -129,6 +129,24 @@ def pair(value: Any, name: str) -> tuple[float, float]:
     raise _core.TensegrityInputError(f"{name}: must be two numbers (lo, hi), got {value!r}")
 
 
+def flag(value: Any, name: str) -> bool:
+    """One Python or numpy bool (an int or a string is refused: ``keep_slack=1`` is more
+    likely a misplaced argument than a choice).
+
+    Example:
+        >>> flag(np.True_, "keep_slack")
+        True
+        >>> try:
+        ...     flag(1, "keep_slack")
+        ... except _core.TensegrityInputError as e:
+        ...     print(e)
+        keep_slack: must be True or False, got 1
+    """
+    if not isinstance(value, bool | np.bool_):
+        raise _core.TensegrityInputError(f"{name}: must be True or False, got {value!r}")
+    return bool(value)
+
+
 def flags(values: ArrayLike, name: str) -> NDArray[np.bool_]:
     """A C-contiguous bool array from bool input (integers, floats and strings are refused:
     ``0.1`` or ``"no"`` is not a flag).

@@ -291,6 +291,7 @@ def pool_job(
     tol: float,
     max_iter: int,
     threads: int | None,
+    keep_slack: bool,
     progress: _ProgressCallback = None,
 ) -> _Made: ...
 def openings_job(

@@ -109,6 +109,7 @@ def _run_pool(args: argparse.Namespace) -> int:
         threads=args.threads,
         tol=args.tol,
         max_iter=args.max_iter,
+        keep_slack=args.keep_slack,
         progress=not args.quiet,
     )
     pool.write(args.out, overwrite=args.force)
@@ -192,6 +193,12 @@ def add_generate(subparsers: argparse._SubParsersAction) -> None:
         type=int,
         default=DEFAULTS["solver"]["max_iter"],
         help="Newton iterations before a sample counts as not converged (default: %(default)s)",
+    )
+    pool.add_argument(
+        "--keep-slack",
+        action="store_true",
+        help="count samples with a slack cable (shorter than its rest length) usable; by "
+        "default they stay in the pool, flagged, but labelling does not use them",
     )
     _job_options(pool, "samples")
     _output_options(pool)

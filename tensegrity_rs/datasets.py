@@ -31,7 +31,16 @@ from numpy.typing import ArrayLike, NDArray
 from tqdm.auto import tqdm
 
 from tensegrity_rs import _core
-from tensegrity_rs._checks import DEFAULTS, SEED_MAX, floats, integer, pair, real, structure_arg
+from tensegrity_rs._checks import (
+    DEFAULTS,
+    SEED_MAX,
+    flag,
+    floats,
+    integer,
+    pair,
+    real,
+    structure_arg,
+)
 from tensegrity_rs._checks import threads as _threads
 from tensegrity_rs._summary import Summary, fraction, span
 from tensegrity_rs.structure import Structure
@@ -47,17 +56,22 @@ _SCALARS = {
     "Boolean": pl.Boolean(),
     "String": pl.String(),
 }
-_ARRAY = "Array[Float64, "
+_ARRAY = "Array["
+
+
+def _dtype(name: str) -> pl.DataType:
+    """The polars dtype of a schema dtype name (``Float64``, ``Array[Boolean, k]``, ...)."""
+    if name.startswith(_ARRAY):
+        inner, _, size = name[len(_ARRAY) : -1].partition(", ")
+        return pl.Array(_SCALARS[inner], int(size))
+    return _SCALARS[name]
 
 
 def _schema(kind: str, structure: Structure) -> dict[str, pl.DataType]:
     """The columns and polars dtypes of a file of ``kind``: the schema the Rust core owns
     (docs/dataset-schema.md)."""
     return {
-        name: pl.Array(pl.Float64, int(dtype[len(_ARRAY) : -1]))
-        if dtype.startswith(_ARRAY)
-        else _SCALARS[dtype]
-        for name, dtype, _ in _core.dataset_schema(kind, structure._core)
+        name: _dtype(dtype) for name, dtype, _ in _core.dataset_schema(kind, structure._core)
     }
 
 
@@ -108,7 +122,8 @@ def _columns(
             if s.null_count() or s.explode().null_count():
                 present = s.arr.to_list().list.drop_nulls().list.len().fill_null(0) == dtype.size
                 valid[name] = present.to_numpy()
-            values = np.ascontiguousarray(s.to_numpy(), dtype=np.float64)
+            inner = np.bool_ if dtype.inner == pl.Boolean() else np.float64
+            values = np.ascontiguousarray(s.to_numpy(), dtype=inner)
             columns[name] = values.reshape(len(s), dtype.size)
             continue
         if s.null_count():
@@ -255,9 +270,11 @@ class Pool(_Dataset):
 
     ``frame`` has the columns of docs/dataset-schema.md; ``metadata`` is the provenance
     (structure, sampling, solver settings, counts, content digest), its counts and digest
-    kept up to date with ``frame``. Samples that did not converge or are unstable stay in
-    the pool with their flags and are excluded from labelling (see :attr:`usable` and
-    :attr:`counts`).
+    kept up to date with ``frame``. Samples that did not converge, are unstable or (unless
+    the pool was made with ``keep_slack=True``) have a slack cable stay in the pool with
+    their flags and are excluded from labelling (see :attr:`usable`, :attr:`slack` and
+    :attr:`counts`). The ``slack`` column is per member: filter taut samples with
+    ``pool.frame.filter(~pl.col("slack").arr.any())``.
 
     Example:
         >>> import tensegrity_rs as tr
@@ -274,12 +291,14 @@ class Pool(_Dataset):
             "usable": fraction(c["usable"], n),
             "converged": fraction(c["converged"], n),
             "stable": fraction(c["stable"], n),
+            "slack": fraction(int(self.slack.any(axis=1).sum()), n),
             "structure": self.structure,
         }
 
     @property
     def counts(self) -> dict[str, int]:
-        """Samples, converged, stable, usable and excluded counts."""
+        """Samples, converged, stable, slack (samples with a slack cable), usable and
+        excluded counts (pools before schema version 3 have no ``slack`` count)."""
         return self.metadata["counts"]
 
     @property
@@ -288,9 +307,23 @@ class Pool(_Dataset):
         return self.frame["sample_id"].to_numpy()
 
     @property
+    def keep_slack(self) -> bool:
+        """Whether samples with a slack cable count as usable (the pool's ``keep_slack``;
+        pools before schema version 3 kept them)."""
+        return bool(self.metadata.get("keep_slack", True))
+
+    @property
+    def slack(self) -> NDArray[np.bool_]:
+        """(N, m) per member, a cable shorter than its rest length (rods: False)."""
+        width = self.structure.num_members
+        return self.frame["slack"].to_numpy().reshape(len(self), width).astype(bool)
+
+    @property
     def usable(self) -> NDArray[np.bool_]:
-        """(N,) converged and stable: the samples labelling may use."""
-        return (self.frame["converged"] & self.frame["stable"]).to_numpy()
+        """(N,) converged, stable and, unless :attr:`keep_slack`, no slack cable: the
+        samples labelling may use."""
+        ok = (self.frame["converged"] & self.frame["stable"]).to_numpy()
+        return ok if self.keep_slack else ok & ~self.slack.any(axis=1)
 
     @property
     def positions(self) -> NDArray[np.float64]:
@@ -392,6 +425,7 @@ def generate_pool(
     threads: int | None = None,
     tol: float = DEFAULTS["solver"]["tol"],
     max_iter: int = DEFAULTS["solver"]["max_iter"],
+    keep_slack: bool = False,
     progress: bool = True,
 ) -> Pool:
     """A pool of ``count`` equilibria from random actuated rest lengths.
@@ -399,7 +433,9 @@ def generate_pool(
     Actuated rest lengths are uniform in ``nominal +/- spread`` (the paper's authors used
     +/- 0.05 around 0.25), the others stay nominal; each sample is solved from the nominal
     configuration and stored in the body frame with its converged/stable flags, iteration
-    count, residual and energy. ``shard="I/N"`` makes only shard I (0-based) of the job:
+    count, residual, energy and per-member ``slack`` flags (cables shorter than their rest
+    length). Samples with a slack cable are not :attr:`Pool.usable` unless ``keep_slack``
+    (recorded in the metadata). ``shard="I/N"`` makes only shard I (0-based) of the job:
     shards together equal the unsharded pool. Solving runs in chunks with a progress bar.
     Integers are ints or numpy integers (docs/design.md): ``count >= 1``, ``seed`` in
     ``[0, 2**64 - 1]``, ``max_iter`` in ``[1, 2**32 - 1]``, ``threads`` None or in
@@ -424,6 +460,7 @@ def generate_pool(
             real(tol, "tol"),
             max_iter,
             threads,
+            flag(keep_slack, "keep_slack"),
             report,
         )
     return Pool._from_job(made, structure)

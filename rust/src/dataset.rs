@@ -31,9 +31,10 @@ pub use table::{Column, Kind, Table, Values};
 
 /// The version of the file layout and metadata described in `docs/dataset-schema.md`,
 /// written by both writers.
-pub const SCHEMA_VERSION: u64 = 2;
-/// The versions both readers read: 2, and 1 (its pools' FNV-1a digest checked, its labels
-/// unchecked: version 1 labels carry no digest).
-pub const READABLE_SCHEMA_VERSIONS: [u64; 2] = [1, 2];
+pub const SCHEMA_VERSION: u64 = 3;
+/// The versions both readers read: 3; 2 and 1, whose pools lack the `slack` column (derived
+/// on read) and counted every converged and stable sample usable (`keep_slack` true); and
+/// 1's pools' FNV-1a digest checked, its labels unchecked (version 1 labels carry no digest).
+pub const READABLE_SCHEMA_VERSIONS: [u64; 3] = [1, 2, 3];
 /// The Parquet key-value metadata key holding the provenance JSON.
 pub const METADATA_KEY: &str = "tensegrity_rs";

@@ -11,7 +11,7 @@
 use crate::dataset::files;
 use crate::equilibrium::nominal_equilibrium;
 use crate::error::{InputError, Result};
-use crate::structure::{Member, MemberKind, Structure};
+use crate::structure::{CableLaw, Member, MemberKind, Structure};
 use serde::de::{Deserialize, Deserializer, MapAccess, Visitor};
 use serde_json::{Map, Value};
 use std::fmt;
@@ -22,7 +22,7 @@ use std::path::Path;
 pub const FORMAT: &str = "tensegrity_rs.structure";
 pub const VERSION: u64 = 1;
 
-const FIELDS: [&str; 10] = [
+const FIELDS: [&str; 11] = [
     "format",
     "version",
     "description",
@@ -33,6 +33,7 @@ const FIELDS: [&str; 10] = [
     "actuated",
     "initial_guess",
     "nominal_positions",
+    "cable_law",
 ];
 
 /// A structure by spec: `six-bar`, `prism:P` (3 <= P <= MAX_PRISM_STRUTS) or the path of
@@ -151,11 +152,13 @@ pub fn parse(text: &str, source: &str) -> Result<Structure> {
             }
         }
     }
+    let law = cable_law_from_json(&object).map_err(located)?;
     let built = if solve {
         nominal_equilibrium(rows.len(), members, &positions)
     } else {
         Structure::with_nominal(rows.len(), members, &positions)
     };
+    let built = built.and_then(|s| with_law(s, law));
     // The node count is the number of position rows: the file has no num_nodes field.
     built.map_err(|e| match e.argument.as_str() {
         "num_nodes" => fail(key, e.problem),
@@ -231,6 +234,27 @@ pub fn members_from_json(object: &Map<String, Value>) -> Result<Vec<Member>> {
     Ok(members)
 }
 
+/// The optional `cable_law` of a structure object (`"linear"`, the default when absent, or
+/// `"tension_only"`), shared with the structure in dataset metadata.
+pub fn cable_law_from_json(object: &Map<String, Value>) -> Result<CableLaw> {
+    match object.get("cable_law") {
+        None => Ok(CableLaw::Linear),
+        Some(Value::String(name)) => name.parse(),
+        Some(_) => Err(InputError::new(
+            "cable_law",
+            format!("must be one of {}", CableLaw::NAMES.join(", ")),
+        )),
+    }
+}
+
+/// `structure` under `law` (`Structure::with_cable_law` verifies the nominal under it).
+pub fn with_law(structure: Structure, law: CableLaw) -> Result<Structure> {
+    match law {
+        CableLaw::Linear => Ok(structure),
+        _ => structure.with_cable_law(law),
+    }
+}
+
 fn array<'a>(object: &'a Map<String, Value>, key: &str) -> Result<&'a Vec<Value>> {
     match object.get(key) {
         Some(Value::Array(values)) => Ok(values),
@@ -266,6 +290,10 @@ pub fn to_text(structure: &Structure) -> String {
         column(&|m| number(m.rest_length))
     );
     out += &format!("  \"actuated\": {},\n", column(&|m| m.actuated.to_string()));
+    // Only when not the default, so files of linear structures read as before.
+    if structure.cable_law() != CableLaw::Linear {
+        out += &format!("  \"cable_law\": \"{}\",\n", structure.cable_law());
+    }
     out += &format!(
         "  \"nominal_positions\": [\n{}\n  ]\n}}\n",
         rows.join(",\n")

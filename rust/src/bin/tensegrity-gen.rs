@@ -84,6 +84,10 @@ struct PoolArgs {
     /// Newton iterations before a sample counts as not converged.
     #[arg(long, default_value_t = SolverSettings::default().max_iter)]
     max_iter: usize,
+    /// Count samples with a slack cable (shorter than its rest length) usable; by
+    /// default they stay in the pool, flagged, but labelling does not use them.
+    #[arg(long)]
+    keep_slack: bool,
     #[command(flatten)]
     job: Job,
     #[command(flatten)]
@@ -222,6 +226,7 @@ fn pool(args: &PoolArgs) -> Result<()> {
             max_iter: args.max_iter,
             ..SolverSettings::default()
         },
+        keep_slack: args.keep_slack,
     };
     settings.check(&structure)?;
     let shard = args.job.shard()?;

@@ -86,7 +86,10 @@ pub fn pool_job(
         true => ControlFlow::Break(()),
         false => progress(done, total),
     };
-    let mut data = PoolData::default();
+    let mut data = PoolData {
+        keep_slack: settings.keep_slack,
+        ..PoolData::default()
+    };
     let finished = chunked(range, CHUNK, &mut report, |r| {
         let (spread, seed) = (settings.spread, settings.seed);
         data.extend(generate_pool(
@@ -264,6 +267,7 @@ mod tests {
             seed: 3,
             count,
             solver: SolverSettings::default(),
+            keep_slack: false,
         }
     }
 
@@ -272,7 +276,7 @@ mod tests {
         let s = six_bar();
         let job = pool_job(&s, &pool_settings(count), None, 2, &mut quiet());
         let Dataset { table, metadata } = job.unwrap().unwrap();
-        (s, PoolData::from_table(table).unwrap(), metadata)
+        (s, PoolData::from_table(table, false).unwrap(), metadata)
     }
 
     /// The rows of tables joined in order, as one table of their kind.
@@ -320,10 +324,10 @@ mod tests {
         let total = settings.count;
         assert_eq!(seen, [(CHUNK, total), (2 * CHUNK, total), (total, total)]);
         assert_eq!(whole.metadata["digest"], whole.table.digest());
-        assert_eq!(whole.metadata["counts"], whole.table.counts());
+        assert_eq!(whole.metadata["counts"], whole.table.counts(false));
         assert_eq!(whole.metadata["sampling"]["stop"], total);
         // Shards solve the same samples: their rows are the whole job's, in order.
-        let data = PoolData::from_table(whole.table).unwrap();
+        let data = PoolData::from_table(whole.table, false).unwrap();
         let mut rows = PoolData::default();
         for index in 0..3 {
             let shard = Some(Shard { index, count: 3 });
@@ -331,7 +335,7 @@ mod tests {
                 .unwrap()
                 .unwrap();
             assert_eq!(part.metadata["sampling"]["shard"], format!("{index}/3"));
-            rows.extend(PoolData::from_table(part.table).unwrap());
+            rows.extend(PoolData::from_table(part.table, false).unwrap());
         }
         assert_eq!(rows, data);
     }

@@ -20,6 +20,7 @@ pub fn structure_json(structure: &Structure) -> Value {
         "rest_lengths": structure.rest_lengths(),
         "actuated": members.iter().map(|m| m.actuated).collect::<Vec<_>>(),
         "nominal_positions": structure.nominal_positions(),
+        "cable_law": structure.cable_law().as_str(),
     })
 }
 
@@ -54,6 +55,8 @@ pub fn pool_metadata(
             "stop": range.end,
         }),
     );
+    // Written by every pool since schema version 3 (older ones kept slack samples usable).
+    map.insert("keep_slack".into(), json!(settings.keep_slack));
     map.insert(
         "solver".into(),
         json!({
@@ -73,6 +76,7 @@ fn pool_identity(pool_meta: &Value) -> Value {
         "digest": pool_meta["digest"],
         "samples": pool_meta["counts"]["samples"],
         "usable": pool_meta["counts"]["usable"],
+        "keep_slack": super::table::keep_slack(pool_meta),
         "sampling": pool_meta["sampling"],
         "solver": pool_meta["solver"],
     })
@@ -228,7 +232,9 @@ pub fn structure_from_json(v: &Value) -> Result<Structure> {
         .and_then(|xs| xs.iter().map(Value::as_f64).collect::<Option<Vec<f64>>>())
         .ok_or_else(|| bad("nominal_positions"))?;
     check_finite("structure.nominal_positions", &nominal)?;
-    Structure::with_nominal(num_nodes, members, &nominal)
+    let law = crate::structure_file::cable_law_from_json(object).map_err(located)?;
+    let structure = Structure::with_nominal(num_nodes, members, &nominal)?;
+    crate::structure_file::with_law(structure, law).map_err(located)
 }
 
 #[cfg(test)]
@@ -249,6 +255,7 @@ mod tests {
             seed: 1,
             count: 8,
             solver: settings,
+            keep_slack: false,
         };
         let table = pool.table(&s).unwrap();
         let mut meta = pool_metadata(&s, &job, Some(Shard { index: 0, count: 2 }));

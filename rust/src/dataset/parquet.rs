@@ -36,7 +36,7 @@ fn with_nulls<T: Copy>(values: &[T], valid: &[bool]) -> Vec<Option<T>> {
 fn arrow_array(ty: ColumnType, column: &Column) -> ArrayRef {
     let item = || Arc::new(Field::new("item", DataType::Float64, true));
     let k = match ty {
-        ColumnType::F64List(k) => k,
+        ColumnType::F64List(k) | ColumnType::BoolList(k) => k,
         _ => 1,
     };
     match (&column.values, column.valid.as_deref()) {
@@ -58,6 +58,13 @@ fn arrow_array(ty: ColumnType, column: &Column) -> ArrayRef {
             item(),
             k as i32,
             Arc::new(Float64Array::from(v.clone())),
+            None,
+        )),
+        // Never nullable (only pools have it), so no validity.
+        (Values::BoolList(v), _) => Arc::new(FixedSizeListArray::new(
+            Arc::new(Field::new("item", DataType::Boolean, true)),
+            k as i32,
+            Arc::new(BooleanArray::from(v.clone())),
             None,
         )),
         (Values::F64List(v), Some(ok)) => {
@@ -126,6 +133,9 @@ fn column_type(t: &DataType) -> Option<ColumnType> {
         DataType::FixedSizeList(f, k) if *f.data_type() == DataType::Float64 => {
             ColumnType::F64List(usize::try_from(*k).ok()?)
         }
+        DataType::FixedSizeList(f, k) if *f.data_type() == DataType::Boolean => {
+            ColumnType::BoolList(usize::try_from(*k).ok()?)
+        }
         _ => return None,
     })
 }
@@ -178,6 +188,24 @@ fn append(
                 *ok = *ok && (0..k).all(|j| child.is_valid(start + row * k + j));
             }
         }
+        Values::BoolList(v) => {
+            let ColumnType::BoolList(k) = ty else {
+                return None;
+            };
+            let list = array.as_fixed_size_list_opt()?;
+            let child = list.values();
+            let start = if list.is_empty() {
+                0
+            } else {
+                list.value_offset_at(0)
+            };
+            let flags = child.as_boolean_opt()?;
+            v.extend((start..start + list.len() * k).map(|i| flags.value(i)));
+            let first = valid.len() - list.len();
+            for (row, ok) in valid[first..].iter_mut().enumerate() {
+                *ok = *ok && (0..k).all(|j| child.is_valid(start + row * k + j));
+            }
+        }
     }
     Some(())
 }
@@ -190,6 +218,7 @@ fn empty(ty: ColumnType) -> Values {
         ColumnType::Bool => Values::Bool(Vec::new()),
         ColumnType::Str => Values::Str(Vec::new()),
         ColumnType::F64List(_) => Values::F64List(Vec::new()),
+        ColumnType::BoolList(_) => Values::BoolList(Vec::new()),
     }
 }
 
@@ -275,8 +304,10 @@ fn read_checked(
             (f.name().clone(), name)
         })
         .collect();
-    table::check_columns(kind, &structure, &found).map_err(fail)?;
-    let specs = table::schema(kind, &structure);
+    // `parse_metadata` accepted only readable versions.
+    let version = meta["schema_version"].as_u64().unwrap_or(super::SCHEMA_VERSION);
+    table::check_columns(kind, &structure, version, &found).map_err(fail)?;
+    let specs = table::schema_of_version(kind, &structure, version);
     let mut columns: Vec<(Values, Vec<bool>)> =
         specs.iter().map(|s| (empty(s.ty), Vec::new())).collect();
     let reader = builder
@@ -298,8 +329,9 @@ fn read_checked(
             valid: (!valid.iter().all(|&v| v)).then_some(valid),
         })
         .collect();
-    let table = Table::new(kind, &structure, columns).map_err(fail)?;
+    let table = Table::of_version(kind, &structure, columns, version).map_err(fail)?;
     table::verify(&meta, &table).map_err(fail)?;
+    let table = table.with_derived_slack(&structure);
     Ok((structure, table, meta))
 }
 
@@ -309,7 +341,8 @@ pub fn read_pool(
     structure: Option<&Structure>,
 ) -> Result<(Structure, PoolData, Value)> {
     let (structure, table, meta) = read_table("pool", path, &[Kind::Pool], structure)?;
-    Ok((structure, PoolData::from_table(table)?, meta))
+    let pool = PoolData::from_table(table, table::keep_slack(&meta))?;
+    Ok((structure, pool, meta))
 }
 
 #[cfg(test)]

@@ -74,6 +74,12 @@ pub struct PoolData {
     pub iterations: Vec<u32>,
     pub residual: Vec<f64>,
     pub energy: Vec<f64>,
+    /// Per sample and member, a cable shorter than its rest length
+    /// (`validity::slack_flags`), `len * m`.
+    pub slack: Vec<bool>,
+    /// Whether [`PoolData::usable`] keeps samples with a slack cable (the pool's
+    /// `keep_slack`, [`super::table::keep_slack`]).
+    pub keep_slack: bool,
 }
 
 impl PoolData {
@@ -85,12 +91,15 @@ impl PoolData {
         self.sample_id.is_empty()
     }
 
-    /// Converged and stable: the samples that labelling may use.
+    /// Converged, stable and, unless `keep_slack`, no cable slack: the samples that
+    /// labelling may use.
     pub fn usable(&self) -> Vec<bool> {
-        self.converged
-            .iter()
-            .zip(&self.stable)
-            .map(|(c, s)| c & s)
+        let m = self.slack.len() / self.len().max(1);
+        (0..self.len())
+            .map(|b| {
+                let taut = self.keep_slack || !self.slack[b * m..(b + 1) * m].contains(&true);
+                self.converged[b] && self.stable[b] && taut
+            })
             .collect()
     }
 
@@ -104,6 +113,7 @@ impl PoolData {
         self.iterations.extend(other.iterations);
         self.residual.extend(other.residual);
         self.energy.extend(other.energy);
+        self.slack.extend(other.slack);
     }
 
     /// The pool as a [`Table`], checked against `structure` (column lengths).
@@ -117,17 +127,19 @@ impl PoolData {
             Column::new(Values::U32(self.iterations.clone())),
             Column::new(Values::F64(self.residual.clone())),
             Column::new(Values::F64(self.energy.clone())),
+            Column::new(Values::BoolList(self.slack.clone())),
         ];
         Table::new(Kind::Pool, structure, columns).map_err(|e| InputError::new("pool", e))
     }
 
-    /// The pool held by a pool [`Table`].
-    pub fn from_table(table: Table) -> Result<Self> {
+    /// The pool held by a pool [`Table`] (of the current schema), `usable` by the
+    /// `keep_slack` rule of its metadata.
+    pub fn from_table(table: Table, keep_slack: bool) -> Result<Self> {
         let kind = table.kind();
         let values: Vec<Values> = table.into_columns().into_iter().map(|c| c.values).collect();
-        match <[Values; 8]>::try_from(values) {
+        match <[Values; 9]>::try_from(values) {
             Ok(
-                [Values::U64(sample_id), Values::F64List(rest_lengths), Values::F64List(positions), Values::Bool(converged), Values::Bool(stable), Values::U32(iterations), Values::F64(residual), Values::F64(energy)],
+                [Values::U64(sample_id), Values::F64List(rest_lengths), Values::F64List(positions), Values::Bool(converged), Values::Bool(stable), Values::U32(iterations), Values::F64(residual), Values::F64(energy), Values::BoolList(slack)],
             ) => Ok(Self {
                 sample_id,
                 rest_lengths,
@@ -137,6 +149,8 @@ impl PoolData {
                 iterations,
                 residual,
                 energy,
+                slack,
+                keep_slack,
             }),
             _ => Err(InputError::new(
                 "pool",
@@ -156,6 +170,8 @@ pub struct PoolSettings {
     pub count: usize,
     /// Tolerance, iterations and cancellation; datasets use the body frame (the default).
     pub solver: SolverSettings,
+    /// Count samples with a slack cable usable (they are kept in the pool either way).
+    pub keep_slack: bool,
 }
 
 impl PoolSettings {
@@ -181,6 +197,7 @@ pub fn generate_pool(
     let sample_id = range.clone().map(|i| i as u64).collect();
     let rest = sample_rest_lengths(structure, spread, seed, range);
     let (positions, reports) = solve_batch(structure, &rest, Start::Nominal, settings, threads);
+    let slack = crate::validity::slack_flags_batch(structure, &rest, &positions);
     Ok(PoolData {
         sample_id,
         rest_lengths: rest,
@@ -190,6 +207,8 @@ pub fn generate_pool(
         iterations: reports.iter().map(|r| r.iterations as u32).collect(),
         residual: reports.iter().map(|r| r.residual).collect(),
         energy: reports.iter().map(|r| r.energy).collect(),
+        slack,
+        keep_slack: false,
     })
 }
 
@@ -284,7 +303,7 @@ mod tests {
         assert_eq!(one, two);
         let table = one.table(&s).unwrap();
         assert_eq!(table.digest(), two.table(&s).unwrap().digest());
-        let counts = table.counts();
+        let counts = table.counts(false);
         assert_eq!(counts["samples"], 24);
         assert_eq!(
             counts["usable"].as_u64().unwrap() + counts["excluded"].as_u64().unwrap(),
@@ -307,7 +326,7 @@ mod tests {
         let mut changed = one.clone();
         changed.positions[5] += 1e-15;
         assert_ne!(changed.table(&s).unwrap().digest(), table.digest());
-        assert_eq!(PoolData::from_table(table).unwrap(), one);
+        assert_eq!(PoolData::from_table(table, false).unwrap(), one);
         changed.energy.pop();
         let e = changed.table(&s).unwrap_err();
         assert!(

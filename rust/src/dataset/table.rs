@@ -37,6 +37,8 @@ pub enum ColumnType {
     Str,
     /// `k` f64 per row: Arrow `FixedSizeList<Float64>`, polars `Array(Float64, k)`.
     F64List(usize),
+    /// `k` booleans per row: Arrow `FixedSizeList<Boolean>`, polars `Array(Boolean, k)`.
+    BoolList(usize),
 }
 
 impl fmt::Display for ColumnType {
@@ -48,6 +50,7 @@ impl fmt::Display for ColumnType {
             Self::Bool => write!(f, "Boolean"),
             Self::Str => write!(f, "String"),
             Self::F64List(k) => write!(f, "Array[Float64, {k}]"),
+            Self::BoolList(k) => write!(f, "Array[Boolean, {k}]"),
         }
     }
 }
@@ -59,6 +62,27 @@ pub struct ColumnSpec {
     pub ty: ColumnType,
     /// Whether rows may be null (only the labels of unfitted openings).
     pub nullable: bool,
+}
+
+/// The pool column added in schema version 3: per member, a cable shorter than its rest
+/// length (`validity::slack_flags`). Older pools lack it; their readers derive it.
+pub const SLACK: &str = "slack";
+
+/// Whether a pool's `usable` rule keeps samples with a slack cable: its metadata's
+/// `keep_slack`, true where absent (pools before schema version 3 counted every converged
+/// and stable sample usable).
+pub fn keep_slack(meta: &Value) -> bool {
+    meta["keep_slack"].as_bool().unwrap_or(true)
+}
+
+/// The columns of a file of `kind` and schema `version`, in file order: [`schema`] less
+/// the columns added after `version`.
+pub fn schema_of_version(kind: Kind, structure: &Structure, version: u64) -> Vec<ColumnSpec> {
+    let mut specs = schema(kind, structure);
+    if version < 3 {
+        specs.retain(|s| s.name != SLACK);
+    }
+    specs
 }
 
 /// The columns of a file of `kind`, in file order (`docs/dataset-schema.md`).
@@ -79,6 +103,7 @@ pub fn schema(kind: Kind, structure: &Structure) -> Vec<ColumnSpec> {
             col("iterations", U32),
             col("residual", F64),
             col("energy", F64),
+            col(SLACK, BoolList(structure.num_members())),
         ],
         Kind::Openings => vec![
             col("opening_id", U64),
@@ -104,14 +129,15 @@ pub fn schema(kind: Kind, structure: &Structure) -> Vec<ColumnSpec> {
 }
 
 /// Checks a file's columns, given as `(name, dtype name)` in any order, against the schema
-/// of `kind`: every column present with its dtype ([`ColumnType`]'s display), no other.
-/// Returns every problem found, joined, or `Ok`.
+/// of `kind` and `version`: every column present with its dtype ([`ColumnType`]'s
+/// display), no other. Returns every problem found, joined, or `Ok`.
 pub fn check_columns(
     kind: Kind,
     structure: &Structure,
+    version: u64,
     columns: &[(String, String)],
 ) -> std::result::Result<(), String> {
-    let specs = schema(kind, structure);
+    let specs = schema_of_version(kind, structure, version);
     let mut problems = Vec::new();
     for spec in &specs {
         let want = spec.ty.to_string();
@@ -146,6 +172,7 @@ pub enum Values {
     Bool(Vec<bool>),
     Str(Vec<String>),
     F64List(Vec<f64>),
+    BoolList(Vec<bool>),
 }
 
 impl Values {
@@ -158,6 +185,7 @@ impl Values {
                 | (Values::Bool(_), ColumnType::Bool)
                 | (Values::Str(_), ColumnType::Str)
                 | (Values::F64List(_), ColumnType::F64List(_))
+                | (Values::BoolList(_), ColumnType::BoolList(_))
         )
     }
 
@@ -166,7 +194,7 @@ impl Values {
             Values::U64(v) => v.len(),
             Values::U32(v) => v.len(),
             Values::F64(v) | Values::F64List(v) => v.len(),
-            Values::Bool(v) => v.len(),
+            Values::Bool(v) | Values::BoolList(v) => v.len(),
             Values::Str(v) => v.len(),
         }
     }
@@ -203,6 +231,7 @@ impl Column {
                 Values::U64(v) => v[row] = 0,
                 Values::U32(v) => v[row] = 0,
                 Values::Bool(v) => v[row] = false,
+                Values::BoolList(v) => v[row * width..(row + 1) * width].fill(false),
                 Values::Str(v) => v[row].clear(),
                 Values::F64(v) | Values::F64List(v) => v[row * width..(row + 1) * width].fill(0.0),
             }
@@ -226,9 +255,20 @@ impl Table {
     pub fn new(
         kind: Kind,
         structure: &Structure,
-        mut columns: Vec<Column>,
+        columns: Vec<Column>,
     ) -> std::result::Result<Self, String> {
-        let specs = schema(kind, structure);
+        Self::of_version(kind, structure, columns, SCHEMA_VERSION)
+    }
+
+    /// [`Table::new`] for the schema of `version` (a file read back: its digest and counts
+    /// are over the columns it was written with).
+    pub fn of_version(
+        kind: Kind,
+        structure: &Structure,
+        mut columns: Vec<Column>,
+        version: u64,
+    ) -> std::result::Result<Self, String> {
+        let specs = schema_of_version(kind, structure, version);
         if columns.len() != specs.len() {
             return Err(format!(
                 "has {} columns, the {} schema {}",
@@ -238,7 +278,7 @@ impl Table {
             ));
         }
         let width = |spec: &ColumnSpec| match spec.ty {
-            ColumnType::F64List(k) => k,
+            ColumnType::F64List(k) | ColumnType::BoolList(k) => k,
             _ => 1,
         };
         let rows = columns[0].values.len() / width(&specs[0]).max(1);
@@ -341,6 +381,16 @@ impl Table {
                     // Round-off of the recomputation is ~1e-14; the slack is far above it.
                     energy_gradient(structure, x, &rest[row * m..(row + 1) * m], &mut grad);
                     let force = max_node_force(&grad);
+                    if let Some(Values::BoolList(flags)) = self.column(SLACK).map(|c| &c.values) {
+                        let rho = &rest[row * m..(row + 1) * m];
+                        let derived = crate::validity::slack_flags(structure, rho, x);
+                        if flags[row * m..(row + 1) * m] != derived[..] {
+                            return fail(
+                                row,
+                                "slack does not match its rest lengths and positions",
+                            );
+                        }
+                    }
                     if force > 1.001 * r + 1e-9 {
                         return fail(
                             row,
@@ -433,24 +483,67 @@ impl Table {
         }
     }
 
-    /// The counts stored in the metadata: pools `samples`, `converged`, `stable`, `usable`,
-    /// `excluded`; openings `openings`, `fitted`, `unfitted`; inverse `openings`.
-    pub fn counts(&self) -> Value {
+    /// A pool read from a file of schema version < 3, its `slack` column derived from its
+    /// rows (`validity::slack_flags`, as pool jobs compute it) once its digest and counts
+    /// were verified over the columns it was written with; other tables unchanged.
+    pub fn with_derived_slack(mut self, structure: &Structure) -> Self {
+        if self.kind != Kind::Pool || self.column(SLACK).is_some() {
+            return self;
+        }
+        let floats = |name| match self.column(name).map(|c| &c.values) {
+            Some(Values::F64List(v)) => v.as_slice(),
+            _ => &[],
+        };
+        let flags = crate::validity::slack_flags_batch(
+            structure,
+            floats("rest_lengths"),
+            floats("positions"),
+        );
+        self.specs = schema(self.kind, structure);
+        self.columns.push(Column::new(Values::BoolList(flags)));
+        self
+    }
+
+    /// Per row of a pool, whether some cable is slack (None without a `slack` column).
+    pub fn slack_rows(&self) -> Option<Vec<bool>> {
+        match self.column(SLACK).map(|c| &c.values) {
+            Some(Values::BoolList(v)) => {
+                let m = v.len() / self.rows.max(1);
+                Some(v.chunks(m.max(1)).map(|r| r.contains(&true)).collect())
+            }
+            _ => None,
+        }
+    }
+
+    /// The counts stored in the metadata: pools `samples`, `converged`, `stable`, `slack`
+    /// (samples with a slack cable; schema version 3 on), `usable` (converged, stable and,
+    /// unless `keep_slack`, no slack cable), `excluded`; openings `openings`, `fitted`,
+    /// `unfitted`; inverse `openings`.
+    pub fn counts(&self, keep_slack: bool) -> Value {
         let ones = |v: &[bool]| v.iter().filter(|&&b| b).count();
         let flags = |name| self.bools(name).unwrap_or_default();
         let n = self.rows;
         match self.kind {
             Kind::Pool => {
                 let (converged, stable) = (flags("converged"), flags("stable"));
-                let usable = converged.iter().zip(stable).filter(|(c, s)| **c && **s);
-                let usable = usable.count();
-                json!({
+                let slack = self.slack_rows();
+                let usable = (0..n)
+                    .filter(|&r| {
+                        let taut = keep_slack || slack.as_ref().is_none_or(|s| !s[r]);
+                        converged[r] && stable[r] && taut
+                    })
+                    .count();
+                let mut counts = json!({
                     "samples": n,
                     "converged": ones(converged),
                     "stable": ones(stable),
                     "usable": usable,
                     "excluded": n - usable,
-                })
+                });
+                if let Some(slack) = slack {
+                    counts["slack"] = json!(ones(&slack));
+                }
+                counts
             }
             Kind::Openings => {
                 let fitted = ones(flags("fitted"));
@@ -485,6 +578,9 @@ impl Table {
                     Values::U64(v) => bytes.extend(v[row].to_le_bytes()),
                     Values::U32(v) => bytes.extend(v[row].to_le_bytes()),
                     Values::Bool(v) => bytes.push(v[row] as u8),
+                    Values::BoolList(v) => v[row * width..(row + 1) * width]
+                        .iter()
+                        .for_each(|&b| bytes.push(b as u8)),
                     Values::F64(v) | Values::F64List(v) => v[row * width..(row + 1) * width]
                         .iter()
                         .for_each(|x| bytes.extend(x.to_bits().to_le_bytes())),
@@ -515,7 +611,7 @@ impl Table {
             match &column.values {
                 Values::U64(v) => v.iter().for_each(|x| write(&x.to_le_bytes())),
                 Values::U32(v) => v.iter().for_each(|x| write(&x.to_le_bytes())),
-                Values::Bool(v) => v.iter().for_each(|&x| write(&[x as u8])),
+                Values::Bool(v) | Values::BoolList(v) => v.iter().for_each(|&x| write(&[x as u8])),
                 Values::F64(v) | Values::F64List(v) => {
                     v.iter().for_each(|x| write(&x.to_bits().to_le_bytes()))
                 }
@@ -530,9 +626,10 @@ impl Table {
 /// `schema_version`. Both writers seal the metadata they write, so a file's metadata always
 /// describes its rows, whatever was done to the data in memory.
 pub fn seal(meta: &mut Value, table: &Table) {
+    let keep = keep_slack(meta);
     if let Value::Object(map) = meta {
         map.insert("schema_version".into(), json!(SCHEMA_VERSION));
-        map.insert("counts".into(), table.counts());
+        map.insert("counts".into(), table.counts(keep));
         map.insert("digest".into(), json!(table.digest()));
     }
 }
@@ -541,7 +638,7 @@ pub fn seal(meta: &mut Value, table: &Table) {
 /// readable `schema_version`): every count, then the content digest (`sha256` for version
 /// 2; for version 1, FNV-1a for pools and none for labels).
 pub fn verify(meta: &Value, table: &Table) -> std::result::Result<(), String> {
-    let counts = table.counts();
+    let counts = table.counts(keep_slack(meta));
     let mut wrong = Vec::new();
     if let Value::Object(want) = &counts {
         for (key, value) in want {
@@ -607,11 +704,11 @@ mod tests {
             .map(|c| (c.name.to_string(), c.ty.to_string()))
             .collect();
         assert_eq!(cols[1].1, "Array[Float64, 30]");
-        assert!(check_columns(Kind::Pool, &s, &cols).is_ok());
+        assert!(check_columns(Kind::Pool, &s, SCHEMA_VERSION, &cols).is_ok());
         cols.push(("extra".into(), "Int64".into()));
         cols[3].1 = "UInt8".into();
         cols.remove(0);
-        let e = check_columns(Kind::Pool, &s, &cols).unwrap_err();
+        let e = check_columns(Kind::Pool, &s, SCHEMA_VERSION, &cols).unwrap_err();
         assert!(e.contains("no column \"sample_id\" (UInt64)"), "{e}");
         assert!(
             e.contains("\"converged\" is UInt8, expected Boolean"),
@@ -628,7 +725,7 @@ mod tests {
         let s = six_bar();
         let t = two_openings(&s);
         assert_eq!(
-            t.counts(),
+            t.counts(false),
             json!({"openings": 2, "fitted": 1, "unfitted": 1})
         );
         let e = Table::new(Kind::Openings, &s, openings(vec![true, false], None)).unwrap_err();
@@ -687,6 +784,7 @@ mod tests {
                 Column::new(Values::U32(vec![1; n])),
                 Column::new(Values::F64(vec![0.0; n])),
                 Column::new(Values::F64(vec![1.0; n])),
+                Column::new(Values::BoolList(vec![false; n * s.num_members()])),
             ]
         };
         let x0 = s.nominal_positions()[0];

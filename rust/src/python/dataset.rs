@@ -12,7 +12,7 @@ use crate::equilibrium::SolverSettings;
 use crate::error::InputError;
 use crate::fitting::Criterion;
 use crate::structure_file;
-use numpy::{PyArray1, PyReadonlyArray1, PyReadonlyArrayDyn};
+use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray1, PyReadonlyArrayDyn};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::ops::ControlFlow;
@@ -78,6 +78,10 @@ fn table_from_columns(
             ColumnType::Str => Values::Str(column(columns, name)?),
             ColumnType::F64 => Values::F64(floats()?),
             ColumnType::F64List(_) => Values::F64List(floats()?),
+            ColumnType::BoolList(_) => {
+                let a: PyReadonlyArrayDyn<'_, bool> = column(columns, name)?;
+                Values::BoolList(a.as_array().iter().copied().collect())
+            }
         };
         let valid = match valid.get_item(name)? {
             Some(_) => Some(
@@ -123,7 +127,7 @@ fn check_columns(
     columns: Vec<(String, String)>,
 ) -> PyResult<()> {
     let kind = kind.0;
-    table::check_columns(kind, &structure.inner, &columns)
+    table::check_columns(kind, &structure.inner, dataset::SCHEMA_VERSION, &columns)
         .map_err(|e| located(argument, file, e).into())
 }
 
@@ -243,6 +247,10 @@ fn to_python<'py>(py: Python<'py>, made: Dataset) -> PyResult<Made<'py>> {
             (Values::F64(v), _) => PyArray1::from_vec(py, v).into_any(),
             (Values::F64List(v), ColumnType::F64List(k)) => array(py, v, &[rows, k])?,
             (Values::F64List(v), _) => array(py, v, &[rows])?,
+            (Values::BoolList(v), ColumnType::BoolList(k)) => {
+                PyArray1::from_vec(py, v).reshape([rows, k])?.into_any()
+            }
+            (Values::BoolList(v), _) => PyArray1::from_vec(py, v).into_any(),
             (Values::Str(v), _) => v.into_pyobject(py)?.into_any(),
         };
         columns.set_item(spec.name, values)?;
@@ -309,13 +317,14 @@ fn pool_input(
 ) -> PyResult<(PoolData, serde_json::Value)> {
     let table = table_from_columns(Kind::Pool, structure, columns, valid)?
         .map_err(|e| InputError::new("pool", e))?;
-    Ok((PoolData::from_table(table)?, parse_json("pool", metadata)?))
+    let meta = parse_json("pool", metadata)?;
+    Ok((PoolData::from_table(table, table::keep_slack(&meta))?, meta))
 }
 
 /// Samples and solves shard `shard` of a pool job of `count` samples: `(columns, valid,
 /// metadata)`.
 #[pyfunction]
-#[pyo3(signature = (structure, count, spread, seed, shard, tol, max_iter, threads, progress=None))]
+#[pyo3(signature = (structure, count, spread, seed, shard, tol, max_iter, threads, keep_slack, progress=None))]
 #[allow(clippy::too_many_arguments)]
 fn pool_job<'py>(
     py: Python<'py>,
@@ -327,6 +336,7 @@ fn pool_job<'py>(
     tol: f64,
     max_iter: usize,
     threads: Option<usize>,
+    keep_slack: bool,
     progress: Option<PyObject>,
 ) -> PyResult<Made<'py>> {
     let s = &structure.inner;
@@ -340,6 +350,7 @@ fn pool_job<'py>(
             max_iter,
             ..SolverSettings::default()
         },
+        keep_slack,
     };
     let effort = count.saturating_mul(max_iter.saturating_mul(s.dof()));
     run_job(py, effort, progress, |cancel, progress| {
