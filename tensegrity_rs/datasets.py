@@ -70,9 +70,7 @@ def _dtype(name: str) -> pl.DataType:
 def _schema(kind: str, structure: Structure) -> dict[str, pl.DataType]:
     """The columns and polars dtypes of a file of ``kind``: the schema the Rust core owns
     (docs/dataset-schema.md)."""
-    return {
-        name: _dtype(dtype) for name, dtype, _ in _core.dataset_schema(kind, structure._core)
-    }
+    return {name: _dtype(dtype) for name, dtype, _ in _core.dataset_schema(kind, structure._core)}
 
 
 def _dtype_name(dtype: pl.DataType) -> str:
@@ -612,5 +610,3 @@ def training_arrays(openings: Openings, pool: Pool) -> dict[str, NDArray]:
         "positions": pool.positions[rows],
         "sample_id": label,
     }
-
-

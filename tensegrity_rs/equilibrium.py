@@ -64,15 +64,17 @@ class Equilibrium(Summary):
         nodes = self.positions.shape[-2]
         if np.ndim(self.converged) == 0:
             slack = np.flatnonzero(self.slack).tolist()
-            return {
-                "nodes": nodes,
-                "converged": bool(self.converged),
-                "stable": bool(self.stable),
-                "iterations": int(self.iterations),
-                "residual": f"{float(self.residual):.2g}",
-                "energy": f"{float(self.energy):.4g}",
-            } | ({"slack": slack} if slack else {}) | (
-                {} if self.status == "converged" else {"status": str(self.status)}
+            return (
+                {
+                    "nodes": nodes,
+                    "converged": bool(self.converged),
+                    "stable": bool(self.stable),
+                    "iterations": int(self.iterations),
+                    "residual": f"{float(self.residual):.2g}",
+                    "energy": f"{float(self.energy):.4g}",
+                }
+                | ({"slack": slack} if slack else {})
+                | ({} if self.status == "converged" else {"status": str(self.status)})
             )
         return {
             "samples": len(self.converged),

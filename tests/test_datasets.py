@@ -796,9 +796,9 @@ def test_version_1_files_still_read(gen, tmp_path):
         gen, "openings", "--pool", V1 / "pool.parquet", "--count", 5, tmp_path / "o.parquet"
     )
     assert r.returncode == 0, r.stderr
-    # Written again, a version 1 pool is a version 2 file.
+    # Written again, a version 1 pool is a version 3 file.
     again = tr.Pool.read(pool.write(tmp_path / "again.parquet"))
-    assert again.metadata["schema_version"] == 2 and again.frame.equals(pool.frame)
+    assert again.metadata["schema_version"] == 3 and again.frame.equals(pool.frame)
 
 
 def test_of_two_writers_to_one_path_only_one_succeeds(gen, pool, tmp_path, monkeypatch):
