@@ -13,6 +13,7 @@ import pytest
 import tensegrity_rs as tr
 from conftest import numpy_forces
 from tensegrity_rs.cables import compare_cable_laws, main
+from tensegrity_rs.morphing import certify
 
 # Sample 255 of a spread-0.1 pool (seed 0): under the linear law cable 9 ends 0.0045
 # shorter than its rest length (it pushes).
@@ -187,7 +188,7 @@ def test_cable_law_is_part_of_the_structure_its_files_and_metadata(taut_law, tmp
 def test_certified_morphs_have_no_slack_cable_and_the_comparison_counts_it(wide_pool, capsys):
     s = tr.six_bar()
     a = np.array([[0.0, 0.0, 1.0]])
-    out = tr.certify(s, s.rest_lengths[None], a, [0.9 * tr.width(s.nominal_positions, a[0])])
+    out = certify(s, s.rest_lengths[None], a, [0.9 * tr.width(s.nominal_positions, a[0])])
     assert out.slack.shape == (1, 30) and not out.slack.any() and out.fitted.all()
     c = compare_cable_laws(s, wide_pool.rest_lengths)
     eq = tr.solve_equilibrium(s, wide_pool.rest_lengths)

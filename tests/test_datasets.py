@@ -74,7 +74,7 @@ def test_pool_round_trip_keeps_schema_and_metadata(pool, structure, tmp_path):
 
 def test_metadata_records_the_provenance(pool, labels, structure):
     meta = pool.metadata
-    assert meta["schema_version"] == 2 and meta["kind"] == "pool"
+    assert meta["schema_version"] == 3 and meta["kind"] == "pool"
     assert meta["digest"].startswith("sha256:") and len(meta["digest"]) == 7 + 64
     assert meta["package"] == "tensegrity_rs" and meta["version"]
     s = meta["structure"]
@@ -82,7 +82,8 @@ def test_metadata_records_the_provenance(pool, labels, structure):
     assert s["is_rod"] == structure.is_rod.tolist()
     assert s["stiffness"] == structure.stiffness.tolist()
     assert s["rest_lengths"] == structure.rest_lengths.tolist()
-    assert s["actuated"] == structure.actuated.tolist()
+    assert s["actuated"] == structure.actuated.tolist() and s["cable_law"] == "linear"
+    assert meta["keep_slack"] is False
     np.testing.assert_allclose(s["nominal_positions"], structure.nominal_positions.ravel())
     assert meta["sampling"] | {"distribution": None} == {
         "distribution": None,
@@ -535,7 +536,7 @@ def test_jobs_seal_their_metadata_in_rust_without_a_round_trip(pool, labels, mon
 def test_jobs_report_progress_and_stop_on_an_exception(structure, pool):
     seen: list[tuple[int, int]] = []
     made = tr._core.pool_job(
-        structure._core, 5000, 0.05, 1, "1/2", 1e-9, 100, 2, lambda *a: seen.append(a)
+        structure._core, 5000, 0.05, 1, "1/2", 1e-9, 100, 2, False, lambda *a: seen.append(a)
     )
     assert seen == [(2048, 2500), (2500, 2500)] and len(made[0]["sample_id"]) == 2500
 
@@ -549,7 +550,7 @@ def test_jobs_report_progress_and_stop_on_an_exception(structure, pool):
         raise Stop
 
     with pytest.raises(Stop):
-        tr._core.pool_job(structure._core, 5000, 0.05, 1, None, 1e-9, 100, 2, stop)
+        tr._core.pool_job(structure._core, 5000, 0.05, 1, None, 1e-9, 100, 2, False, stop)
     assert calls == [2048], "a stopped job runs no further chunk"
     columns, valid = datasets._columns("pool", pool.frame, structure)
     with pytest.raises(Stop):
@@ -664,9 +665,9 @@ def rewrite(src: Path, dst: Path, edit_meta=None, edit_frame=None) -> Path:
 
 def test_reading_rejects_mismatched_or_damaged_files(pool, labels, structure, tmp_path):
     path = pool.write(tmp_path / "pool.parquet")
-    v3 = rewrite(path, tmp_path / "v3.parquet", edit_meta=lambda m: m.update(schema_version=3))
-    with raises(r"v3\.parquet.*schema_version 3, this version of tensegrity_rs reads \[1, 2\]"):
-        tr.Pool.read(v3)
+    v4 = rewrite(path, tmp_path / "v4.parquet", edit_meta=lambda m: m.update(schema_version=4))
+    with raises(r"v4\.parquet.*schema_version 4, this version of tensegrity_rs reads \[1, 2, 3\]"):
+        tr.Pool.read(v4)
     other = structure.with_actuated(np.arange(30) < 12)
     with raises(r"pool\.parquet.*another structure.*actuated"):
         tr.Pool.read(path, other)
