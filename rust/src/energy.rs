@@ -281,7 +281,10 @@ mod tests {
             energy_gradient(&s, &xm, &rest, &mut gm);
             for r in 0..n {
                 let fd = (gp[r] - gm[r]) / (2.0 * eps);
-                assert!((fd - h[c * n + r]).abs() < 1e-4 * (1.0 + fd.abs()), "({r},{c})");
+                assert!(
+                    (fd - h[c * n + r]).abs() < 1e-4 * (1.0 + fd.abs()),
+                    "({r},{c})"
+                );
                 assert_eq!(h[c * n + r], h[r * n + c], "symmetry at ({r},{c})");
             }
         }

@@ -820,7 +820,8 @@ impl Structure {
     pub fn with_cable_law(&self, law: CableLaw) -> Result<Self> {
         let structure = self.set_cable_law(law);
         structure.verify_nominal().map_err(|e| {
-            let slack = crate::validity::slack_cables(self, &self.rest_lengths(), self.nominal_positions());
+            let slack =
+                crate::validity::slack_cables(self, &self.rest_lengths(), self.nominal_positions());
             InputError::new(
                 "cable_law",
                 format!(
@@ -1468,11 +1469,16 @@ mod tension_only_tests {
             let (b, rb) = solved(&taut, r, &tight);
             assert!(slack_cables(&linear, r, &a).is_empty());
             assert!(ra.converged && ra.stable && rb.converged && rb.stable);
-            let gap = a.iter().zip(&b).map(|(p, q)| (p - q).abs()).fold(0.0, f64::max);
+            let gap = a
+                .iter()
+                .zip(&b)
+                .map(|(p, q)| (p - q).abs())
+                .fold(0.0, f64::max);
             assert!(gap <= 1e-12, "gap {gap}");
         }
         // A batch under the tension-only law runs the reference path whatever the method.
-        let (xs, reports) = solve_batch(&taut, &rest, Start::Nominal, &SolverSettings::default(), 2);
+        let (xs, reports) =
+            solve_batch(&taut, &rest, Start::Nominal, &SolverSettings::default(), 2);
         let (ys, _) = solve_batch(&taut, &rest, Start::Nominal, &reference(), 1);
         assert_eq!(xs, ys);
         assert!(reports.iter().all(|r| r.converged && r.stable));
@@ -1494,7 +1500,11 @@ mod tension_only_tests {
         let worst = f.iter().fold(0.0_f64, |w, v| w.max(v.abs()));
         assert!(worst <= 1e-9, "net force {worst}");
         // The shape moved by more than round-off: the laws disagree here.
-        let moved = a.iter().zip(&b).map(|(p, q)| (p - q).abs()).fold(0.0, f64::max);
+        let moved = a
+            .iter()
+            .zip(&b)
+            .map(|(p, q)| (p - q).abs())
+            .fold(0.0, f64::max);
         assert!(moved > 1e-3, "moved {moved}");
         // The linear equilibrium is out of balance under the tension-only law by the
         // pushing cable's force mu |l - rho|.
@@ -1566,10 +1576,18 @@ mod tension_only_tests {
             .collect();
         let report = solve(&s, &rest, &mut x, &reference(), &mut Workspace::new(&s));
         assert!(report.converged && report.stable);
-        let gap = x.iter().zip(&body).map(|(p, q)| (p - q).abs()).fold(0.0, f64::max);
+        let gap = x
+            .iter()
+            .zip(&body)
+            .map(|(p, q)| (p - q).abs())
+            .fold(0.0, f64::max);
         assert!(gap <= 1e-9, "gap {gap}");
         let e = crate::energy::energy(&s, &body, &rest);
-        let moved: Vec<f64> = body.iter().enumerate().map(|(k, v)| v + [0.3, -1.0, 2.0][k % 3]).collect();
+        let moved: Vec<f64> = body
+            .iter()
+            .enumerate()
+            .map(|(k, v)| v + [0.3, -1.0, 2.0][k % 3])
+            .collect();
         assert!((crate::energy::energy(&s, &moved, &rest) - e).abs() <= 1e-12 * e.max(1.0));
     }
 
@@ -1582,7 +1600,11 @@ mod tension_only_tests {
         members[3].rest_length = 0.31;
         let guess = s.nominal_positions().to_vec();
         let pushing = nominal_equilibrium(12, members, &guess).expect("linear nominal");
-        let slack = slack_cables(&pushing, &pushing.rest_lengths(), pushing.nominal_positions());
+        let slack = slack_cables(
+            &pushing,
+            &pushing.rest_lengths(),
+            pushing.nominal_positions(),
+        );
         if slack.is_empty() {
             // The structure relaxed so that cable 3 is taut: then the law changes nothing.
             let same = pushing.with_cable_law(CableLaw::TensionOnly).expect("taut");
@@ -1595,6 +1617,9 @@ mod tension_only_tests {
         assert_eq!(t.nominal_positions(), s.nominal_positions());
         assert_eq!(t.difference(&s), Some("cable_law"));
         assert_ne!(t.digest(), s.digest());
-        assert_eq!(t.with_cable_law(CableLaw::Linear).unwrap().digest(), s.digest());
+        assert_eq!(
+            t.with_cable_law(CableLaw::Linear).unwrap().digest(),
+            s.digest()
+        );
     }
 }

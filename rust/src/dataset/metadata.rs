@@ -274,11 +274,11 @@ mod tests {
         let other = s.with_actuated(&[true; 30]).unwrap();
         let e = parse_metadata("pool", "p.parquet", &text, "pool", Some(&other)).unwrap_err();
         assert!(e.problem.contains("actuated"), "{e}");
-        let v1 = text.replace("\"schema_version\":2", "\"schema_version\":1");
+        let v1 = text.replace("\"schema_version\":3", "\"schema_version\":1");
         parse_metadata("pool", "p.parquet", &v1, "pool", None).unwrap();
-        let v3 = text.replace("\"schema_version\":2", "\"schema_version\":3");
-        let e = parse_metadata("pool", "p.parquet", &v3, "pool", None).unwrap_err();
-        assert!(e.problem.contains("schema_version 3, this version"), "{e}");
+        let v4 = text.replace("\"schema_version\":3", "\"schema_version\":4");
+        let e = parse_metadata("pool", "p.parquet", &v4, "pool", None).unwrap_err();
+        assert!(e.problem.contains("schema_version 4, this version"), "{e}");
         let e = parse_metadata("pool", "p.parquet", "{not json", "pool", None).unwrap_err();
         assert!(e.problem.contains("not valid JSON"));
     }

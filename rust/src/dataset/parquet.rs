@@ -305,7 +305,9 @@ fn read_checked(
         })
         .collect();
     // `parse_metadata` accepted only readable versions.
-    let version = meta["schema_version"].as_u64().unwrap_or(super::SCHEMA_VERSION);
+    let version = meta["schema_version"]
+        .as_u64()
+        .unwrap_or(super::SCHEMA_VERSION);
     table::check_columns(kind, &structure, version, &found).map_err(fail)?;
     let specs = table::schema_of_version(kind, &structure, version);
     let mut columns: Vec<(Values, Vec<bool>)> =

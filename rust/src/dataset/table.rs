@@ -381,6 +381,15 @@ impl Table {
                     // Round-off of the recomputation is ~1e-14; the slack is far above it.
                     energy_gradient(structure, x, &rest[row * m..(row + 1) * m], &mut grad);
                     let force = max_node_force(&grad);
+                    if force > 1.001 * r + 1e-9 {
+                        return fail(
+                            row,
+                            &format!(
+                                "is usable but not an equilibrium of its rest lengths \
+                                 (net node force {force:.3e}, residual {r:.3e})"
+                            ),
+                        );
+                    }
                     if let Some(Values::BoolList(flags)) = self.column(SLACK).map(|c| &c.values) {
                         let rho = &rest[row * m..(row + 1) * m];
                         let derived = crate::validity::slack_flags(structure, rho, x);
@@ -390,15 +399,6 @@ impl Table {
                                 "slack does not match its rest lengths and positions",
                             );
                         }
-                    }
-                    if force > 1.001 * r + 1e-9 {
-                        return fail(
-                            row,
-                            &format!(
-                                "is usable but not an equilibrium of its rest lengths \
-                                 (net node force {force:.3e}, residual {r:.3e})"
-                            ),
-                        );
                     }
                 }
             }
@@ -797,6 +797,13 @@ mod tests {
             moved.contains("row 0: is usable but not an equilibrium"),
             "{moved}"
         );
+        // A slack flag that its row does not have (cable 3 is taut at nominal).
+        let mut flipped = pool(vec![0, 1], 0.25, x0);
+        if let Values::BoolList(v) = &mut flipped[8].values {
+            v[3] = true;
+        }
+        let e = refused(Kind::Pool, flipped);
+        assert!(e.contains("row 0: slack does not match"), "{e}");
     }
 
     #[test]
