@@ -856,9 +856,9 @@ impl Structure {
             ..SolverSettings::default()
         };
         let mut x = nominal.to_vec();
-        let mut workspace = Workspace::with_settings(&structure, &settings);
+        let mut workspace = Workspace::with_settings(structure, &settings);
         let rest = structure.rest_lengths();
-        let report = solve(&structure, &rest, &mut x, &settings, &mut workspace);
+        let report = solve(structure, &rest, &mut x, &settings, &mut workspace);
         if !(report.converged && report.stable) {
             return fail(format!(
                 "are not a stable equilibrium at the nominal rest lengths (net node force \

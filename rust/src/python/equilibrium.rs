@@ -212,7 +212,7 @@ fn slack_flags<'py>(
         .into());
     }
     let flags = crate::validity::slack_flags_batch(s, rest, x);
-    Ok(PyArray1::from_vec(py, flags).reshape([count, s.num_members()])?)
+    PyArray1::from_vec(py, flags).reshape([count, s.num_members()])
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
