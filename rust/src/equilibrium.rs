@@ -1593,26 +1593,24 @@ mod tension_only_tests {
 
     #[test]
     fn a_nominal_with_a_pushing_cable_is_refused_under_the_tension_only_law() {
-        // The six-bar's nominal shape with cable 3's rest length above its span: in balance
-        // under the linear law only with that cable pushing.
+        // The six-bar with the pushing sample's rest lengths as its nominal ones: its
+        // nominal equilibrium (the linear law's) has cable 9 pushing, so it is no
+        // equilibrium of the tension-only law.
         let s = six_bar();
+        let rest = pushing_sample();
         let mut members = s.members().to_vec();
-        members[3].rest_length = 0.31;
-        let guess = s.nominal_positions().to_vec();
-        let pushing = nominal_equilibrium(12, members, &guess).expect("linear nominal");
-        let slack = slack_cables(
-            &pushing,
-            &pushing.rest_lengths(),
-            pushing.nominal_positions(),
-        );
-        if slack.is_empty() {
-            // The structure relaxed so that cable 3 is taut: then the law changes nothing.
-            let same = pushing.with_cable_law(CableLaw::TensionOnly).expect("taut");
-            assert_eq!(same.nominal_positions(), pushing.nominal_positions());
-        } else {
-            let e = pushing.with_cable_law(CableLaw::TensionOnly).unwrap_err();
-            assert_eq!(e.argument, "cable_law");
+        for (m, &rho) in members.iter_mut().zip(&rest) {
+            m.rest_length = rho;
         }
+        let (x, _) = solved(&s, &rest, &reference());
+        let pushing = nominal_equilibrium(12, members, &x).expect("linear nominal");
+        assert_eq!(
+            slack_cables(&pushing, &rest, pushing.nominal_positions()),
+            vec![9]
+        );
+        let e = pushing.with_cable_law(CableLaw::TensionOnly).unwrap_err();
+        assert_eq!(e.argument, "cable_law");
+        assert!(e.problem.contains("slack cables at nominal: [9]"), "{e}");
         let t = tension_only();
         assert_eq!(t.nominal_positions(), s.nominal_positions());
         assert_eq!(t.difference(&s), Some("cable_law"));
