@@ -43,6 +43,7 @@ __all__ = [
     "replay_path",
     "seal_metadata",
     "six_bar",
+    "slack_flags",
     "solve_equilibrium",
     "stiffness_matrix",
     "structure_from_spec",
@@ -102,6 +103,9 @@ class Structure:
     @property
     def nominal_positions(self) -> NDArray[np.float64]: ...
     def with_actuated(self, actuated: NDArray[np.bool_]) -> Structure: ...
+    @property
+    def cable_law(self) -> Literal["linear", "tension_only"]: ...
+    def with_cable_law(self, cable_law: Literal["linear", "tension_only"]) -> Structure: ...
 
 def six_bar() -> Structure: ...
 def prism(p: int) -> Structure: ...
@@ -125,6 +129,9 @@ def solve_equilibrium(
     dense_max_nodes: int,
     method: Literal["lockstep", "reference"],
 ) -> dict[str, Any]: ...
+def slack_flags(
+    structure: Structure, rest_lengths: NDArray[np.float64], positions: NDArray[np.float64]
+) -> NDArray[np.bool_]: ...
 def default_settings() -> dict[str, dict[str, Any]]:
     """The Rust defaults of every settings struct, by struct and field."""
 
@@ -305,6 +312,7 @@ def pool_job(
     tol: float,
     max_iter: int,
     threads: int | None,
+    keep_slack: bool,
     progress: _ProgressCallback = None,
 ) -> _Made: ...
 def openings_job(

@@ -358,8 +358,9 @@ def certify_windows(
     directions = np.array([w.narrowest[0] for w in windows]).reshape(-1, 3)
     s = np.einsum("kni,ki->kn", out["positions"], directions)
     width = s.max(axis=1) - s.min(axis=1) if len(s) else np.empty(0)
+    slack = _core.slack_flags(structure._core, out["rest_lengths"], out["positions"])
     return WindowMorph(clearance=-2 * excess, source=source, path=path, excess=excess,
-                       width=width, **out)  # fmt: skip
+                       width=width, slack=slack, **out)  # fmt: skip
 
 
 def turned(window: Window, rotation: ArrayLike) -> Window:

@@ -1,12 +1,34 @@
-//! Linear elastic members: energy, gradient and tangent stiffness (Hessian).
+//! Elastic members: energy, gradient and tangent stiffness (Hessian).
 //!
 //! Member k between nodes i and j with length l, stiffness mu and rest length rho stores
-//! `1/2 mu (l - rho)^2`. Its gradient on node i is `mu (1 - rho/l) (r_i - r_j)` and its
+//! `1/2 mu (l - rho)^2`; under the structure's `CableLaw::TensionOnly` a cable stores
+//! `1/2 mu max(0, l - rho)^2`, so a slack cable (`l < rho`, see [`is_slack`]) adds
+//! nothing to the energy, gradient or Hessian. The energy is then C1 but not C2 at
+//! `l = rho`: Newton on it is semi-smooth, and a cable exactly at its rest length takes
+//! the taut branch's Hessian block `mu d d^T` (its force is zero either way). Its gradient on node i is `mu (1 - rho/l) (r_i - r_j)` and its
 //! Hessian block is `K = mu [(1 - rho/l) I + (rho/l) d d^T]` with `d = (r_i - r_j)/l`,
 //! entering `+K` on the (i,i) and (j,j) blocks and `-K` on (i,j) and (j,i).
 //! Positions are flat: node i occupies `x[3i..3i+3]`. Inputs are validated by the caller.
 
-use crate::structure::Structure;
+use crate::structure::{CableLaw, Member, MemberKind, Structure};
+
+/// Whether member `m` at length `l` carries nothing under `law`: a cable shorter than its
+/// rest length under the tension-only law. Never under the linear law; a NaN length is not
+/// slack, so a diverged solve still shows as NaN.
+#[inline]
+pub fn is_slack(law: CableLaw, m: &Member, l: f64, rho: f64) -> bool {
+    law == CableLaw::TensionOnly && m.kind == MemberKind::Cable && l < rho
+}
+
+/// Tension of member `m` at length `l` under `law` (negative: it pushes).
+#[inline]
+pub fn member_tension(law: CableLaw, m: &Member, l: f64, rho: f64) -> f64 {
+    if is_slack(law, m, l, rho) {
+        0.0
+    } else {
+        m.stiffness * (l - rho)
+    }
+}
 
 /// Member vector `r_i - r_j` and its length.
 #[inline]
@@ -20,15 +42,20 @@ pub(crate) fn member_vector(x: &[f64], i: usize, j: usize) -> ([f64; 3], f64) {
     (d, l)
 }
 
-/// Elastic energy `sum 1/2 mu (l - rho)^2`.
+/// Elastic energy `sum 1/2 mu (l - rho)^2` (slack cables left out, see [`is_slack`]).
 pub fn energy(structure: &Structure, x: &[f64], rest: &[f64]) -> f64 {
+    let law = structure.cable_law();
     structure
         .members()
         .iter()
         .zip(rest)
         .map(|(m, &rho)| {
             let (_, l) = member_vector(x, m.nodes[0], m.nodes[1]);
-            0.5 * m.stiffness * (l - rho) * (l - rho)
+            if is_slack(law, m, l, rho) {
+                0.0
+            } else {
+                0.5 * m.stiffness * (l - rho) * (l - rho)
+            }
         })
         .sum()
 }
@@ -36,10 +63,14 @@ pub fn energy(structure: &Structure, x: &[f64], rest: &[f64]) -> f64 {
 /// Energy, with its gradient written into `grad` (3n). The net node force is `-grad`.
 pub fn energy_gradient(structure: &Structure, x: &[f64], rest: &[f64], grad: &mut [f64]) -> f64 {
     grad.fill(0.0);
+    let law = structure.cable_law();
     let mut e = 0.0;
     for (m, &rho) in structure.members().iter().zip(rest) {
         let [i, j] = m.nodes;
         let (d, l) = member_vector(x, i, j);
+        if is_slack(law, m, l, rho) {
+            continue;
+        }
         e += 0.5 * m.stiffness * (l - rho) * (l - rho);
         let s = m.stiffness * (1.0 - rho / l);
         for a in 0..3 {
@@ -57,7 +88,7 @@ pub fn max_node_force(grad: &[f64]) -> f64 {
         .fold(0.0, f64::max)
 }
 
-/// The 3x3 block `K` of member `k`, with its node pair.
+/// The 3x3 block `K` of member `k`, with its node pair (zero for a slack cable).
 #[inline]
 pub fn member_block(
     structure: &Structure,
@@ -70,6 +101,9 @@ pub fn member_block(
     let (d, l) = member_vector(x, i, j);
     let ratio = rest[k] / l;
     let mut block = [[0.0; 3]; 3];
+    if is_slack(structure.cable_law(), m, l, rest[k]) {
+        return (m.nodes, block);
+    }
     for (a, row) in block.iter_mut().enumerate() {
         for (b, v) in row.iter_mut().enumerate() {
             let identity = if a == b { 1.0 - ratio } else { 0.0 };
@@ -191,6 +225,81 @@ mod tests {
                 assert_eq!(h[c * n + r], h[r * n + c], "symmetry at ({r},{c})");
             }
         }
+    }
+
+    /// The six-bar under the tension-only law at a perturbed shape where cables 2, 7 and
+    /// 13 are 10% shorter than their rest length (slack) and every other cable 5% longer:
+    /// no cable within 5% of its kink, so central differences never cross one.
+    fn slack_case() -> (Structure, Vec<f64>, Vec<f64>) {
+        let s = six_bar()
+            .with_cable_law(CableLaw::TensionOnly)
+            .expect("taut nominal");
+        let (x, mut rest) = perturbed(&s);
+        for (k, m) in s.members().iter().enumerate() {
+            if m.kind == MemberKind::Cable {
+                let (_, l) = member_vector(&x, m.nodes[0], m.nodes[1]);
+                rest[k] = l * if [2, 7, 13].contains(&k) { 1.1 } else { 0.95 };
+            }
+        }
+        (s, x, rest)
+    }
+
+    #[test]
+    fn tension_only_energy_drops_slack_cables_and_its_derivatives_match_differences() {
+        let (s, x, rest) = slack_case();
+        let n = s.dof();
+        // The energy written out: cables mu max(0, l - rho)^2 / 2, rods bilateral.
+        let expected: f64 = s
+            .members()
+            .iter()
+            .zip(&rest)
+            .map(|(m, &rho)| {
+                let (_, l) = member_vector(&x, m.nodes[0], m.nodes[1]);
+                let stretch = if m.kind == MemberKind::Cable {
+                    (l - rho).max(0.0)
+                } else {
+                    l - rho
+                };
+                0.5 * m.stiffness * stretch * stretch
+            })
+            .sum();
+        assert!((energy(&s, &x, &rest) - expected).abs() <= 1e-14 * expected);
+        let mut g = vec![0.0; n];
+        energy_gradient(&s, &x, &rest, &mut g);
+        let mut h = vec![0.0; n * n];
+        hessian_dense(&s, &x, &rest, &mut h);
+        let eps = 1e-6;
+        let (mut gp, mut gm) = (vec![0.0; n], vec![0.0; n]);
+        for c in 0..n {
+            let mut xp = x.clone();
+            let mut xm = x.clone();
+            xp[c] += eps;
+            xm[c] -= eps;
+            let fd = (energy(&s, &xp, &rest) - energy(&s, &xm, &rest)) / (2.0 * eps);
+            assert!((fd - g[c]).abs() < 1e-6 * (1.0 + g[c].abs()), "dof {c}");
+            energy_gradient(&s, &xp, &rest, &mut gp);
+            energy_gradient(&s, &xm, &rest, &mut gm);
+            for r in 0..n {
+                let fd = (gp[r] - gm[r]) / (2.0 * eps);
+                assert!(
+                    (fd - h[c * n + r]).abs() < 1e-4 * (1.0 + fd.abs()),
+                    "({r},{c})"
+                );
+                assert_eq!(h[c * n + r], h[r * n + c], "symmetry at ({r},{c})");
+            }
+        }
+        // A slack cable adds nothing: its block is zero, and the linear law's differs.
+        for k in [2, 7, 13] {
+            assert!(is_slack(s.cable_law(), &s.members()[k], 0.9, 1.0));
+            assert_eq!(member_block(&s, &x, &rest, k).1, [[0.0; 3]; 3]);
+            assert_ne!(member_block(&six_bar(), &x, &rest, k).1, [[0.0; 3]; 3]);
+        }
+        // At the kink a cable counts as taut (its block `mu d d^T`); rods never slacken.
+        let (cable, rod) = (&s.members()[0], &s.members()[24]);
+        assert!(!is_slack(s.cable_law(), cable, 1.0, 1.0));
+        assert!(!is_slack(s.cable_law(), rod, 0.5, 1.0));
+        assert!(!is_slack(CableLaw::Linear, cable, 0.5, 1.0));
+        assert!(!is_slack(s.cable_law(), cable, f64::NAN, 1.0));
     }
 
     #[test]

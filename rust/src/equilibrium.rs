@@ -41,7 +41,7 @@ use crate::energy::{energy, energy_gradient, max_node_force};
 use crate::error::{InputError, Result};
 use crate::geometry::to_body_frame;
 use crate::linsolve::{check_dense_size, Tangent};
-use crate::structure::{Member, Structure, SAME_NOMINAL_TOLERANCE};
+use crate::structure::{CableLaw, Member, Structure, SAME_NOMINAL_TOLERANCE};
 
 /// Which frame the returned positions are expressed in.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -557,8 +557,13 @@ const CANCELLED_UNSTARTED: SolveReport = SolveReport {
 };
 
 /// Whether `settings` send solves of `structure` down the lock-step dense path.
+///
+/// The lock-step kernel assembles the linear law's member blocks itself, so structures
+/// under the tension-only cable law take the reference path (the law's energy, gradient
+/// and Hessian are written once, in `energy`).
 fn uses_lockstep(structure: &Structure, settings: &SolverSettings) -> bool {
     settings.method == Method::Lockstep
+        && structure.cable_law() == CableLaw::Linear
         && structure.num_nodes() <= settings.dense_max_nodes
         && structure.num_nodes() <= crate::lockstep::LOCKSTEP_MAX_NODES
 }
@@ -803,6 +808,34 @@ impl Structure {
     /// from nominal, would start on it).
     pub fn with_nominal(num_nodes: usize, members: Vec<Member>, nominal: &[f64]) -> Result<Self> {
         let structure = Structure::new(num_nodes, members, nominal)?;
+        structure.verify_nominal()?;
+        Ok(structure)
+    }
+
+    /// The same model under the cable law `law`, its nominal positions kept bit for bit
+    /// and verified under the new law as [`Structure::with_nominal`] verifies them. A
+    /// nominal equilibrium whose cables are all taut is the same equilibrium under both
+    /// laws (same forces, same Hessian); one with a pushing cable is not one under the
+    /// tension-only law, and is refused naming `cable_law`.
+    pub fn with_cable_law(&self, law: CableLaw) -> Result<Self> {
+        let structure = self.set_cable_law(law);
+        structure.verify_nominal().map_err(|e| {
+            let slack =
+                crate::validity::slack_cables(self, &self.rest_lengths(), self.nominal_positions());
+            InputError::new(
+                "cable_law",
+                format!(
+                    "{law}: the nominal positions {} (slack cables at nominal: {slack:?})",
+                    e.problem
+                ),
+            )
+        })?;
+        Ok(structure)
+    }
+
+    /// The checks of [`Structure::with_nominal`] on this structure's nominal positions.
+    fn verify_nominal(&self) -> Result<()> {
+        let (structure, num_nodes, nominal) = (self, self.num_nodes(), self.nominal_positions());
         let fail = |problem: String| Err(InputError::new("nominal_positions", problem));
         let off_centre = (0..3)
             .map(|a| nominal.iter().skip(a).step_by(3).sum::<f64>() / num_nodes as f64)
@@ -823,9 +856,9 @@ impl Structure {
             ..SolverSettings::default()
         };
         let mut x = nominal.to_vec();
-        let mut workspace = Workspace::with_settings(&structure, &settings);
+        let mut workspace = Workspace::with_settings(structure, &settings);
         let rest = structure.rest_lengths();
-        let report = solve(&structure, &rest, &mut x, &settings, &mut workspace);
+        let report = solve(structure, &rest, &mut x, &settings, &mut workspace);
         if !(report.converged && report.stable) {
             return fail(format!(
                 "are not a stable equilibrium at the nominal rest lengths (net node force \
@@ -833,7 +866,7 @@ impl Structure {
                 report.residual, report.stable
             ));
         }
-        Ok(structure)
+        Ok(())
     }
 }
 
@@ -1359,5 +1392,232 @@ mod tests {
         assert!(Structure::new(3, members.clone(), &x).is_ok());
         let e = Structure::with_nominal(3, members, &x).unwrap_err();
         assert!(e.problem.contains("stable=false"), "{e}");
+    }
+}
+
+/// The tension-only cable law through the solver (the energy's own derivatives are tested
+/// in `energy`): the same equilibrium as the linear law while every cable is taut, another
+/// one with no pushing cable where the linear law has one, semi-smooth Newton converging
+/// quadratically once the slack set has settled.
+#[cfg(test)]
+mod tension_only_tests {
+    use super::*;
+    use crate::dataset::pool::sample_rest_lengths;
+    use crate::energy::member_vector;
+    use crate::presets::six_bar;
+    use crate::structure::MemberKind;
+    use crate::validity::slack_cables;
+
+    fn tension_only() -> Structure {
+        six_bar()
+            .with_cable_law(CableLaw::TensionOnly)
+            .expect("the six-bar's nominal cables are taut")
+    }
+
+    /// Sample 255 of a spread-0.1 pool (seed 0): under the linear law cable 9 ends 0.0045
+    /// shorter than its rest length, pushing.
+    fn pushing_sample() -> Vec<f64> {
+        sample_rest_lengths(&six_bar(), 0.1, 0, 255..256)
+    }
+
+    fn reference() -> SolverSettings {
+        SolverSettings {
+            method: Method::Reference,
+            ..SolverSettings::default()
+        }
+    }
+
+    fn solved(s: &Structure, rest: &[f64], settings: &SolverSettings) -> (Vec<f64>, SolveReport) {
+        let mut x = s.nominal_positions().to_vec();
+        let report = solve(s, rest, &mut x, settings, &mut Workspace::new(s));
+        (x, report)
+    }
+
+    /// Net node forces recomputed member by member with the law written out here
+    /// (`mu max(0, l - rho)` for cables, `mu (l - rho)` for rods), not through `energy`.
+    fn net_forces(s: &Structure, rest: &[f64], x: &[f64]) -> Vec<f64> {
+        let mut f = vec![0.0; x.len()];
+        for (m, &rho) in s.members().iter().zip(rest) {
+            let [i, j] = m.nodes;
+            let (d, l) = member_vector(x, i, j);
+            let stretch = l - rho;
+            let t = match m.kind {
+                MemberKind::Cable => m.stiffness * stretch.max(0.0),
+                MemberKind::Rod => m.stiffness * stretch,
+            };
+            for a in 0..3 {
+                f[3 * i + a] -= t * d[a] / l;
+                f[3 * j + a] += t * d[a] / l;
+            }
+        }
+        f
+    }
+
+    #[test]
+    fn with_every_cable_taut_both_laws_give_the_same_equilibrium() {
+        let (linear, taut) = (six_bar(), tension_only());
+        let rest = sample_rest_lengths(&linear, 0.05, 7, 0..20);
+        let m = linear.num_members();
+        // Converged to round-off, so that the answers do not depend on the Newton path
+        // (a cable may go slack on the way under the tension-only law).
+        let tight = SolverSettings {
+            tol: 1e-12,
+            ..reference()
+        };
+        for r in rest.chunks_exact(m) {
+            let (a, ra) = solved(&linear, r, &tight);
+            let (b, rb) = solved(&taut, r, &tight);
+            assert!(slack_cables(&linear, r, &a).is_empty());
+            assert!(ra.converged && ra.stable && rb.converged && rb.stable);
+            let gap = a
+                .iter()
+                .zip(&b)
+                .map(|(p, q)| (p - q).abs())
+                .fold(0.0, f64::max);
+            assert!(gap <= 1e-12, "gap {gap}");
+        }
+        // A batch under the tension-only law runs the reference path whatever the method.
+        let (xs, reports) =
+            solve_batch(&taut, &rest, Start::Nominal, &SolverSettings::default(), 2);
+        let (ys, _) = solve_batch(&taut, &rest, Start::Nominal, &reference(), 1);
+        assert_eq!(xs, ys);
+        assert!(reports.iter().all(|r| r.converged && r.stable));
+    }
+
+    #[test]
+    fn where_a_linear_cable_pushes_the_tension_only_equilibrium_lets_it_go_slack() {
+        let rest = pushing_sample();
+        let (linear, taut) = (six_bar(), tension_only());
+        let (a, ra) = solved(&linear, &rest, &reference());
+        assert!(ra.converged && ra.stable);
+        assert_eq!(slack_cables(&linear, &rest, &a), vec![9]);
+        let (b, rb) = solved(&taut, &rest, &reference());
+        assert!(rb.converged && rb.stable, "{rb:?}");
+        // Cable 9 stays slack and carries nothing; every node is in balance (an
+        // independent force sum), and no cable pushes.
+        assert_eq!(slack_cables(&taut, &rest, &b), vec![9]);
+        let f = net_forces(&taut, &rest, &b);
+        let worst = f.iter().fold(0.0_f64, |w, v| w.max(v.abs()));
+        assert!(worst <= 1e-9, "net force {worst}");
+        // The shape moved by more than round-off: the laws disagree here.
+        let moved = a
+            .iter()
+            .zip(&b)
+            .map(|(p, q)| (p - q).abs())
+            .fold(0.0, f64::max);
+        assert!(moved > 1e-3, "moved {moved}");
+        // The linear equilibrium is out of balance under the tension-only law by the
+        // pushing cable's force mu |l - rho|.
+        let (_, l) = member_vector(&a, 4, 11);
+        let g = net_forces(&taut, &rest, &a);
+        let unbalanced = g.iter().fold(0.0_f64, |w, v| w.max(v.abs()));
+        assert!(unbalanced > 0.1 * 100.0 * (rest[9] - l), "{unbalanced}");
+    }
+
+    /// The largest net node force after each Newton iteration `k = 1, 2, ...` from `x0`
+    /// (a solve with `max_iter = k` stops right after iteration k: solves are
+    /// deterministic), until round-off (1e-12).
+    fn residual_history(s: &Structure, rest: &[f64], x0: &[f64]) -> Vec<f64> {
+        let mut history = Vec::new();
+        for k in 1..20 {
+            let settings = SolverSettings {
+                max_iter: k,
+                tol: 1e-15,
+                frame: Frame::Solver,
+                ..reference()
+            };
+            let mut x = x0.to_vec();
+            let r = solve(s, rest, &mut x, &settings, &mut Workspace::new(s)).residual;
+            history.push(r);
+            if r <= 1e-12 {
+                break;
+            }
+        }
+        history
+    }
+
+    #[test]
+    fn semi_smooth_newton_converges_quadratically_away_from_the_kink() {
+        // Start 1e-3 off the tension-only equilibrium (cable 9 slack by 0.0045 there, so
+        // the slack set does not change): pure Newton steps, no Levenberg shift.
+        let (s, rest) = (tension_only(), pushing_sample());
+        let settings = SolverSettings {
+            tol: 1e-13,
+            frame: Frame::Solver,
+            ..reference()
+        };
+        let mut x0 = s.nominal_positions().to_vec();
+        solve(&s, &rest, &mut x0, &settings, &mut Workspace::new(&s));
+        for (k, v) in x0.iter_mut().enumerate() {
+            *v += 1e-3 * (1.7 * k as f64).sin();
+        }
+        assert_eq!(slack_cables(&s, &rest, &x0), vec![9]);
+        let history = residual_history(&s, &rest, &x0);
+        // 0.024, 8.9e-4, 4.7e-8, 1.2e-13 on this machine: each step squares the residual
+        // times at most ~50 (a linearly converging step at rate 1/2 would need 1e7 on the
+        // last one), and round-off is reached in four steps, as under the smooth linear
+        // law from its own equilibrium perturbed alike (0.024, 7.0e-4, 4.1e-8, 1.0e-13).
+        assert!(history.len() <= 4, "{history:?}");
+        for w in history.windows(2) {
+            assert!(w[1] <= 1e3 * w[0] * w[0], "{history:?}");
+        }
+    }
+
+    #[test]
+    fn rigid_motions_leave_the_tension_only_equilibrium_unchanged() {
+        let (s, rest) = (tension_only(), pushing_sample());
+        let (body, _) = solved(&s, &rest, &reference());
+        // Start from the nominal shape turned and shifted: the same body-frame answer.
+        let (c, sn) = (0.7f64.cos(), 0.7f64.sin());
+        let mut x: Vec<f64> = s
+            .nominal_positions()
+            .chunks_exact(3)
+            .flat_map(|p| [c * p[0] - sn * p[2] + 0.3, p[1] - 1.0, sn * p[0] + c * p[2]])
+            .collect();
+        let report = solve(&s, &rest, &mut x, &reference(), &mut Workspace::new(&s));
+        assert!(report.converged && report.stable);
+        let gap = x
+            .iter()
+            .zip(&body)
+            .map(|(p, q)| (p - q).abs())
+            .fold(0.0, f64::max);
+        assert!(gap <= 1e-9, "gap {gap}");
+        let e = crate::energy::energy(&s, &body, &rest);
+        let moved: Vec<f64> = body
+            .iter()
+            .enumerate()
+            .map(|(k, v)| v + [0.3, -1.0, 2.0][k % 3])
+            .collect();
+        assert!((crate::energy::energy(&s, &moved, &rest) - e).abs() <= 1e-12 * e.max(1.0));
+    }
+
+    #[test]
+    fn a_nominal_with_a_pushing_cable_is_refused_under_the_tension_only_law() {
+        // The six-bar with the pushing sample's rest lengths as its nominal ones: its
+        // nominal equilibrium (the linear law's) has cable 9 pushing, so it is no
+        // equilibrium of the tension-only law.
+        let s = six_bar();
+        let rest = pushing_sample();
+        let mut members = s.members().to_vec();
+        for (m, &rho) in members.iter_mut().zip(&rest) {
+            m.rest_length = rho;
+        }
+        let (x, _) = solved(&s, &rest, &reference());
+        let pushing = nominal_equilibrium(12, members, &x).expect("linear nominal");
+        assert_eq!(
+            slack_cables(&pushing, &rest, pushing.nominal_positions()),
+            vec![9]
+        );
+        let e = pushing.with_cable_law(CableLaw::TensionOnly).unwrap_err();
+        assert_eq!(e.argument, "cable_law");
+        assert!(e.problem.contains("slack cables at nominal: [9]"), "{e}");
+        let t = tension_only();
+        assert_eq!(t.nominal_positions(), s.nominal_positions());
+        assert_eq!(t.difference(&s), Some("cable_law"));
+        assert_ne!(t.digest(), s.digest());
+        assert_eq!(
+            t.with_cable_law(CableLaw::Linear).unwrap().digest(),
+            s.digest()
+        );
     }
 }
