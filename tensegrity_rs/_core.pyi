@@ -10,6 +10,7 @@ from numpy.typing import NDArray
 __all__ = [
     "MAX_PRISM_STRUTS",
     "MAX_THREADS",
+    "SPREAD_FRACTION",
     "Structure",
     "TensegrityInputError",
     "best_fit",
@@ -29,6 +30,7 @@ __all__ = [
     "forces",
     "inverse_job",
     "inverse_kinematics",
+    "min_rod_distance",
     "min_width_openings",
     "narrowest_along",
     "openings_job",
@@ -57,6 +59,9 @@ MAX_THREADS: int
 MAX_PRISM_STRUTS: int
 """The largest ``p`` of ``prism(p)`` (510): beyond it the prism is not stable for the solver."""
 
+SPREAD_FRACTION: float
+"""Default actuator range and pool spread as a fraction of the smallest actuated rest length (0.4)."""
+
 class TensegrityInputError(ValueError):
     """Bad input: the message names the argument and what is wrong with it."""
 
@@ -70,6 +75,8 @@ class Structure:
         rest_lengths: NDArray[np.float64],
         actuated: NDArray[np.bool_],
         initial_guess: NDArray[np.float64],
+        rod_radius: float | None = None,
+        actuator_limits: tuple[float, float] | None = None,
     ) -> Structure: ...
     @staticmethod
     def from_nominal(
@@ -100,6 +107,13 @@ class Structure:
     @property
     def nominal_positions(self) -> NDArray[np.float64]: ...
     def with_actuated(self, actuated: NDArray[np.bool_]) -> Structure: ...
+    def with_rules(
+        self, rod_radius: float | None = None, actuator_limits: tuple[float, float] | None = None
+    ) -> Structure: ...
+    @property
+    def rod_radius(self) -> float: ...
+    @property
+    def actuator_limits(self) -> tuple[float, float]: ...
 
 def six_bar() -> Structure: ...
 def prism(p: int) -> Structure: ...
@@ -140,6 +154,7 @@ def inverse_kinematics(
     tol: float,
     max_iter: int,
     min_rest_length: float,
+    bounds: tuple[float, float] | None = None,
 ) -> dict[str, Any]: ...
 def certify(
     structure: Structure,
@@ -149,15 +164,20 @@ def certify(
     widths: NDArray[np.float64],
     margin: float,
     max_iter: int,
-    bounds: tuple[float, float],
+    bounds: tuple[float, float] | None,
     threads: int | None,
 ) -> dict[str, Any]: ...
 def replay_path(
     structure: Structure,
     path: NDArray[np.float64],
     direction: NDArray[np.float64],
-    bounds: tuple[float, float],
+    bounds: tuple[float, float] | None,
 ) -> dict[str, Any]: ...
+def min_rod_distance(
+    structure: Structure, positions: NDArray[np.float64], threads: int | None
+) -> NDArray[np.float64]:
+    """(B,) smallest distance between two rods' axes (segments) of (B, n, 3) positions."""
+
 def widths(
     positions: NDArray[np.float64],
     num_nodes: int,

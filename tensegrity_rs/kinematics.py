@@ -9,7 +9,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from tensegrity_rs import _core
-from tensegrity_rs._checks import DEFAULTS, floats, indices, integer, real, structure_arg
+from tensegrity_rs._checks import DEFAULTS, floats, indices, integer, pair, real, structure_arg
 from tensegrity_rs._summary import Summary, span
 from tensegrity_rs.structure import Structure
 
@@ -80,6 +80,7 @@ def inverse_kinematics(
     tol: float = DEFAULTS["ik"]["tol"],
     max_iter: int = DEFAULTS["ik"]["max_iter"],
     min_rest_length: float = DEFAULTS["ik"]["min_rest_length"],
+    bounds: tuple[float, float] | None = None,
 ) -> IKResult:
     """Actuated rest lengths whose stable equilibrium brings ``y = C r`` to ``target``.
 
@@ -87,8 +88,12 @@ def inverse_kinematics(
     :meth:`Structure.output_matrix`); only actuated members change (``u = B rho``), the rest
     stay at ``initial_rest_lengths`` (nominal by default). Damped least squares
     (Levenberg-Marquardt) with implicit-function sensitivities; every trial is solved
-    warm-started from the last equilibrium so the robot stays on one branch. An
-    unreachable target returns the closest stable result with its residual.
+    warm-started from the last equilibrium so the robot stays on one branch, and accepted
+    only when converged, stable, with every cable taut and no two rods closer than two
+    ``rod_radius``. Actuated rest lengths stay within ``bounds`` (default the structure's
+    ``actuator_limits``) and at least ``min_rest_length``. An unreachable target returns
+    the closest valid result with its residual; ``stable`` is False when the start itself
+    is not valid (then nothing moves).
 
     Example:
         >>> import tensegrity_rs as tr
@@ -115,5 +120,6 @@ def inverse_kinematics(
         real(tol, "tol"),
         integer(max_iter, "max_iter"),
         real(min_rest_length, "min_rest_length"),
+        None if bounds is None else pair(bounds, "bounds"),
     )
     return IKResult(**out)

@@ -29,9 +29,10 @@ if TYPE_CHECKING:
     from tensegrity_rs.predictor import Predictor
 
 DEFAULT_BOUNDS: tuple[float, float] = DEFAULTS["morph"]["bounds"]
-"""Actuator range of every actuated rest length when ``bounds`` is None: positive, unbounded."""
+"""The Rust settings' widest actuator range (positive, unbounded); with ``bounds=None``
+certification takes the structure's ``actuator_limits`` instead."""
 
-SPREAD_FRACTION = 0.4
+SPREAD_FRACTION: float = _core.SPREAD_FRACTION
 """Default half-range of the actuated rest lengths as a fraction of the smallest actuated
 nominal rest length: the six-bar's 0.25 +/- 0.1 (see :func:`default_spread`)."""
 
@@ -109,7 +110,9 @@ def certify(
     quasi-static), aiming at ``(1 - margin) h``. Then the same from ``fallbacks`` (e.g. the
     nearest fitting pool configuration). Every returned path is replayed from the nominal
     shape before it is returned. ``bounds`` is the range of every actuated rest length
-    (default :data:`DEFAULT_BOUNDS`). Runs in Rust on ``threads`` std threads.
+    (default the structure's ``actuator_limits``). Every step also keeps the rods at least
+    two ``rod_radius`` apart; the repair pushes rod pairs nearing that apart. Runs in Rust
+    on ``threads`` std threads.
 
     Example:
         >>> import tensegrity_rs as tr
@@ -190,8 +193,9 @@ def actuator_bounds(structure: Structure, spread: float | None = None) -> tuple[
     return lo, hi
 
 
-def _bounds(bounds: tuple[float, float] | None) -> tuple[float, float]:
-    return DEFAULT_BOUNDS if bounds is None else pair(bounds, "bounds")
+def _bounds(bounds: tuple[float, float] | None) -> tuple[float, float] | None:
+    """Explicit bounds checked; None lets Rust take the structure's actuator limits."""
+    return None if bounds is None else pair(bounds, "bounds")
 
 
 @dataclass(frozen=True)
@@ -200,9 +204,10 @@ class PathReplay:
 
     ``positions`` (K, n, 3) body-frame equilibria, ``width`` (K,) along the direction, and
     per step ``converged``, ``stable``, ``taut`` (every cable at least its rest length) and
-    ``actuatable`` (actuated rest lengths within the bounds, passive ones unchanged).
-    ``gap`` is the opening's width h. ``valid``: every step passes all four; ``fits``:
-    valid and the last width at most ``gap``.
+    ``actuatable`` (actuated rest lengths within the bounds, passive ones unchanged) and
+    ``clear`` (no two rods closer than two rod radii). ``gap`` is the opening's width h.
+    ``valid``: every step passes all five; ``fits``: valid and the last width at most
+    ``gap``.
     """
 
     positions: NDArray[np.float64]
@@ -211,11 +216,13 @@ class PathReplay:
     stable: NDArray[np.bool_]
     taut: NDArray[np.bool_]
     actuatable: NDArray[np.bool_]
+    clear: NDArray[np.bool_]
     gap: float
 
     @property
     def valid(self) -> bool:
-        return bool((self.converged & self.stable & self.taut & self.actuatable).all())
+        ok = self.converged & self.stable & self.taut & self.actuatable & self.clear
+        return bool(ok.all())
 
     @property
     def fits(self) -> bool:
@@ -234,7 +241,8 @@ def replay_path(
 
     Step 0 is solved from the nominal positions, step k warm-started from step k-1's
     equilibrium; each step is checked as :func:`certify` checks it, with the same
-    ``bounds`` (default :data:`DEFAULT_BOUNDS`). Independent of how the path was found.
+    ``bounds`` (default the structure's ``actuator_limits``) and rod radius. Independent
+    of how the path was found.
 
     Example:
         >>> import tensegrity_rs as tr

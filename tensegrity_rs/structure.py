@@ -10,7 +10,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from tensegrity_rs import _core
-from tensegrity_rs._checks import flags, floats, indices, integer, structure_arg
+from tensegrity_rs._checks import flags, floats, indices, integer, pair, real, structure_arg
 
 
 class Structure:
@@ -27,6 +27,15 @@ class Structure:
     same exactly and their nominal positions agree within 1e-9 in every coordinate; equal
     structures hash alike (:attr:`digest`).
 
+    Validity rules travel with the model: ``rod_radius`` (rods are bars; two rods closer
+    than twice it collide; 0 = no clearance rule; default 1/80 of the shortest rod rest
+    length, a 1:40 diameter-to-length ratio of SUPERball-like struts, reduced if needed
+    so the nominal rods keep 10% of their distance free) and ``actuator_limits``
+    ``(low, high)`` of every actuated rest length (default the pool generator's range:
+    smallest actuated nominal minus 40% of it to the largest plus the same; six-bar
+    (0.15, 0.35)). Certified morphing, inverse kinematics and the course obey them. See
+    docs/physics.md.
+
     Example:
         >>> import numpy as np, tensegrity_rs as tr
         >>> s = tr.six_bar()
@@ -42,9 +51,14 @@ class Structure:
         rest_lengths: ArrayLike,
         initial_guess: ArrayLike,
         actuated: ArrayLike | None = None,
+        *,
+        rod_radius: float | None = None,
+        actuator_limits: tuple[float, float] | None = None,
     ) -> None:
         model = _model_arrays(members, is_rod, stiffness, rest_lengths, actuated)
-        self._core = _core.Structure(*model, _matrix(initial_guess, "initial_guess"))
+        self._core = _core.Structure(
+            *model, _matrix(initial_guess, "initial_guess"), *_rules(rod_radius, actuator_limits)
+        )
 
     @classmethod
     def from_nominal(
@@ -55,6 +69,9 @@ class Structure:
         rest_lengths: ArrayLike,
         nominal_positions: ArrayLike,
         actuated: ArrayLike | None = None,
+        *,
+        rod_radius: float | None = None,
+        actuator_limits: tuple[float, float] | None = None,
     ) -> Structure:
         """A structure from stored arrays, its ``nominal_positions`` (n, 3) kept bit for bit.
 
@@ -71,7 +88,8 @@ class Structure:
         """
         model = _model_arrays(members, is_rod, stiffness, rest_lengths, actuated)
         nominal = _matrix(nominal_positions, "nominal_positions")
-        return cls._wrap(_core.Structure.from_nominal(*model, nominal))
+        core = _core.Structure.from_nominal(*model, nominal)
+        return cls._wrap(core.with_rules(*_rules(rod_radius, actuator_limits)))
 
     @classmethod
     def from_file(cls, path: str | os.PathLike[str]) -> Structure:
@@ -151,8 +169,9 @@ class Structure:
         """The first part in which ``other`` is another structure, or None when it is the same.
 
         The parts: ``num_nodes``, ``members``, ``is_rod``, ``stiffness``, ``rest_lengths``,
-        ``actuated`` (compared exactly) and ``nominal_positions`` (within 1e-9: they are
-        solved, and solves on other CPUs may differ in the last bits).
+        ``actuated`` (compared exactly), ``nominal_positions`` (within 1e-9: they are
+        solved, and solves on other CPUs may differ in the last bits), then the rules
+        ``rod_radius`` and ``actuator_limits`` (exactly).
 
         Example:
             >>> six_bar().difference(six_bar().with_actuated(np.arange(30) < 12))
@@ -223,6 +242,33 @@ class Structure:
     def nominal_positions(self) -> NDArray[np.float64]:
         """(n, 3) equilibrium at the nominal rest lengths, centroid at the origin."""
         return self._core.nominal_positions
+
+    @property
+    def rod_radius(self) -> float:
+        """Radius of every rod: no two rods may come closer than twice it (0: no rule)."""
+        return self._core.rod_radius
+
+    @property
+    def actuator_limits(self) -> tuple[float, float]:
+        """``(low, high)`` range of every actuated rest length (the actuators' reach)."""
+        return self._core.actuator_limits
+
+    def with_rules(
+        self,
+        rod_radius: float | None = None,
+        actuator_limits: tuple[float, float] | None = None,
+    ) -> Structure:
+        """The same structure with other validity rules (None keeps the current one).
+
+        A negative radius, one that the nominal rods do not clear, or limits that exclude
+        an actuated nominal rest length raise TensegrityInputError naming the argument.
+
+        Example:
+            >>> s = six_bar().with_rules(rod_radius=0.01, actuator_limits=(0.2, 0.3))
+            >>> s.rod_radius, s.actuator_limits, s == six_bar(), s.difference(six_bar())
+            (0.01, (0.2, 0.3), False, 'rod_radius')
+        """
+        return Structure._wrap(self._core.with_rules(*_rules(rod_radius, actuator_limits)))
 
     def with_actuated(self, actuated: ArrayLike) -> Structure:
         """The same structure with another actuated set: an (m,) bool mask.
@@ -394,6 +440,15 @@ def prism(p: int) -> Structure:
         6
     """
     return Structure._wrap(_core.prism(integer(p, "p", 3, _core.MAX_PRISM_STRUTS)))
+
+
+def _rules(
+    rod_radius: float | None, actuator_limits: tuple[float, float] | None
+) -> tuple[float | None, tuple[float, float] | None]:
+    """The rule arguments as the binding takes them (None: the default)."""
+    radius = None if rod_radius is None else real(rod_radius, "rod_radius")
+    limits = None if actuator_limits is None else pair(actuator_limits, "actuator_limits")
+    return radius, limits
 
 
 def _model_arrays(

@@ -6,11 +6,13 @@
 //! so the robot stays on one equilibrium branch; a trial that is unstable, unconverged or
 //! no better raises the damping. An unreachable target ends at the closest stable result.
 
-use crate::equilibrium::{solve, SolverSettings, Workspace};
+use crate::equilibrium::{SolverSettings, Workspace};
 use crate::error::{check_finite, InputError, Result};
 use crate::lm::{check_iterations, minimise, LmProblem};
+use crate::morph::advance;
 use crate::sensitivity::equilibrium_jacobian;
 use crate::structure::Structure;
+use crate::validity::check_bounds;
 use nalgebra::{DMatrix, DVector};
 
 #[derive(Clone, Debug)]
@@ -20,6 +22,9 @@ pub struct IkSettings {
     pub max_iter: usize,
     /// Actuated rest lengths are kept at or above this.
     pub min_rest_length: f64,
+    /// Actuated rest lengths are kept within this range (actuator limits);
+    /// [`IkSettings::for_structure`] takes the structure's.
+    pub bounds: (f64, f64),
     pub solver: SolverSettings,
 }
 
@@ -29,12 +34,26 @@ impl Default for IkSettings {
             tol: 1e-8,
             max_iter: 50,
             min_rest_length: 1e-3,
+            bounds: (0.0, f64::INFINITY),
             solver: SolverSettings::default(),
         }
     }
 }
 
 impl IkSettings {
+    /// The defaults with the structure's actuator limits as bounds.
+    pub fn for_structure(structure: &Structure) -> Self {
+        Self {
+            bounds: structure.actuator_limits(),
+            ..Self::default()
+        }
+    }
+
+    /// The range every actuated rest length is kept in: the bounds, raised to the minimum.
+    fn range(&self) -> (f64, f64) {
+        (self.bounds.0.max(self.min_rest_length), self.bounds.1)
+    }
+
     /// The one check of IK settings, called by every entry point before any solve.
     pub fn validate(&self, structure: &Structure) -> Result<()> {
         if !(self.tol.is_finite() && self.tol > 0.0) {
@@ -47,6 +66,16 @@ impl IkSettings {
             return Err(InputError::new(
                 "min_rest_length",
                 format!("must be finite and >= 0, got {}", self.min_rest_length),
+            ));
+        }
+        check_bounds("bounds", self.bounds)?;
+        if self.range().0 >= self.range().1 {
+            return Err(InputError::new(
+                "min_rest_length",
+                format!(
+                    "{} is at or above the upper bound {}",
+                    self.min_rest_length, self.bounds.1
+                ),
             ));
         }
         check_iterations(self.max_iter)?;
@@ -64,6 +93,7 @@ pub struct IkResult {
     pub iterations: usize,
     /// `residual <= tol`.
     pub converged: bool,
+    /// The start, and so every accepted step, is converged, stable, taut and rods clear.
     pub stable: bool,
 }
 
@@ -167,16 +197,11 @@ impl LmProblem for IkProblem<'_> {
 
     fn trial(&mut self, from: &IkState, rest: Vec<f64>) -> Option<IkState> {
         let mut x = from.x.clone();
-        let r = solve(
-            self.structure,
-            &rest,
-            &mut x,
-            &self.settings.solver,
-            self.ws,
-        );
+        let (bounds, solver) = (self.settings.range(), &self.settings.solver);
+        let check = advance(self.structure, &rest, &mut x, bounds, solver, self.ws);
         let output = apply(self.output_matrix, &x);
         let residual = distance(self.target, &output);
-        (r.converged && r.stable).then_some(IkState {
+        check.physical().then_some(IkState {
             rest,
             x,
             output,
@@ -194,14 +219,14 @@ pub fn inverse_kinematics(
     settings: &IkSettings,
     ws: &mut Workspace,
 ) -> IkResult {
-    // The start obeys the same bound as every step: actuated rest lengths >= the minimum.
+    // The start obeys the same range as every step: actuated rest lengths within it.
+    let bounds = settings.range();
     let mut rest = initial_rest.to_vec();
     for i in structure.actuated_indices() {
-        rest[i] = rest[i].max(settings.min_rest_length);
+        rest[i] = rest[i].clamp(bounds.0, bounds.1);
     }
     let mut x = structure.nominal_positions().to_vec();
-    let report = solve(structure, &rest, &mut x, &settings.solver, ws);
-    let stable = report.converged && report.stable;
+    let stable = advance(structure, &rest, &mut x, bounds, &settings.solver, ws).physical();
     let output = apply(output_matrix, &x);
     let start = IkState {
         residual: distance(target, &output),
@@ -217,9 +242,8 @@ pub fn inverse_kinematics(
         settings,
         ws,
     };
-    // An unstable start has no sensitivities to follow: it is returned as it is.
+    // An invalid start has no valid branch to follow: it is returned as it is.
     let max_iter = if stable { settings.max_iter } else { 0 };
-    let bounds = (settings.min_rest_length, f64::INFINITY);
     let run = minimise(structure, &mut problem, start, bounds, max_iter, |_| {});
     let end = run.state;
     IkResult {
@@ -236,6 +260,7 @@ pub fn inverse_kinematics(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::equilibrium::solve;
     use crate::presets::six_bar;
 
     #[test]

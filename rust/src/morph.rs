@@ -22,7 +22,15 @@ use crate::geometry::width;
 use crate::lm::{check_iterations, minimise, LmProblem};
 use crate::sensitivity::equilibrium_jacobian;
 use crate::structure::Structure;
-use crate::validity::{actuatable, cables_taut, check_bounds, project_actuatable};
+use crate::validity::{
+    actuatable, cables_taut, check_bounds, project_actuatable, rod_gap_gradient, rod_gaps,
+    rods_clear,
+};
+
+/// Repair keeps rods this share of their two radii beyond `2 r` apart: rod pairs closer
+/// than `2 r (1 + ROD_BAND)` are residuals pushing them apart, so that steps do not end on
+/// the clearance rule (which refuses them) but turn along it.
+const ROD_BAND: f64 = 0.5;
 use nalgebra::{DMatrix, DVector};
 
 #[derive(Clone, Debug)]
@@ -31,7 +39,8 @@ pub struct MorphSettings {
     pub margin: f64,
     /// Repair iterations per start.
     pub max_iter: usize,
-    /// Bounds of every actuated rest length (actuator range), checked on every path step.
+    /// Bounds of every actuated rest length (actuator range), checked on every path step;
+    /// [`MorphSettings::for_structure`] takes the structure's actuator limits.
     pub bounds: (f64, f64),
     pub solver: SolverSettings,
 }
@@ -48,6 +57,15 @@ impl Default for MorphSettings {
 }
 
 impl MorphSettings {
+    /// The defaults with the structure's actuator limits as bounds: what certified
+    /// morphing uses unless bounds are given.
+    pub fn for_structure(structure: &Structure) -> Self {
+        Self {
+            bounds: structure.actuator_limits(),
+            ..Self::default()
+        }
+    }
+
     /// The one check of morph settings, called by every entry point before any solve.
     pub fn validate(&self, structure: &Structure) -> Result<()> {
         if !(0.0..1.0).contains(&self.margin) {
@@ -112,11 +130,20 @@ pub struct StepCheck {
     pub taut: bool,
     /// Actuated rest lengths within the bounds, passive ones at the structure's.
     pub actuatable: bool,
+    /// No two rods closer than two rod radii (see [`rods_clear`]).
+    pub clear: bool,
 }
 
 impl StepCheck {
+    /// Every rule holds.
     pub fn valid(&self) -> bool {
-        self.converged && self.stable && self.taut && self.actuatable
+        self.physical() && self.actuatable
+    }
+
+    /// Every rule of the configuration itself holds (converged, stable, taut, clear),
+    /// whatever its rest lengths: what inverse kinematics, free in passive members, asks.
+    pub fn physical(&self) -> bool {
+        self.converged && self.stable && self.taut && self.clear
     }
 }
 
@@ -160,8 +187,9 @@ pub fn check_path(structure: &Structure, argument: &str, path: &[f64]) -> Result
     Ok(path.len() / structure.num_members())
 }
 
-/// Solves `rest` warm-started from `x` (in place) and checks the equilibrium reached.
-fn advance(
+/// Solves `rest` warm-started from `x` (in place) and checks the equilibrium reached: the
+/// one definition of a valid step, also used by inverse kinematics.
+pub(crate) fn advance(
     structure: &Structure,
     rest: &[f64],
     x: &mut [f64],
@@ -175,6 +203,7 @@ fn advance(
         stable: report.stable,
         taut: report.converged && cables_taut(structure, rest, x),
         actuatable: actuatable(structure, rest, bounds),
+        clear: report.converged && rods_clear(structure, x),
     }
 }
 
@@ -219,6 +248,54 @@ struct Repair<'a> {
     actuated: Vec<usize>,
     settings: &'a MorphSettings,
     ws: &'a mut Workspace,
+}
+
+impl Repair<'_> {
+    /// Appends one row per rod pair closer than `2 r (1 + ROD_BAND)`: residual the missing
+    /// distance, Jacobian the distance's gradient through `d r / d u` (`jac`, column-major).
+    fn with_rod_rows(
+        &self,
+        c: &Candidate,
+        jac: &[f64],
+        jm: DMatrix<f64>,
+        residual: &mut Vec<f64>,
+    ) -> (DMatrix<f64>, DVector<f64>) {
+        let want = 2.0 * self.structure.rod_radius() * (1.0 + ROD_BAND);
+        let (k, dof) = (self.actuated.len(), self.structure.dof());
+        let mut extra: Vec<Vec<f64>> = Vec::new();
+        for rod in rod_gaps(self.structure, &c.x) {
+            if rod.gap.distance >= want {
+                continue;
+            }
+            let Some(grad) = rod_gap_gradient(self.structure, &c.x, &rod) else {
+                continue;
+            };
+            let row = (0..=k)
+                .map(|col| {
+                    let column = |node: usize, ax: usize| {
+                        if col == k {
+                            0.0
+                        } else {
+                            jac[col * dof + 3 * node + ax]
+                        }
+                    };
+                    grad.iter()
+                        .map(|(node, g)| (0..3).map(|ax| g[ax] * column(*node, ax)).sum::<f64>())
+                        .sum()
+                })
+                .collect();
+            extra.push(row);
+            residual.push(want - rod.gap.distance);
+        }
+        let rows = jm.nrows();
+        let mut out = jm.resize_vertically(rows + extra.len(), 0.0);
+        for (r, row) in extra.iter().enumerate() {
+            for (col, v) in row.iter().enumerate() {
+                out[(rows + r, col)] = *v;
+            }
+        }
+        (out, DVector::from_vec(residual.clone()))
+    }
 }
 
 impl LmProblem for Repair<'_> {
@@ -268,7 +345,8 @@ impl LmProblem for Repair<'_> {
                 .map(|ax| a[ax] * jac[col * dof + 3 * node + ax])
                 .sum()
         });
-        let residual = DVector::from_iterator(rows.len(), rows.iter().map(|r| r.1));
+        let mut residual: Vec<f64> = rows.iter().map(|r| r.1).collect();
+        let (jm, residual) = self.with_rod_rows(c, &jac, jm, &mut residual);
         Some((jm, residual))
     }
 

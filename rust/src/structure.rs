@@ -53,6 +53,22 @@ impl Member {
 /// change of shape that matters (the dataset files' rule since schema version 1).
 pub const SAME_NOMINAL_TOLERANCE: f64 = 1e-9;
 
+/// Default rod radius as a fraction of the shortest rod's rest length: slender rods with a
+/// diameter of 1/40 of their length, of the order of SUPERball's struts (about 1.7 m tubes
+/// a few centimetres thick). An assumption of proportions, not a measured value; give the
+/// robot's own with [`Structure::with_rules`].
+pub const ROD_RADIUS_FRACTION: f64 = 1.0 / 80.0;
+
+/// The default rod radius leaves at least this share of the nominal shape's closest rod
+/// distance free (`2 r <= (1 - NOMINAL_ROD_CLEARANCE) d`): a robot is built with its rods
+/// apart at its nominal shape.
+pub const NOMINAL_ROD_CLEARANCE: f64 = 0.1;
+
+/// Default actuator range as a fraction of the smallest actuated nominal rest length, below
+/// the smallest and above the largest: the pool generator's default spread (six-bar 0.25 +/-
+/// 0.1 gives (0.15, 0.35)).
+pub const SPREAD_FRACTION: f64 = 0.4;
+
 /// A validated tensegrity and its nominal positions (by construction through
 /// `nominal_equilibrium` or `with_nominal`: the centred nominal equilibrium).
 #[derive(Clone, Debug)]
@@ -60,6 +76,10 @@ pub struct Structure {
     num_nodes: usize,
     members: Vec<Member>,
     nominal_positions: Vec<f64>,
+    /// Radius of every rod (a bar, not a line): rods closer than twice this collide.
+    rod_radius: f64,
+    /// Range `(low, high)` of every actuated rest length that the actuators reach.
+    actuator_limits: (f64, f64),
 }
 
 impl Structure {
@@ -133,6 +153,8 @@ impl Structure {
             num_nodes,
             members,
             nominal_positions: Vec::new(),
+            rod_radius: 0.0,
+            actuator_limits: (0.0, f64::INFINITY),
         };
         let dof = structure.dof();
         if positions.len() != dof {
@@ -146,7 +168,124 @@ impl Structure {
         }
         structure.check_positions(positions_argument, positions)?;
         structure.nominal_positions = positions.to_vec();
+        structure.rod_radius = structure.default_rod_radius();
+        structure.actuator_limits = structure.default_actuator_limits();
         Ok(structure)
+    }
+
+    /// [`ROD_RADIUS_FRACTION`] of the shortest rod rest length, reduced where needed so
+    /// that the nominal rods keep [`NOMINAL_ROD_CLEARANCE`]; 0 without rods.
+    pub fn default_rod_radius(&self) -> f64 {
+        let shortest = self
+            .members
+            .iter()
+            .filter(|m| m.kind == MemberKind::Rod)
+            .map(|m| m.rest_length)
+            .fold(f64::INFINITY, f64::min);
+        if !shortest.is_finite() {
+            return 0.0;
+        }
+        let nominal = crate::validity::min_rod_distance(self, &self.nominal_positions);
+        (ROD_RADIUS_FRACTION * shortest).min(0.5 * (1.0 - NOMINAL_ROD_CLEARANCE) * nominal)
+    }
+
+    /// The smallest actuated nominal rest length minus [`SPREAD_FRACTION`] of it, to the
+    /// largest plus the same; `(0, inf)` without actuated members.
+    pub fn default_actuator_limits(&self) -> (f64, f64) {
+        let actuated = self.members.iter().filter(|m| m.actuated);
+        let (lo, hi) = actuated.fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), m| {
+            (l.min(m.rest_length), h.max(m.rest_length))
+        });
+        if lo > hi {
+            return (0.0, f64::INFINITY);
+        }
+        let spread = SPREAD_FRACTION * lo;
+        (lo - spread, hi + spread)
+    }
+
+    /// The same structure with its validity rules: `rod_radius` (>= 0, 0 = no clearance
+    /// rule; the nominal rods must keep it) and `actuator_limits` (`0 <= low < high`,
+    /// holding every actuated nominal rest length). None keeps the current value.
+    pub fn with_rules(
+        &self,
+        rod_radius: Option<f64>,
+        actuator_limits: Option<(f64, f64)>,
+    ) -> Result<Self> {
+        let mut out = self.clone();
+        if let Some(r) = rod_radius {
+            if !(r.is_finite() && r >= 0.0) {
+                return Err(InputError::new(
+                    "rod_radius",
+                    format!("must be finite and >= 0, got {r}"),
+                ));
+            }
+            let nominal = crate::validity::min_rod_distance(self, &self.nominal_positions);
+            if 2.0 * r > nominal {
+                return Err(InputError::new(
+                    "rod_radius",
+                    format!(
+                        "{r} is too large: two rods of the nominal shape are {nominal:.6} apart, \
+                         less than two radii"
+                    ),
+                ));
+            }
+            out.rod_radius = r;
+        }
+        if let Some(limits) = actuator_limits {
+            crate::validity::check_bounds("actuator_limits", limits)?;
+            let outside = self
+                .members
+                .iter()
+                .enumerate()
+                .find(|(_, m)| m.actuated && !(limits.0..=limits.1).contains(&m.rest_length));
+            if let Some((k, m)) = outside {
+                return Err(InputError::new(
+                    "actuator_limits",
+                    format!(
+                        "{limits:?} excludes member {k}'s nominal rest length {} (the nominal \
+                         shape must be reachable)",
+                        m.rest_length
+                    ),
+                ));
+            }
+            out.actuator_limits = limits;
+        }
+        Ok(out)
+    }
+
+    /// Radius of every rod (see [`Structure::with_rules`]).
+    pub fn rod_radius(&self) -> f64 {
+        self.rod_radius
+    }
+
+    /// Range of every actuated rest length (see [`Structure::with_rules`]).
+    pub fn actuator_limits(&self) -> (f64, f64) {
+        self.actuator_limits
+    }
+
+    /// Whether the rules are the defaults (then files and digests leave them out, so data
+    /// written before the rules existed still describes the same structure).
+    pub fn default_rules(&self) -> bool {
+        self.rod_radius == self.default_rod_radius()
+            && self.actuator_limits == self.default_actuator_limits()
+    }
+
+    /// Pairs of rods `(j, k)`, `j < k` in member order, that share no node: the pairs
+    /// whose clearance is checked (rods joined at a node touch by design).
+    pub fn rod_pairs(&self) -> Vec<(usize, usize)> {
+        let rods: Vec<usize> = (0..self.members.len())
+            .filter(|&k| self.members[k].kind == MemberKind::Rod)
+            .collect();
+        let mut pairs = Vec::new();
+        for (a, &j) in rods.iter().enumerate() {
+            for &k in &rods[a + 1..] {
+                let ([p, q], [u, v]) = (self.members[j].nodes, self.members[k].nodes);
+                if p != u && p != v && q != u && q != v {
+                    pairs.push((j, k));
+                }
+            }
+        }
+        pairs
     }
 
     pub fn num_nodes(&self) -> usize {
@@ -184,7 +323,8 @@ impl Structure {
         &self.nominal_positions
     }
 
-    /// Same members and nominal shape, another actuated set.
+    /// Same members and nominal shape, another actuated set (the actuator limits become the
+    /// new set's default).
     pub fn with_actuated(&self, actuated: &[bool]) -> Result<Self> {
         if actuated.len() != self.members.len() {
             return Err(InputError::new(
@@ -200,12 +340,13 @@ impl Structure {
         for (m, &a) in out.members.iter_mut().zip(actuated) {
             m.actuated = a;
         }
+        out.actuator_limits = out.default_actuator_limits();
         Ok(out)
     }
 
     /// The first part in which `other` is not the same structure (`"num_nodes"`,
     /// `"members"`, `"is_rod"`, `"stiffness"`, `"rest_lengths"`, `"actuated"` or
-    /// `"nominal_positions"`), or `None` when it is.
+    /// `"nominal_positions"`, `"rod_radius"`, `"actuator_limits"`), or `None` when it is.
     ///
     /// Same structure means the same model data exactly (what the user chose: topology,
     /// kinds, stiffness, rest lengths, actuated set; `-0.0 == 0.0`) and nominal positions
@@ -235,6 +376,10 @@ impl Structure {
             .any(|(a, b)| (a - b).abs() > SAME_NOMINAL_TOLERANCE)
         {
             Some("nominal_positions")
+        } else if self.rod_radius != other.rod_radius {
+            Some("rod_radius")
+        } else if self.actuator_limits != other.actuator_limits {
+            Some("actuator_limits")
         } else {
             None
         }
@@ -244,7 +389,9 @@ impl Structure {
     /// then per member: node pair, rod flag, stiffness, rest length, actuated flag; all
     /// little-endian, `-0.0` written as `0.0`). Structures that are the same (see
     /// [`Structure::difference`]) share it; nominal positions are left out because they
-    /// compare within a tolerance, which no hash can respect.
+    /// compare within a tolerance, which no hash can respect. Rules other than the defaults
+    /// (rod radius, actuator limits) follow the members; default rules add nothing, so a
+    /// digest stored before the rules existed still matches.
     pub fn digest(&self) -> String {
         let mut h = Sha256::new();
         h.update((self.num_nodes as u64).to_le_bytes());
@@ -256,6 +403,16 @@ impl Structure {
             // Adding 0.0 turns -0.0 into 0.0, which `difference` calls equal.
             h.update((m.stiffness + 0.0).to_le_bytes());
             h.update((m.rest_length + 0.0).to_le_bytes());
+        }
+        if !self.default_rules() {
+            h.update(b"rules");
+            for v in [
+                self.rod_radius,
+                self.actuator_limits.0,
+                self.actuator_limits.1,
+            ] {
+                h.update((v + 0.0).to_le_bytes());
+            }
         }
         let hex: String = h.finalize().iter().map(|b| format!("{b:02x}")).collect();
         format!("sha256:{hex}")

@@ -20,9 +20,12 @@ use std::path::Path;
 
 /// The value of the `format` field, and the version this reader reads and writes.
 pub const FORMAT: &str = "tensegrity_rs.structure";
-pub const VERSION: u64 = 1;
+pub const VERSION: u64 = 2;
+/// Versions this reads: 1 (no validity rules: the defaults) and 2 (`rod_radius`,
+/// `actuator_limits`).
+pub const READS: [u64; 2] = [1, 2];
 
-const FIELDS: [&str; 10] = [
+const FIELDS: [&str; 12] = [
     "format",
     "version",
     "description",
@@ -33,6 +36,8 @@ const FIELDS: [&str; 10] = [
     "actuated",
     "initial_guess",
     "nominal_positions",
+    "rod_radius",
+    "actuator_limits",
 ];
 
 /// A structure by spec: `six-bar`, `prism:P` (3 <= P <= MAX_PRISM_STRUTS) or the path of
@@ -108,11 +113,20 @@ pub fn parse(text: &str, source: &str) -> Result<Structure> {
     if object.get("format").and_then(Value::as_str) != Some(FORMAT) {
         return Err(fail("format", format!("must be \"{FORMAT}\"")));
     }
-    if object.get("version").and_then(Value::as_u64) != Some(VERSION) {
+    let version = object.get("version").and_then(Value::as_u64);
+    if !version.is_some_and(|v| READS.contains(&v)) {
         return Err(fail(
             "version",
-            format!("must be {VERSION} (the version this reads)"),
+            format!("must be 1 or {VERSION} (the versions this reads)"),
         ));
+    }
+    if version == Some(1) {
+        if let Some(key) = ["rod_radius", "actuator_limits"]
+            .into_iter()
+            .find(|k| object.contains_key(*k))
+        {
+            return Err(fail(key, "needs version 2 (version 1 has no rules)".into()));
+        }
     }
     if object.get("description").is_some_and(|d| !d.is_string()) {
         return Err(fail("description", "must be a string".into()));
@@ -157,10 +171,48 @@ pub fn parse(text: &str, source: &str) -> Result<Structure> {
         Structure::with_nominal(rows.len(), members, &positions)
     };
     // The node count is the number of position rows: the file has no num_nodes field.
-    built.map_err(|e| match e.argument.as_str() {
+    let built = built.map_err(|e| match e.argument.as_str() {
         "num_nodes" => fail(key, e.problem),
         _ => located(e),
-    })
+    })?;
+    with_rules_from_json(&built, &object).map_err(located)
+}
+
+/// `structure` with the optional fields `rod_radius` (a number) and `actuator_limits`
+/// (`[low, high]`) of a structure object applied (absent: the defaults); shared with the
+/// structure in dataset metadata.
+pub fn with_rules_from_json(
+    structure: &Structure,
+    object: &Map<String, Value>,
+) -> Result<Structure> {
+    let radius = match object.get("rod_radius") {
+        None => None,
+        Some(v) => Some(
+            v.as_f64()
+                .ok_or_else(|| InputError::new("rod_radius", "must be a number"))?,
+        ),
+    };
+    let limits = match object.get("actuator_limits") {
+        None => None,
+        Some(v) => {
+            // `null` as the upper limit: unbounded (JSON has no infinity).
+            let pair = v.as_array().filter(|a| a.len() == 2).and_then(|a| {
+                let hi = if a[1].is_null() {
+                    Some(f64::INFINITY)
+                } else {
+                    a[1].as_f64()
+                };
+                Some((a[0].as_f64()?, hi?))
+            });
+            Some(pair.ok_or_else(|| {
+                InputError::new(
+                    "actuator_limits",
+                    "must be [low, high] (numbers; high may be null)",
+                )
+            })?)
+        }
+    };
+    structure.with_rules(radius, limits)
 }
 
 /// A JSON object's fields in file order, duplicates kept (a `Map` keeps the last silently).
@@ -266,6 +318,15 @@ pub fn to_text(structure: &Structure) -> String {
         column(&|m| number(m.rest_length))
     );
     out += &format!("  \"actuated\": {},\n", column(&|m| m.actuated.to_string()));
+    let (lo, hi) = structure.actuator_limits();
+    out += &format!("  \"rod_radius\": {},\n", number(structure.rod_radius()));
+    // JSON has no infinity: an unbounded actuator is written as null.
+    let high = if hi.is_finite() {
+        number(hi)
+    } else {
+        "null".into()
+    };
+    out += &format!("  \"actuator_limits\": [{}, {high}],\n", number(lo));
     out += &format!(
         "  \"nominal_positions\": [\n{}\n  ]\n}}\n",
         rows.join(",\n")
@@ -323,6 +384,25 @@ mod tests {
     }
 
     #[test]
+    fn rules_round_trip_and_version_1_reads_with_the_defaults() {
+        let v1 = parse(&three_prism_text(""), "t").unwrap();
+        assert!(v1.default_rules());
+        let ruled = v1
+            .with_rules(Some(0.02), Some((0.3, f64::INFINITY)))
+            .unwrap();
+        let text = to_text(&ruled);
+        assert!(
+            text.contains("\"version\": 2") && text.contains("[0.3, null]"),
+            "{text}"
+        );
+        let back = parse(&text, "written").unwrap();
+        assert_eq!(ruled.difference(&back), None);
+        assert_eq!(back.rod_radius(), 0.02);
+        assert_eq!(v1.difference(&back), Some("rod_radius"));
+        assert_ne!(v1.digest(), back.digest());
+    }
+
+    #[test]
     fn a_file_with_an_initial_guess_is_solved_to_a_stable_balanced_equilibrium() {
         let s = parse(&three_prism_text(""), "three_prism.json").unwrap();
         let x = s.nominal_positions();
@@ -375,7 +455,7 @@ mod tests {
             ("{not json", "f.json"),
             ("[1, 2]", "f.json"),
             (
-                &good.replace("\"version\": 1", "\"version\": 2"),
+                &good.replace("\"version\": 1", "\"version\": 3"),
                 "f.json: version",
             ),
             (
@@ -411,6 +491,25 @@ mod tests {
                 "f.json: actuated",
             ),
             (&mechanism, "f.json: rest_lengths"),
+            (
+                &three_prism_text(", \"rod_radius\": 0.01"),
+                "f.json: rod_radius",
+            ),
+            (
+                &three_prism_text(", \"rod_radius\": -0.01")
+                    .replace("\"version\": 1", "\"version\": 2"),
+                "f.json: rod_radius",
+            ),
+            (
+                &three_prism_text(", \"actuator_limits\": [0.6, 1.0]")
+                    .replace("\"version\": 1", "\"version\": 2"),
+                "f.json: actuator_limits",
+            ),
+            (
+                &three_prism_text(", \"actuator_limits\": [0.1]")
+                    .replace("\"version\": 1", "\"version\": 2"),
+                "f.json: actuator_limits",
+            ),
             (
                 &three_prism_text(", \"nominal_positions\": []"),
                 "f.json: initial_guess",

@@ -2,7 +2,8 @@
 //! can do that the linear member law alone does not enforce.
 //!
 //! With the linear law a cable shorter than its rest length pushes; a real cable goes slack.
-//! An actuator reaches only its range, and a passive member keeps its rest length.
+//! An actuator reaches only its range, and a passive member keeps its rest length. Rods are
+//! bars with a radius: two rods closer than two radii would pass through each other.
 
 use crate::energy::member_vector;
 use crate::error::{InputError, Result};
@@ -69,6 +70,152 @@ pub fn project_actuatable(structure: &Structure, rest: &mut [f64], bounds: (f64,
     }
 }
 
+/// Closest points of two segments `p0 p1` and `q0 q1`: the distance and the parameters
+/// `s`, `t` in `[0, 1]` of the points `p0 + s (p1 - p0)` and `q0 + t (q1 - q0)`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SegmentGap {
+    pub distance: f64,
+    pub s: f64,
+    pub t: f64,
+}
+
+fn sub(a: &[f64], b: &[f64]) -> [f64; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+
+fn dot(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+/// Exact distance between segments `p0 p1` and `q0 q1` (3 values each): the minimum of
+/// `|p(s) - q(t)|` over the square `[0, 1]^2`, a convex quadratic. Its minimum is the
+/// interior stationary point when that lies in the square, else on one of the square's
+/// four edges, each a point-to-segment problem solved in closed form; all candidates are
+/// compared, so parallel and nearly parallel segments (an ill-conditioned interior point)
+/// and zero-length segments come out exact too.
+pub fn segment_distance(p0: &[f64], p1: &[f64], q0: &[f64], q1: &[f64]) -> SegmentGap {
+    let (d1, d2) = (sub(p1, p0), sub(q1, q0));
+    let (a, e) = (dot(&d1, &d1), dot(&d2, &d2));
+    let gap2 = |s: f64, t: f64| {
+        let g: [f64; 3] = [0, 1, 2].map(|k| p0[k] + s * d1[k] - q0[k] - t * d2[k]);
+        dot(&g, &g)
+    };
+    // Parameter in [0, 1] of the point of `o + u d` nearest to `p` (0 for a point).
+    let nearest = |p: &[f64], o: &[f64], d: &[f64; 3], len2: f64| {
+        if len2 > 0.0 {
+            (dot(&sub(p, o), d) / len2).clamp(0.0, 1.0)
+        } else {
+            0.0
+        }
+    };
+    let mut candidates = vec![
+        (0.0, nearest(p0, q0, &d2, e)),
+        (1.0, nearest(p1, q0, &d2, e)),
+        (nearest(q0, p0, &d1, a), 0.0),
+        (nearest(q1, p0, &d1, a), 1.0),
+    ];
+    let (r, b) = (sub(p0, q0), dot(&d1, &d2));
+    let denom = a * e - b * b;
+    if denom > 1e-12 * a * e {
+        let (c, f) = (dot(&d1, &r), dot(&d2, &r));
+        let (s, t) = ((b * f - c * e) / denom, (a * f - b * c) / denom);
+        if (0.0..=1.0).contains(&s) && (0.0..=1.0).contains(&t) {
+            candidates.push((s, t));
+        }
+    }
+    let (s, t, d2min) = candidates
+        .into_iter()
+        .map(|(s, t)| (s, t, gap2(s, t)))
+        .min_by(|u, v| u.2.total_cmp(&v.2))
+        .unwrap_or((0.0, 0.0, f64::NAN));
+    SegmentGap {
+        distance: d2min.sqrt(),
+        s,
+        t,
+    }
+}
+
+/// The closest pair of rods of a configuration: member indices and their segment gap.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RodGap {
+    pub rods: [usize; 2],
+    pub gap: SegmentGap,
+}
+
+/// The gap of every pair of [`Structure::rod_pairs`] in `x` (3n values).
+pub fn rod_gaps(structure: &Structure, x: &[f64]) -> Vec<RodGap> {
+    let members = structure.members();
+    let node = |i: usize| &x[3 * i..3 * i + 3];
+    structure
+        .rod_pairs()
+        .into_iter()
+        .map(|(j, k)| {
+            let ([p0, p1], [q0, q1]) = (members[j].nodes, members[k].nodes);
+            RodGap {
+                rods: [j, k],
+                gap: segment_distance(node(p0), node(p1), node(q0), node(q1)),
+            }
+        })
+        .collect()
+}
+
+/// The two rods of `x` that come closest; None with fewer than two rods apart.
+pub fn closest_rods(structure: &Structure, x: &[f64]) -> Option<RodGap> {
+    rod_gaps(structure, x)
+        .into_iter()
+        .min_by(|u, v| u.gap.distance.total_cmp(&v.gap.distance))
+}
+
+/// Gradient of a rod pair's distance in the node positions: `(node, d distance / d node)`
+/// for the four end nodes. At the closest points the distance is stationary in `s` and
+/// `t`, so only the end points' weights `(1 - s, s)` and `(1 - t, t)` carry the unit
+/// vector between the closest points. None when the rods touch (no direction).
+pub fn rod_gap_gradient(
+    structure: &Structure,
+    x: &[f64],
+    rod: &RodGap,
+) -> Option<[(usize, [f64; 3]); 4]> {
+    let members = structure.members();
+    let ([p0, p1], [q0, q1]) = (members[rod.rods[0]].nodes, members[rod.rods[1]].nodes);
+    let (s, t, d) = (rod.gap.s, rod.gap.t, rod.gap.distance);
+    if !(d > 0.0) {
+        return None;
+    }
+    let at =
+        |a: usize, b: usize, u: f64, k: usize| x[3 * a + k] + u * (x[3 * b + k] - x[3 * a + k]);
+    let n: [f64; 3] = [0, 1, 2].map(|k| (at(p0, p1, s, k) - at(q0, q1, t, k)) / d);
+    let scaled = |w: f64| n.map(|v| w * v);
+    Some([
+        (p0, scaled(1.0 - s)),
+        (p1, scaled(s)),
+        (q0, scaled(t - 1.0)),
+        (q1, scaled(-t)),
+    ])
+}
+
+/// Smallest distance between two rods' axes in `x` (infinite with fewer than two rods).
+pub fn min_rod_distance(structure: &Structure, x: &[f64]) -> f64 {
+    closest_rods(structure, x).map_or(f64::INFINITY, |g| g.gap.distance)
+}
+
+/// No two rods of `x` closer than two rod radii (always true for radius 0: no rule).
+/// A NaN distance (diverged) is not clear.
+pub fn rods_clear(structure: &Structure, x: &[f64]) -> bool {
+    let r = structure.rod_radius();
+    r == 0.0 || min_rod_distance(structure, x) >= 2.0 * r
+}
+
+/// [`min_rod_distance`] of every configuration of `positions` (B * 3n) on std threads.
+pub fn min_rod_distances(structure: &Structure, positions: &[f64], threads: usize) -> Vec<f64> {
+    let dof = structure.dof();
+    crate::batch::map_batch(
+        positions.len() / dof,
+        threads,
+        || (),
+        |_, b| min_rod_distance(structure, &positions[b * dof..(b + 1) * dof]),
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -103,5 +250,178 @@ mod tests {
         assert!(check_bounds("bounds", (0.3, 0.2)).is_err());
         assert!(check_bounds("bounds", (-0.1, 0.2)).is_err());
         assert!(check_bounds("bounds", (0.0, f64::INFINITY)).is_ok());
+    }
+
+    /// Distance of segments by dense sampling of both parameters, then refined by ternary
+    /// search in s of the exact point-to-segment distance: an independent estimate.
+    fn brute(p0: &[f64], p1: &[f64], q0: &[f64], q1: &[f64]) -> f64 {
+        let at = |a: &[f64], b: &[f64], u: f64| -> [f64; 3] {
+            [
+                a[0] + u * (b[0] - a[0]),
+                a[1] + u * (b[1] - a[1]),
+                a[2] + u * (b[2] - a[2]),
+            ]
+        };
+        let point_seg = |p: [f64; 3]| segment_distance(&p, &p, q0, q1).distance;
+        let f = |s: f64| point_seg(at(p0, p1, s));
+        let (mut lo, mut hi) = (0.0, 1.0);
+        for _ in 0..200 {
+            let (m1, m2) = (lo + (hi - lo) / 3.0, hi - (hi - lo) / 3.0);
+            if f(m1) <= f(m2) {
+                hi = m2;
+            } else {
+                lo = m1;
+            }
+        }
+        f(0.5 * (lo + hi))
+    }
+
+    #[test]
+    fn segment_distance_matches_known_cases() {
+        let d = |p0: [f64; 3], p1: [f64; 3], q0: [f64; 3], q1: [f64; 3]| {
+            segment_distance(&p0, &p1, &q0, &q1)
+        };
+        // Crossing perpendicular segments at height 2: distance 2, at both midpoints.
+        let g = d(
+            [-1.0, 0.0, 0.0],
+            [1.0, 0.0, 0.0],
+            [0.0, -1.0, 2.0],
+            [0.0, 1.0, 2.0],
+        );
+        assert!((g.distance - 2.0).abs() < 1e-15 && g.s == 0.5 && g.t == 0.5);
+        // Intersecting: 0.
+        let g = d(
+            [-1.0, 0.0, 0.0],
+            [1.0, 0.0, 0.0],
+            [0.3, -1.0, 0.0],
+            [0.3, 1.0, 0.0],
+        );
+        assert!(g.distance < 1e-15);
+        // Parallel, overlapping: the line distance 1; parallel, apart along the axis: the
+        // end points' distance sqrt(1 + 1).
+        let g = d([0.0; 3], [2.0, 0.0, 0.0], [1.0, 1.0, 0.0], [3.0, 1.0, 0.0]);
+        assert!((g.distance - 1.0).abs() < 1e-15);
+        let g = d([0.0; 3], [1.0, 0.0, 0.0], [2.0, 1.0, 0.0], [3.0, 1.0, 0.0]);
+        assert!((g.distance - 2f64.sqrt()).abs() < 1e-15);
+        // Anti-parallel, apart: the same.
+        let g = d([0.0; 3], [1.0, 0.0, 0.0], [3.0, 1.0, 0.0], [2.0, 1.0, 0.0]);
+        assert!((g.distance - 2f64.sqrt()).abs() < 1e-15);
+        // Collinear, apart: the gap between the ends.
+        let g = d([0.0; 3], [1.0, 0.0, 0.0], [1.5, 0.0, 0.0], [4.0, 0.0, 0.0]);
+        assert!((g.distance - 0.5).abs() < 1e-15);
+        // A point and a segment; two points.
+        let g = d([0.5, 3.0, 0.0], [0.5, 3.0, 0.0], [0.0; 3], [1.0, 0.0, 0.0]);
+        assert!((g.distance - 3.0).abs() < 1e-15 && g.t == 0.5);
+        let g = d([1.0, 2.0, 2.0], [1.0, 2.0, 2.0], [0.0; 3], [0.0; 3]);
+        assert_eq!(g.distance, 3.0);
+    }
+
+    #[test]
+    fn segment_distance_matches_an_independent_search_on_random_segments() {
+        let mut state = 0x9e37_79b9_7f4a_7c15_u64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        for case in 0..3000 {
+            let mut v: Vec<[f64; 3]> = (0..4).map(|_| [next(), next(), next()]).collect();
+            match case % 4 {
+                // Parallel (and sometimes overlapping), nearly parallel, degenerate.
+                1 => {
+                    let shift = [next() * 0.3, next() * 0.3, next() * 0.3];
+                    let k = next();
+                    v[2] = [v[0][0] + shift[0], v[0][1] + shift[1], v[0][2] + shift[2]];
+                    v[3] = [0, 1, 2].map(|a| v[2][a] + k * (v[1][a] - v[0][a]));
+                }
+                2 => v[3] = [0, 1, 2].map(|a| v[2][a] + (v[1][a] - v[0][a]) + 1e-9 * next()),
+                3 => v[1] = v[0],
+                _ => {}
+            }
+            let g = segment_distance(&v[0], &v[1], &v[2], &v[3]);
+            let want = brute(&v[0], &v[1], &v[2], &v[3]);
+            assert!(
+                (g.distance - want).abs() <= 1e-9,
+                "case {case}: {} vs {want}",
+                g.distance
+            );
+            // The stated parameters give the stated distance.
+            let p: Vec<f64> = (0..3)
+                .map(|a| v[0][a] + g.s * (v[1][a] - v[0][a]))
+                .collect();
+            let q: Vec<f64> = (0..3)
+                .map(|a| v[2][a] + g.t * (v[3][a] - v[2][a]))
+                .collect();
+            let back = segment_distance(&p, &p, &q, &q).distance;
+            assert!((back - g.distance).abs() <= 1e-12);
+        }
+    }
+
+    #[test]
+    fn the_gap_gradient_matches_finite_differences() {
+        let s = six_bar();
+        let mut x = s.nominal_positions().to_vec();
+        for (k, v) in x.iter_mut().enumerate() {
+            *v += 0.03 * ((k as f64) * 1.7).sin();
+        }
+        for rod in rod_gaps(&s, &x) {
+            let grad = rod_gap_gradient(&s, &x, &rod).expect("rods apart");
+            for (node, g) in grad {
+                for axis in 0..3 {
+                    let h = 1e-6;
+                    let mut moved = x.clone();
+                    moved[3 * node + axis] += h;
+                    let up = rod_gaps(&s, &moved)
+                        .into_iter()
+                        .find(|r| r.rods == rod.rods);
+                    moved[3 * node + axis] -= 2.0 * h;
+                    let down = rod_gaps(&s, &moved)
+                        .into_iter()
+                        .find(|r| r.rods == rod.rods);
+                    let fd = (up.unwrap().gap.distance - down.unwrap().gap.distance) / (2.0 * h);
+                    assert!(
+                        (fd - g[axis]).abs() < 1e-6,
+                        "{:?} node {node}: {fd} vs {}",
+                        rod.rods,
+                        g[axis]
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_nominal_six_bar_keeps_its_rods_apart_under_any_rigid_motion() {
+        let s = six_bar();
+        let x = s.nominal_positions();
+        let d = min_rod_distance(&s, x);
+        // The independent search over every rod pair (the six rods share no node).
+        let rods: Vec<[usize; 2]> = s.members()[24..].iter().map(|m| m.nodes).collect();
+        let node = |i: usize| &x[3 * i..3 * i + 3];
+        let mut want = f64::INFINITY;
+        for (a, p) in rods.iter().enumerate() {
+            for q in &rods[a + 1..] {
+                want = want.min(brute(node(p[0]), node(p[1]), node(q[0]), node(q[1])));
+            }
+        }
+        assert_eq!(s.rod_pairs().len(), 15);
+        assert!((d - want).abs() < 1e-9 && d > 0.1, "{d} vs {want}");
+        assert!(rods_clear(&s, x) && d > 2.0 * s.rod_radius());
+        let (c, sn) = (0.6_f64.cos(), 0.6_f64.sin());
+        let moved: Vec<f64> = x
+            .chunks_exact(3)
+            .flat_map(|p| {
+                [
+                    c * p[0] - sn * p[1] + 3.0,
+                    sn * p[0] + c * p[1] - 1.0,
+                    p[2] + 7.0,
+                ]
+            })
+            .collect();
+        assert!((min_rod_distance(&s, &moved) - d).abs() < 1e-12);
+        let batch = [x.to_vec(), moved].concat();
+        let both = min_rod_distances(&s, &batch, 2);
+        assert!(both.len() == 2 && (both[0] - both[1]).abs() < 1e-12);
     }
 }

@@ -12,7 +12,7 @@ use std::ops::Range;
 /// The structure as stored in metadata: enough to rebuild it and to compare with another.
 pub fn structure_json(structure: &Structure) -> Value {
     let members = structure.members();
-    json!({
+    let mut value = json!({
         "num_nodes": structure.num_nodes(),
         "members": members.iter().map(|m| m.nodes.to_vec()).collect::<Vec<_>>(),
         "is_rod": members.iter().map(|m| m.kind == MemberKind::Rod).collect::<Vec<_>>(),
@@ -20,7 +20,21 @@ pub fn structure_json(structure: &Structure) -> Value {
         "rest_lengths": structure.rest_lengths(),
         "actuated": members.iter().map(|m| m.actuated).collect::<Vec<_>>(),
         "nominal_positions": structure.nominal_positions(),
-    })
+    });
+    // Rules other than the defaults only: files of default structures keep their bytes.
+    if !structure.default_rules() {
+        let (lo, hi) = structure.actuator_limits();
+        value["rod_radius"] = json!(structure.rod_radius());
+        value["actuator_limits"] = json!([
+            lo,
+            if hi.is_finite() {
+                json!(hi)
+            } else {
+                Value::Null
+            }
+        ]);
+    }
+    value
 }
 
 fn common_metadata(kind: &str, structure: &Structure) -> serde_json::Map<String, Value> {
@@ -228,7 +242,8 @@ pub fn structure_from_json(v: &Value) -> Result<Structure> {
         .and_then(|xs| xs.iter().map(Value::as_f64).collect::<Option<Vec<f64>>>())
         .ok_or_else(|| bad("nominal_positions"))?;
     check_finite("structure.nominal_positions", &nominal)?;
-    Structure::with_nominal(num_nodes, members, &nominal)
+    let structure = Structure::with_nominal(num_nodes, members, &nominal)?;
+    crate::structure_file::with_rules_from_json(&structure, object).map_err(located)
 }
 
 #[cfg(test)]

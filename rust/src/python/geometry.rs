@@ -43,6 +43,23 @@ fn usable_flags(
     }
 }
 
+/// Smallest distance between two rods' axes of each of B configurations: (B,).
+#[pyfunction]
+#[pyo3(signature = (structure, positions, threads))]
+fn min_rod_distance<'py>(
+    py: Python<'py>,
+    structure: &PyStructure,
+    positions: PyReadonlyArrayDyn<'_, f64>,
+    threads: Option<usize>,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let s = &structure.inner;
+    let x = flat("positions", &positions)?;
+    s.check_positions("positions", x)?;
+    let threads = thread_count(threads)?;
+    let out = py.allow_threads(|| crate::validity::min_rod_distances(s, x, threads));
+    Ok(PyArray1::from_vec(py, out))
+}
+
 /// Widths of B configurations: along all D directions, (B, D); or, `paired`, configuration
 /// b along direction b only, (B,) (FK verification: one opening per configuration).
 #[pyfunction]
@@ -295,6 +312,7 @@ fn check_openings<'py>(
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(min_rod_distance, m)?)?;
     m.add_function(wrap_pyfunction!(py_unit_directions, m)?)?;
     m.add_function(wrap_pyfunction!(check_openings, m)?)?;
     m.add_function(wrap_pyfunction!(widths, m)?)?;

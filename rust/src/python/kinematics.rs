@@ -58,7 +58,7 @@ fn equilibrium_jacobian<'py>(
 }
 
 #[pyfunction]
-#[pyo3(signature = (structure, target, output_matrix, initial_rest_lengths, tol, max_iter, min_rest_length))]
+#[pyo3(signature = (structure, target, output_matrix, initial_rest_lengths, tol, max_iter, min_rest_length, bounds = None))]
 #[allow(clippy::too_many_arguments)]
 fn inverse_kinematics<'py>(
     py: Python<'py>,
@@ -69,6 +69,7 @@ fn inverse_kinematics<'py>(
     tol: f64,
     max_iter: usize,
     min_rest_length: f64,
+    bounds: Option<(f64, f64)>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let s = &structure.inner;
     let target = flat("target", &target)?;
@@ -79,6 +80,7 @@ fn inverse_kinematics<'py>(
         tol,
         max_iter,
         min_rest_length,
+        bounds: bounds.unwrap_or(s.actuator_limits()),
         solver: SolverSettings::default(),
     };
     settings.validate(s)?;

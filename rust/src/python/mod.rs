@@ -98,6 +98,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     )?;
     m.add("MAX_THREADS", crate::batch::MAX_THREADS)?;
     m.add("MAX_PRISM_STRUTS", crate::presets::MAX_PRISM_STRUTS)?;
+    m.add("SPREAD_FRACTION", crate::structure::SPREAD_FRACTION)?;
     structure::register(m)?;
     equilibrium::register(m)?;
     dataset::register(m)?;

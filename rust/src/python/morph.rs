@@ -23,7 +23,7 @@ fn certify<'py>(
     widths: PyReadonlyArrayDyn<'_, f64>,
     margin: f64,
     max_iter: usize,
-    bounds: (f64, f64),
+    bounds: Option<(f64, f64)>,
     threads: Option<usize>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let s = &structure.inner;
@@ -62,7 +62,7 @@ fn certify<'py>(
     let settings = MorphSettings {
         margin,
         max_iter,
-        bounds,
+        bounds: bounds.unwrap_or(s.actuator_limits()),
         solver: SolverSettings::default(),
     };
     settings.validate(s)?;
@@ -127,9 +127,10 @@ fn replay_path<'py>(
     structure: &PyStructure,
     path: PyReadonlyArrayDyn<'_, f64>,
     direction: PyReadonlyArrayDyn<'_, f64>,
-    bounds: (f64, f64),
+    bounds: Option<(f64, f64)>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let s = &structure.inner;
+    let bounds = bounds.unwrap_or(s.actuator_limits());
     let path = flat("path", &path)?;
     let steps = check_path(s, "path", path)?;
     let a = unit_direction("direction", flat("direction", &direction)?)?;
@@ -153,6 +154,7 @@ fn replay_path<'py>(
     dict.set_item("stable", flags(|c| c.stable))?;
     dict.set_item("taut", flags(|c| c.taut))?;
     dict.set_item("actuatable", flags(|c| c.actuatable))?;
+    dict.set_item("clear", flags(|c| c.clear))?;
     Ok(dict)
 }
 

@@ -88,7 +88,8 @@ fn model_arrays(
 impl PyStructure {
     /// Validates the model and solves its nominal equilibrium from `initial_guess`.
     #[new]
-    #[pyo3(signature = (members, is_rod, stiffness, rest_lengths, actuated, initial_guess))]
+    #[pyo3(signature = (members, is_rod, stiffness, rest_lengths, actuated, initial_guess, rod_radius = None, actuator_limits = None))]
+    #[allow(clippy::too_many_arguments)]
     fn new(
         members: PyReadonlyArray2<'_, i64>,
         is_rod: PyReadonlyArray1<'_, bool>,
@@ -96,6 +97,8 @@ impl PyStructure {
         rest_lengths: PyReadonlyArray1<'_, f64>,
         actuated: PyReadonlyArray1<'_, bool>,
         initial_guess: PyReadonlyArray2<'_, f64>,
+        rod_radius: Option<f64>,
+        actuator_limits: Option<(f64, f64)>,
     ) -> PyResult<Self> {
         let (n, list, guess) = model_arrays(
             &members,
@@ -105,9 +108,32 @@ impl PyStructure {
             &actuated,
             ("initial_guess", &initial_guess),
         )?;
+        let s = nominal_equilibrium(n, list, &guess)?;
         Ok(Self {
-            inner: Arc::new(nominal_equilibrium(n, list, &guess)?),
+            inner: Arc::new(s.with_rules(rod_radius, actuator_limits)?),
         })
+    }
+
+    /// The same structure with other validity rules (None keeps the current value).
+    #[pyo3(signature = (rod_radius = None, actuator_limits = None))]
+    fn with_rules(
+        &self,
+        rod_radius: Option<f64>,
+        actuator_limits: Option<(f64, f64)>,
+    ) -> PyResult<Self> {
+        Ok(Self {
+            inner: Arc::new(self.inner.with_rules(rod_radius, actuator_limits)?),
+        })
+    }
+
+    #[getter]
+    fn rod_radius(&self) -> f64 {
+        self.inner.rod_radius()
+    }
+
+    #[getter]
+    fn actuator_limits(&self) -> (f64, f64) {
+        self.inner.actuator_limits()
     }
 
     /// Validates the model and verifies (does not solve) the stored `nominal_positions`.
