@@ -33,6 +33,7 @@ __all__ = [
     "min_rod_distance",
     "min_width_openings",
     "narrowest_along",
+    "narrowest_reachable",
     "openings_job",
     "parse_metadata",
     "parse_width_range",
@@ -172,6 +173,15 @@ def replay_path(
     path: NDArray[np.float64],
     direction: NDArray[np.float64],
     bounds: tuple[float, float] | None,
+) -> dict[str, Any]: ...
+def narrowest_reachable(
+    structure: Structure,
+    directions: NDArray[np.float64],
+    starts: NDArray[np.float64],
+    margin: float,
+    max_iter: int,
+    bounds: tuple[float, float] | None,
+    threads: int | None,
 ) -> dict[str, Any]: ...
 def min_rod_distance(
     structure: Structure, positions: NDArray[np.float64], threads: int | None

@@ -91,7 +91,7 @@ pub struct IkResult {
     pub output: Vec<f64>,
     pub residual: f64,
     pub iterations: usize,
-    /// `residual <= tol`.
+    /// `residual <= tol` at a valid configuration (`stable`).
     pub converged: bool,
     /// The start, and so every accepted step, is converged, stable, taut and rods clear.
     pub stable: bool,
@@ -247,7 +247,7 @@ pub fn inverse_kinematics(
     let run = minimise(structure, &mut problem, start, bounds, max_iter, |_| {});
     let end = run.state;
     IkResult {
-        converged: end.residual <= settings.tol,
+        converged: stable && end.residual <= settings.tol,
         rest_lengths: end.rest,
         positions: end.x,
         output: end.output,

@@ -17,6 +17,7 @@ pub mod lockstep;
 pub mod morph;
 mod names;
 pub mod presets;
+pub mod reachable;
 pub mod sensitivity;
 pub mod structure;
 pub mod structure_file;

@@ -424,4 +424,112 @@ mod tests {
         let both = min_rod_distances(&s, &batch, 2);
         assert!(both.len() == 2 && (both[0] - both[1]).abs() < 1e-12);
     }
+
+    fn unit(v: [f64; 3]) -> [f64; 3] {
+        let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+        v.map(|c| c / n)
+    }
+
+    /// Certificates at 70% of the nominal width along `count` directions.
+    fn narrow(s: &Structure, count: usize) -> Vec<([f64; 3], f64, crate::morph::MorphOutcome)> {
+        use crate::equilibrium::Workspace;
+        use crate::morph::{certify, MorphSettings};
+        let settings = MorphSettings::for_structure(s);
+        let mut ws = Workspace::new(s);
+        (0..count)
+            .map(|k| {
+                let t = k as f64;
+                let a = unit([(1.3 * t).sin(), (0.7 * t).cos(), 0.4 + (2.1 * t).sin()]);
+                let h = 0.7 * crate::geometry::width(s.nominal_positions(), &a);
+                let out = certify(s, &s.rest_lengths(), None, &a, h, &settings, &mut ws);
+                (a, h, out)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn certificates_keep_rods_two_radii_apart_on_every_step_where_without_the_rule_they_do_not() {
+        use crate::equilibrium::{SolverSettings, Workspace};
+        use crate::morph::replay;
+        let r = 0.05;
+        let free = six_bar().with_rules(Some(0.0), None).unwrap();
+        let ruled = six_bar().with_rules(Some(r), None).unwrap();
+        // Without the rule some certificates bring rods closer than 2r: the rule binds.
+        let crossing = narrow(&free, 12)
+            .iter()
+            .filter(|(_, _, o)| o.fitted && min_rod_distance(&free, &o.positions) < 2.0 * r)
+            .count();
+        assert!(crossing >= 3, "{crossing} of 12 bring rods within 2r");
+        let mut ws = Workspace::new(&ruled);
+        let mut fitted = 0;
+        for (a, h, out) in narrow(&ruled, 12) {
+            assert!(out.stable, "{out:?}");
+            fitted += usize::from(out.fitted);
+            assert!(!out.fitted || out.width <= h);
+            // Independent replay: every step's rods at least 2r apart.
+            let bounds = ruled.actuator_limits();
+            let again = replay(
+                &ruled,
+                &out.path,
+                &a,
+                bounds,
+                &SolverSettings::default(),
+                &mut ws,
+            );
+            assert!(again.valid());
+            for x in again.positions.chunks_exact(ruled.dof()) {
+                assert!(min_rod_distance(&ruled, x) >= 2.0 * r);
+            }
+        }
+        assert!(fitted >= 2, "{fitted} of 12 fitted with the rule");
+    }
+
+    #[test]
+    fn inverse_kinematics_refuses_rods_closer_than_two_radii() {
+        use crate::equilibrium::Workspace;
+        use crate::kinematics::{inverse_kinematics, IkSettings};
+        let free = six_bar().with_rules(Some(0.0), None).unwrap();
+        let (_, _, close) = narrow(&free, 12)
+            .into_iter()
+            .min_by(|u, v| {
+                let d = |o: &crate::morph::MorphOutcome| min_rod_distance(&free, &o.positions);
+                d(&u.2).total_cmp(&d(&v.2))
+            })
+            .unwrap();
+        let d = min_rod_distance(&free, &close.positions);
+        let ruled = six_bar().with_rules(Some(0.6 * d), None).unwrap();
+        // Target: every node of the close configuration.
+        let dof = ruled.dof();
+        let c: Vec<f64> = (0..dof * dof)
+            .map(|k| f64::from(u8::from(k / dof == k % dof)))
+            .collect();
+        let mut ws = Workspace::new(&ruled);
+        for (model, reachable) in [(&free, true), (&ruled, false)] {
+            let settings = IkSettings::for_structure(model);
+            let out = inverse_kinematics(
+                model,
+                &close.positions,
+                &c,
+                &model.rest_lengths(),
+                &settings,
+                &mut ws,
+            );
+            assert!(out.stable);
+            assert!(rods_clear(model, &out.positions));
+            assert_eq!(out.converged, reachable, "residual {}", out.residual);
+            // Started at the close configuration itself, IK with the rule does not move.
+            let start = inverse_kinematics(
+                model,
+                &close.positions,
+                &c,
+                &close.rest_lengths,
+                &settings,
+                &mut ws,
+            );
+            assert_eq!(
+                (start.stable, start.iterations > 0 || start.converged),
+                (reachable, reachable)
+            );
+        }
+    }
 }

@@ -6,6 +6,7 @@ mod equilibrium;
 mod geometry;
 mod kinematics;
 mod morph;
+mod reachable;
 mod settings;
 mod structure;
 
@@ -104,6 +105,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     dataset::register(m)?;
     kinematics::register(m)?;
     morph::register(m)?;
+    reachable::register(m)?;
     geometry::register(m)?;
     settings::register(m)?;
     Ok(())

@@ -1,0 +1,322 @@
+"""The narrowest passable gap: per direction, the smallest width a valid equilibrium reaches.
+
+:func:`narrowest_reachable` optimises the actuated rest lengths within the actuator limits
+(certified morphing's repair asked for ever narrower gaps, from the best pool
+configurations along the direction and from nominal), so every result is a certificate: a
+rest-length path from nominal, replayed, every step converged, stable, taut, rods clear
+and within the limits. :func:`passability_map` draws it over the sphere of directions
+against the pool's narrowest configuration. ``python -m tensegrity_rs.passability`` writes
+the map and the rule measurement of docs/physics.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from tensegrity_rs import _core
+from tensegrity_rs._checks import DEFAULTS, floats, integer, pair, real
+from tensegrity_rs._checks import threads as _threads
+from tensegrity_rs._summary import Summary, span
+from tensegrity_rs.openings import narrowest_along, width
+from tensegrity_rs.structure import Structure
+
+if TYPE_CHECKING:
+    from tensegrity_rs.datasets import Pool
+
+CHUNK = 16
+"""Directions per Rust call: the progress bar's step."""
+
+
+@dataclass(frozen=True, repr=False)
+class Reachable(Summary):
+    """Per direction (K): the narrowest certified ``width``, its ``rest_lengths`` (K, m),
+    ``positions`` (K, n, 3) and certificate ``path[k]`` (K_k, m) from nominal; ``start``
+    the pool start it came from (index into the pool, -1 for nominal); ``pool_width`` the
+    pool's narrowest usable configuration along the direction (NaN without a pool)."""
+
+    directions: NDArray[np.float64]
+    width: NDArray[np.float64]
+    pool_width: NDArray[np.float64]
+    rest_lengths: NDArray[np.float64]
+    positions: NDArray[np.float64]
+    start: NDArray[np.int64]
+    path: tuple[NDArray[np.float64], ...]
+
+    def _summary(self) -> dict[str, object]:
+        ratio = self.width / self.pool_width
+        return {
+            "directions": len(self.width),
+            "width": span(self.width, ".4f"),
+            "pool_width": span(self.pool_width, ".4f"),
+            "reachable/pool": span(ratio, ".3f"),
+            "path_steps": span([len(p) - 1 for p in self.path]),
+        }
+
+
+def best_starts(pool: Pool, directions: NDArray[np.float64], count: int) -> NDArray[np.int64]:
+    """Indices (K, count) of the usable pool configurations narrowest along each direction.
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> pool = tr.generate_pool(tr.six_bar(), 32, progress=False)
+        >>> best_starts(pool, np.eye(3), 2).shape
+        (3, 2)
+    """
+    usable = np.flatnonzero(pool.usable)
+    if usable.size == 0:
+        raise _core.TensegrityInputError("pool: has no usable configuration")
+    w = np.asarray(width(pool.positions[usable], directions)).reshape(len(usable), -1)
+    order = np.argsort(w, axis=0, kind="stable")[: min(count, len(usable))]
+    return usable[order.T]
+
+
+def narrowest_reachable(
+    structure: Structure,
+    directions: ArrayLike,
+    pool: Pool | None = None,
+    *,
+    starts: int = 3,
+    bounds: tuple[float, float] | None = None,
+    margin: float = DEFAULTS["morph"]["margin"],
+    max_iter: int = DEFAULTS["morph"]["max_iter"],
+    threads: int | None = None,
+    progress: bool = False,
+) -> Reachable:
+    """The narrowest width a valid stable equilibrium reaches along each direction (K, 3).
+
+    From the ``starts`` usable ``pool`` configurations narrowest along the direction and
+    from the nominal shape, certified morphing's repair (Levenberg-Marquardt with implicit
+    sensitivities, every step valid and narrower) is asked for a gap 3% narrower than the
+    width reached, until it cannot fit. ``bounds`` default to the structure's
+    ``actuator_limits``. The result is a local optimum, so an upper bound of the true limit,
+    and never wider than the best start (a valid pool configuration replayed from nominal).
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> s = tr.six_bar()
+        >>> r = narrowest_reachable(s, [[0.0, 0.0, 1.0]])
+        >>> bool(r.width[0] < 0.8 * tr.width(s.nominal_positions, [0, 0, 1]))
+        True
+    """
+    d = np.atleast_2d(floats(directions, "directions"))
+    if d.ndim != 2 or d.shape[1] != 3 or len(d) == 0:
+        raise _core.TensegrityInputError(f"directions: must have shape (K, 3), got {d.shape}")
+    d = _core.unit_directions(d, "directions")
+    count = integer(starts, "starts", 0)
+    m = structure.num_members
+    if pool is not None and pool.structure != structure.with_rules(
+        pool.structure.rod_radius, pool.structure.actuator_limits
+    ):
+        raise _core.TensegrityInputError("pool: is of another structure")
+    index = (
+        best_starts(pool, d, count) if pool is not None and count else np.zeros((len(d), 0), int)
+    )
+    rest = pool.rest_lengths[index] if pool is not None else np.zeros((len(d), 0, m))
+    limits = None if bounds is None else pair(bounds, "bounds")
+    args = (real(margin, "margin"), integer(max_iter, "max_iter"), limits, _threads(threads))
+    parts: list[dict] = []
+    chunks = range(0, len(d), CHUNK)
+    if progress:
+        from tqdm.auto import tqdm
+
+        chunks = tqdm(chunks, desc="narrowest reachable", unit="chunk", leave=False)
+    for lo in chunks:
+        part = slice(lo, lo + CHUNK)
+        starts_part = np.ascontiguousarray(rest[part], dtype=np.float64)
+        parts.append(_core.narrowest_reachable(structure._core, d[part], starts_part, *args))
+    start = np.concatenate([p["start"] for p in parts])
+    # Rust numbers the starts 0..K-1, then K for nominal (-1: none valid).
+    picked = np.full(len(d), -1, dtype=np.int64)
+    from_pool = (start >= 0) & (start < index.shape[1])
+    picked[from_pool] = index[np.flatnonzero(from_pool), start[from_pool]]
+    pool_width = (
+        np.asarray(narrowest_along(pool.positions, d, pool.usable)).reshape(-1)
+        if pool is not None
+        else np.full(len(d), np.nan)
+    )
+    return Reachable(
+        directions=d,
+        width=np.concatenate([p["width"] for p in parts]),
+        pool_width=pool_width,
+        rest_lengths=np.concatenate([p["rest_lengths"] for p in parts]),
+        positions=np.concatenate([p["positions"] for p in parts]),
+        start=picked,
+        path=tuple(q for p in parts for q in p["path"]),
+    )
+
+
+def sphere_directions(count: int) -> NDArray[np.float64]:
+    """``count`` unit directions spread evenly over the upper hemisphere (a Fibonacci
+    lattice, equal area per point); the width along ``-a`` is the width along ``a``.
+
+    Example:
+        >>> a = sphere_directions(100)
+        >>> a.shape, bool(np.allclose(np.linalg.norm(a, axis=1), 1)), bool((a[:, 2] > 0).all())
+        ((100, 3), True, True)
+    """
+    k = np.arange(integer(count, "count", 1)) + 0.5
+    z = 1.0 - k / len(k)
+    phi = np.pi * (3.0 - np.sqrt(5.0)) * k
+    r = np.sqrt(1.0 - z * z)
+    return np.column_stack([r * np.cos(phi), r * np.sin(phi), z])
+
+
+def passability_map(reach: Reachable, path: str | Path, *, title: str = "six-bar") -> Path:
+    """Writes the passability map: narrowest width over the sphere of directions, in
+    Mollweide's equal-area projection, for the pool, the reachable limit and their ratio
+    (each direction drawn with its opposite, which has the same width).
+
+    Example:
+        >>> import tempfile, tensegrity_rs as tr
+        >>> pool = tr.generate_pool(tr.six_bar(), 64, progress=False)
+        >>> r = narrowest_reachable(tr.six_bar(), sphere_directions(4), pool, max_iter=2)
+        >>> passability_map(r, tempfile.mkdtemp() + "/map.png").suffix
+        '.png'
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    a = np.concatenate([reach.directions, -reach.directions])
+    lon, lat = np.arctan2(a[:, 1], a[:, 0]), np.arcsin(np.clip(a[:, 2], -1, 1))
+    twice = lambda v: np.concatenate([v, v])  # noqa: E731
+    panels = [
+        ("pool: narrowest configuration", twice(reach.pool_width), "viridis"),
+        ("reachable: narrowest certified", twice(reach.width), "viridis"),
+        ("reachable / pool", twice(reach.width / reach.pool_width), "magma"),
+    ]
+    shared = (
+        np.nanmin(np.concatenate([reach.pool_width, reach.width])),
+        np.nanmax(np.concatenate([reach.pool_width, reach.width])),
+    )
+    fig = plt.figure(figsize=(15, 4.2))
+    for i, (name, value, cmap) in enumerate(panels):
+        ax = fig.add_subplot(1, 3, i + 1, projection="mollweide")
+        limits = shared if i < 2 else (np.nanmin(value), np.nanmax(value))
+        dots = ax.scatter(lon, lat, c=value, s=14, cmap=cmap, vmin=limits[0], vmax=limits[1])
+        ax.set_title(name, fontsize=10)
+        ax.set_xticklabels([])
+        ax.grid(True, alpha=0.3)
+        fig.colorbar(dots, ax=ax, orientation="horizontal", pad=0.05, shrink=0.8)
+    fig.suptitle(f"{title}: narrowest passable width by direction (equal-area projection)")
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return out
+
+
+def _rules_table(args: argparse.Namespace) -> list[str]:
+    """Certified share of the demo's held-out openings without and with the new rules."""
+    import tensegrity_rs as tr
+    from tensegrity_rs.morphing import DEFAULT_BOUNDS, actuator_bounds, certify, pool_proposer
+    from tensegrity_rs.training import get_profile, split_indices
+
+    robot = tr.six_bar()
+    pool = tr.generate_pool(robot, args.pool, spread=0.1, seed=args.seed, progress=True)
+    labels = tr.label_openings(pool, args.openings, seed=args.seed + 1, clearance=0.03,
+                               progress=True)  # fmt: skip
+    arrays = tr.training_arrays(labels, pool)
+    profile = get_profile("default", epochs=args.epochs, repeats=1, test_fraction=0.1)
+    test = split_indices(len(arrays["widths"]), profile).report
+    a, h = arrays["directions"][test], arrays["widths"][test]
+    proposals = pool_proposer(pool)(a, h)
+    free = robot.with_rules(rod_radius=0.0)
+    demo_bounds = actuator_bounds(robot, 0.1)
+    runs = {
+        "no rules (radius 0, bounds (1e-3, inf))": (free, DEFAULT_BOUNDS),
+        "limits only (radius 0, the demo's bounds)": (free, demo_bounds),
+        "limits and rod clearance (the defaults)": (robot, None),
+    }
+    lines = [
+        f"{len(h)} held-out openings of the demo (pool {args.pool}, {args.openings} openings, "
+        f"seed {args.seed}); proposal = the best-fitting pool configuration (the demo's "
+        "fallback; no network is trained here). Rod radius "
+        f"{robot.rod_radius:g}, actuator limits {robot.actuator_limits}.",
+        "",
+        "| rules | certified | ms / opening | of the rule-free certificates: outside the "
+        "limits | rods closer than 2r | any |",
+        "|---|---|---|---|---|---|",
+    ]
+    free_out = None
+    for name, (structure, bounds) in runs.items():
+        t0 = time.perf_counter()
+        out = certify(structure, proposals, a, h, bounds=bounds)
+        ms = 1e3 * (time.perf_counter() - t0) / len(h)
+        if free_out is None:
+            free_out = out
+            lo, hi = robot.actuator_limits
+            cols = robot.actuated_indices
+            outside = np.array([((p[:, cols] < lo) | (p[:, cols] > hi)).any()
+                                for p in out.path])  # fmt: skip
+            close = np.array([
+                (tr._core.min_rod_distance(robot._core, replay.positions, None)
+                 < 2 * robot.rod_radius).any()
+                for replay in (tr.replay_path(free, p, ai, hi_, bounds=DEFAULT_BOUNDS)
+                               for p, ai, hi_ in zip(out.path, a, h))
+            ])  # fmt: skip
+            fitted = out.fitted
+            binds = (
+                f"{(outside & fitted).sum()} | {(close & fitted).sum()} | "
+                f"{((outside | close) & fitted).sum()}"
+            )
+        else:
+            binds = " | | "
+        lines.append(f"| {name} | {out.fitted.mean():.2%} | {ms:.2f} | {binds} |")
+    return lines
+
+
+def main(argv: list[str] | None = None) -> None:
+    """``python -m tensegrity_rs.passability {map,rules}``: the figure and the rule table.
+
+    Example:
+        >>> main(["map", "--pool", "64", "--directions", "4", "--max-iter", "2",
+        ...       "--out", __import__("tempfile").mkdtemp() + "/m.png", "--quiet"])
+        ... # doctest: +ELLIPSIS
+        Reachable(directions=4, ...
+    """
+    import tensegrity_rs as tr
+
+    parser = argparse.ArgumentParser(prog="python -m tensegrity_rs.passability")
+    sub = parser.add_subparsers(dest="command", required=True)
+    fig = sub.add_parser("map", help="the passability map, pool against reachable")
+    fig.add_argument("--pool", type=int, default=2000)
+    fig.add_argument("--directions", type=int, default=200, help="over the hemisphere")
+    fig.add_argument("--starts", type=int, default=3)
+    fig.add_argument("--max-iter", type=int, default=DEFAULTS["morph"]["max_iter"])
+    fig.add_argument("--seed", type=int, default=0)
+    fig.add_argument("--out", default="docs/figures/passability.png")
+    fig.add_argument("--quiet", action="store_true")
+    rules = sub.add_parser("rules", help="certified share before and after the rules")
+    rules.add_argument("--pool", type=int, default=10_000)
+    rules.add_argument("--openings", type=int, default=20_000)
+    rules.add_argument("--epochs", type=int, default=100)
+    rules.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    if args.command == "rules":
+        print("\n".join(_rules_table(args)))
+        return
+    robot = tr.six_bar()
+    pool = tr.generate_pool(robot, args.pool, spread=0.1, seed=args.seed,
+                            progress=not args.quiet)  # fmt: skip
+    t0 = time.perf_counter()
+    reach = narrowest_reachable(robot, sphere_directions(args.directions), pool,
+                                starts=args.starts, max_iter=args.max_iter,
+                                progress=not args.quiet)  # fmt: skip
+    seconds = time.perf_counter() - t0
+    out = passability_map(reach, args.out)
+    ratio = reach.width / reach.pool_width
+    print(f"{reach!r}\n{seconds:.1f} s; reachable/pool median {np.median(ratio):.3f}, "
+          f"min {ratio.min():.3f}, max {ratio.max():.3f}; figure {out}")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
