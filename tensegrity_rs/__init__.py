@@ -42,6 +42,7 @@ from tensegrity_rs.openings import (
     svd_opening,
     width,
 )
+from tensegrity_rs.passability import Reachable, min_rod_distance, narrowest_reachable
 from tensegrity_rs.structure import Structure, load_structure, prism, six_bar
 
 try:
@@ -56,6 +57,7 @@ __all__ = [
     "Openings",
     "PolytopeFit",
     "Pool",
+    "Reachable",
     "RotationFit",
     "Structure",
     "TensegrityInputError",
@@ -72,8 +74,10 @@ __all__ = [
     "inverse_openings",
     "label_openings",
     "load_structure",
+    "min_rod_distance",
     "min_width_opening",
     "narrowest_along",
+    "narrowest_reachable",
     "prism",
     "rotation_between",
     "six_bar",

@@ -61,7 +61,7 @@ MAX_PRISM_STRUTS: int
 """The largest ``p`` of ``prism(p)`` (510): beyond it the prism is not stable for the solver."""
 
 SPREAD_FRACTION: float
-"""Default actuator range and pool spread as a fraction of the smallest actuated rest length (0.4)."""
+"""Default actuator range and pool spread, a fraction of the smallest actuated rest length."""
 
 class TensegrityInputError(ValueError):
     """Bad input: the message names the argument and what is wrong with it."""

@@ -29,6 +29,7 @@ from tensegrity_rs.structure import Structure
 
 if TYPE_CHECKING:
     from tensegrity_rs.datasets import Pool
+    from tensegrity_rs.morphing import MorphResult
 
 CHUNK = 16
 """Directions per Rust call: the progress bar's step."""
@@ -58,6 +59,30 @@ class Reachable(Summary):
             "reachable/pool": span(ratio, ".3f"),
             "path_steps": span([len(p) - 1 for p in self.path]),
         }
+
+
+def min_rod_distance(
+    structure: Structure, positions: ArrayLike, *, threads: int | None = None
+) -> float | NDArray[np.float64]:
+    """Smallest distance between the axes of two rods (exact closest points of segments;
+    rods sharing a node are not compared) of (n, 3) or (B, n, 3) positions: a float or
+    (B,). Rods closer than ``2 * structure.rod_radius`` collide.
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> s = tr.six_bar()
+        >>> d = min_rod_distance(s, s.nominal_positions)
+        >>> round(d, 4), d > 2 * s.rod_radius
+        (0.122, True)
+    """
+    x = floats(positions, "positions")
+    n = structure.num_nodes
+    if x.shape[-2:] != (n, 3) or x.ndim not in (2, 3):
+        raise _core.TensegrityInputError(
+            f"positions: must have shape ({n}, 3) or (B, {n}, 3), got {x.shape}"
+        )
+    out = _core.min_rod_distance(structure._core, np.ascontiguousarray(x), _threads(threads))
+    return float(out[0]) if x.ndim == 2 else out
 
 
 def best_starts(pool: Pool, directions: NDArray[np.float64], count: int) -> NDArray[np.int64]:
@@ -152,6 +177,36 @@ def narrowest_reachable(
     )
 
 
+def cannot_fit_limits(
+    structure: Structure,
+    result: MorphResult,
+    directions: ArrayLike,
+    pool: Pool | None = None,
+    **options: object,
+) -> NDArray[np.float64]:
+    """For the openings a :class:`~tensegrity_rs.morphing.MorphResult` could not fit: the
+    narrowest certified width along each one's direction (:func:`narrowest_reachable`;
+    NaN where it fitted). A gap below it is narrower than anything the search reaches
+    within the rules; a gap above it was missed by the repair from the proposals.
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> from tensegrity_rs.morphing import certify
+        >>> s = tr.six_bar()
+        >>> out = certify(s, s.rest_lengths[None], [[0.0, 0, 1]], [0.01])
+        >>> limit = cannot_fit_limits(s, out, [[0.0, 0, 1]])
+        >>> str(out.source[0]), bool(limit[0] > 0.01)
+        ('cannot_fit', True)
+    """
+    a = np.atleast_2d(floats(directions, "directions"))
+    out = np.full(len(result.fitted), np.nan)
+    missed = np.flatnonzero(~result.fitted)
+    if missed.size:
+        reach = narrowest_reachable(structure, a[missed], pool, **options)  # type: ignore[arg-type]
+        out[missed] = reach.width
+    return out
+
+
 def sphere_directions(count: int) -> NDArray[np.float64]:
     """``count`` unit directions spread evenly over the upper hemisphere (a Fibonacci
     lattice, equal area per point); the width along ``-a`` is the width along ``a``.
@@ -217,7 +272,13 @@ def passability_map(reach: Reachable, path: str | Path, *, title: str = "six-bar
 def _rules_table(args: argparse.Namespace) -> list[str]:
     """Certified share of the demo's held-out openings without and with the new rules."""
     import tensegrity_rs as tr
-    from tensegrity_rs.morphing import DEFAULT_BOUNDS, actuator_bounds, certify, pool_proposer
+    from tensegrity_rs.morphing import (
+        DEFAULT_BOUNDS,
+        actuator_bounds,
+        certify,
+        pool_proposer,
+        replay_path,
+    )
     from tensegrity_rs.training import get_profile, split_indices
 
     robot = tr.six_bar()
@@ -228,49 +289,51 @@ def _rules_table(args: argparse.Namespace) -> list[str]:
     profile = get_profile("default", epochs=args.epochs, repeats=1, test_fraction=0.1)
     test = split_indices(len(arrays["widths"]), profile).report
     a, h = arrays["directions"][test], arrays["widths"][test]
-    proposals = pool_proposer(pool)(a, h)
+    propose = pool_proposer(pool)
     free = robot.with_rules(rod_radius=0.0)
-    demo_bounds = actuator_bounds(robot, 0.1)
     runs = {
         "no rules (radius 0, bounds (1e-3, inf))": (free, DEFAULT_BOUNDS),
-        "limits only (radius 0, the demo's bounds)": (free, demo_bounds),
+        "limits only (radius 0, the demo's bounds)": (free, actuator_bounds(robot, 0.1)),
         "limits and rod clearance (the defaults)": (robot, None),
     }
+    tight = 0.75 * np.asarray(width(robot.nominal_positions, a))
+    nominal = np.tile(robot.rest_lengths, (len(h), 1))
+    scenarios = {
+        "demo held-out openings, pool proposal": (h, propose(a, h), None),
+        "same directions at 0.75 w_nominal, nominal proposal, pool fallback": (
+            tight, nominal, propose(a, tight)),
+    }  # fmt: skip
+    lo, hi = robot.actuator_limits
+    cols = robot.actuated_indices
     lines = [
         f"{len(h)} held-out openings of the demo (pool {args.pool}, {args.openings} openings, "
-        f"seed {args.seed}); proposal = the best-fitting pool configuration (the demo's "
-        "fallback; no network is trained here). Rod radius "
-        f"{robot.rod_radius:g}, actuator limits {robot.actuator_limits}.",
+        f"seed {args.seed}); no network is trained here: the proposal is the pool's best fit "
+        f"(the demo's fallback) or nominal. Rod radius {robot.rod_radius:g}, actuator limits "
+        f"{robot.actuator_limits}. The last three columns count the rule-free certificates "
+        "that break a rule on some step of their path.",
         "",
-        "| rules | certified | ms / opening | of the rule-free certificates: outside the "
-        "limits | rods closer than 2r | any |",
-        "|---|---|---|---|---|---|",
+        "| openings | rules | certified | ms / opening | outside the limits | rods closer "
+        "than 2r | either |",
+        "|---|---|---|---|---|---|---|",
     ]
-    free_out = None
-    for name, (structure, bounds) in runs.items():
-        t0 = time.perf_counter()
-        out = certify(structure, proposals, a, h, bounds=bounds)
-        ms = 1e3 * (time.perf_counter() - t0) / len(h)
-        if free_out is None:
-            free_out = out
-            lo, hi = robot.actuator_limits
-            cols = robot.actuated_indices
-            outside = np.array([((p[:, cols] < lo) | (p[:, cols] > hi)).any()
-                                for p in out.path])  # fmt: skip
-            close = np.array([
-                (tr._core.min_rod_distance(robot._core, replay.positions, None)
-                 < 2 * robot.rod_radius).any()
-                for replay in (tr.replay_path(free, p, ai, hi_, bounds=DEFAULT_BOUNDS)
-                               for p, ai, hi_ in zip(out.path, a, h))
-            ])  # fmt: skip
-            fitted = out.fitted
-            binds = (
-                f"{(outside & fitted).sum()} | {(close & fitted).sum()} | "
-                f"{((outside | close) & fitted).sum()}"
-            )
-        else:
+    for scenario, (gaps, proposals, backs) in scenarios.items():
+        for i, (name, (structure, bounds)) in enumerate(runs.items()):
+            t0 = time.perf_counter()
+            out = certify(structure, proposals, a, gaps, fallbacks=backs, bounds=bounds)
+            ms = 1e3 * (time.perf_counter() - t0) / len(gaps)
             binds = " | | "
-        lines.append(f"| {name} | {out.fitted.mean():.2%} | {ms:.2f} | {binds} |")
+            if i == 0:
+                outside = np.array([((p[:, cols] < lo) | (p[:, cols] > hi)).any()
+                                    for p in out.path])  # fmt: skip
+                close = np.array([
+                    (_core.min_rod_distance(robot._core, r.positions, None)
+                     < 2 * robot.rod_radius).any()
+                    for r in (replay_path(free, p, ai, gi, bounds=DEFAULT_BOUNDS)
+                              for p, ai, gi in zip(out.path, a, gaps))
+                ]) & out.fitted  # fmt: skip
+                outside &= out.fitted
+                binds = f"{outside.sum()} | {close.sum()} | {(outside | close).sum()}"
+            lines.append(f"| {scenario} | {name} | {out.fitted.mean():.2%} | {ms:.2f} | {binds} |")
     return lines
 
 

@@ -178,7 +178,7 @@ pub fn rod_gap_gradient(
     let members = structure.members();
     let ([p0, p1], [q0, q1]) = (members[rod.rods[0]].nodes, members[rod.rods[1]].nodes);
     let (s, t, d) = (rod.gap.s, rod.gap.t, rod.gap.distance);
-    if !(d > 0.0) {
+    if d.is_nan() || d <= 0.0 {
         return None;
     }
     let at =
