@@ -488,14 +488,42 @@ mod tests {
 
     #[test]
     fn a_structure_is_the_same_as_its_file_round_trip() {
-        for s in [six_bar(), prism(7).expect("valid prism")] {
+        let ruled = six_bar()
+            .with_rules(Some(0.01), Some((0.2, f64::INFINITY)))
+            .expect("valid rules");
+        for s in [six_bar(), prism(7).expect("valid prism"), ruled] {
             let json = crate::dataset::structure_json(&s).to_string();
+            // Default rules are left out of the metadata: files keep their bytes.
+            assert_eq!(json.contains("rod_radius"), !s.default_rules());
             let value = serde_json::from_str(&json).expect("valid JSON");
             let back = crate::dataset::structure_from_json(&value).expect("reads back");
             assert_eq!(s.difference(&back), None);
             assert_eq!(s.digest(), back.digest());
             assert_eq!(s.nominal_positions(), back.nominal_positions()); // bit for bit
         }
+    }
+
+    #[test]
+    fn rules_are_checked_and_named() {
+        let s = six_bar();
+        assert_eq!(
+            (s.rod_radius(), s.actuator_limits()),
+            (0.5 / 80.0, (0.15, 0.35))
+        );
+        let bad = |r: Option<f64>, l: Option<(f64, f64)>| s.with_rules(r, l).unwrap_err().argument;
+        assert_eq!(bad(Some(-1e-3), None), "rod_radius");
+        assert_eq!(bad(Some(f64::NAN), None), "rod_radius");
+        assert_eq!(bad(Some(0.07), None), "rod_radius"); // nominal rods 0.122 apart
+        assert_eq!(bad(None, Some((0.26, 0.4))), "actuator_limits");
+        assert_eq!(bad(None, Some((0.1, 0.24))), "actuator_limits");
+        assert_eq!(bad(None, Some((-0.1, 0.4))), "actuator_limits");
+        // A large prism's rods are closer than 1/40 of their length: the default gives way.
+        let p = prism(200).expect("valid prism");
+        let d = crate::validity::min_rod_distance(&p, p.nominal_positions());
+        let rod = p.members().iter().filter(|m| m.kind == MemberKind::Rod);
+        let shortest = rod.map(|m| m.rest_length).fold(f64::INFINITY, f64::min);
+        assert!(p.rod_radius() < ROD_RADIUS_FRACTION * shortest);
+        assert!((2.0 * p.rod_radius() - 0.9 * d).abs() < 1e-12);
     }
 
     #[test]
