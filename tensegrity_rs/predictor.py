@@ -239,6 +239,8 @@ def structure_description(structure: Structure) -> dict[str, Any]:
         "rest_lengths": structure.rest_lengths.tolist(),
         "actuated": structure.actuated.tolist(),
         "nominal_positions": structure.nominal_positions.tolist(),
+        "rod_radius": structure.rod_radius,
+        "actuator_limits": list(structure.actuator_limits),
         "digest": structure.digest,
     }
 
@@ -435,6 +437,9 @@ class Predictor:
                 desc["rest_lengths"],
                 desc["nominal_positions"],
                 desc["actuated"],
+                # Checkpoints from before the rules carry none: the defaults.
+                rod_radius=desc.get("rod_radius"),
+                actuator_limits=desc.get("actuator_limits"),
             )
             hidden = tuple(int(v) for v in meta["layout"])
             head, encoding, refine = meta["head"], meta["encoding"], bool(meta["refine"])
