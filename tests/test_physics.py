@@ -106,3 +106,14 @@ def test_the_narrowest_reachable_width_is_certified_and_at_most_the_pools() -> N
         replay = replay_path(s, reach.path[k], a[k], reach.width[k] + 1e-12)
         assert replay.fits and abs(replay.width[-1] - reach.width[k]) < 1e-9
         assert abs(tr.width(reach.positions[k], a[k]) - reach.width[k]) < 1e-9
+
+
+def test_a_predictor_checkpoint_keeps_the_structures_rules(tmp_path) -> None:
+    pytest.importorskip("torch")
+    from tensegrity_rs.predictor import OutputCodec, Predictor, StackedMLP
+
+    ruled = tr.six_bar().with_rules(rod_radius=0.01, actuator_limits=(0.2, 0.3))
+    codec = OutputCodec(np.zeros(7), np.ones(7), np.full(60, 0.25), np.ones(60))
+    p = Predictor(ruled, StackedMLP([0], 7, (3,), 60), codec, "sign_invariant", "regression")
+    back = Predictor.load(p.save(tmp_path / "p"))
+    assert back.structure == ruled and back.structure.actuator_limits == (0.2, 0.3)

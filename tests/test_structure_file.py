@@ -140,7 +140,7 @@ def test_bad_files_name_the_file_and_the_field(tmp_path: Path) -> None:
         ({"version": 3}, r"robot.json: version: must be 1 or 2"),
         ({"rod_radius": 0.01}, r"robot.json: rod_radius: needs version 2"),
         ({"version": 2, "rod_radius": -1}, r"robot.json: rod_radius: must be finite"),
-        ({"version": 2, "actuator_limits": [0.6, 1]}, r"robot.json: actuator_limits: \(0.6, 1.0\) ex"),
+        ({"version": 2, "actuator_limits": [0.6, 1]}, r"robot.json: actuator_limits: \(0.6, 1.0\)"),
         ({"stifness": 1}, r"robot.json: stifness: unknown field"),
         ({"format": None}, r"robot.json: format: must be \"tensegrity_rs.structure\""),
         # Without its rods the prism is a mechanism: no stable equilibrium near the guess.
