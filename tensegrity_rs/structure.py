@@ -11,7 +11,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from tensegrity_rs import _core
-from tensegrity_rs._checks import flags, floats, indices, integer, structure_arg
+from tensegrity_rs._checks import flags, floats, indices, integer, pair, real, structure_arg
 
 CableLaw = Literal["linear", "tension_only"]
 """How cables act below their rest length: ``linear`` (they push, the default) or
@@ -38,6 +38,15 @@ class Structure:
     docs/cables.md. The nominal equilibrium is solved under the linear law and then
     verified under the chosen one, so it is the same shape whenever its cables are taut.
 
+    Validity rules travel with the model: ``rod_radius`` (rods are bars; two rods closer
+    than twice it collide; 0 = no clearance rule; default 1/80 of the shortest rod rest
+    length, a 1:40 diameter-to-length ratio of SUPERball-like struts, reduced if needed
+    so the nominal rods keep 10% of their distance free) and ``actuator_limits``
+    ``(low, high)`` of every actuated rest length (default the pool generator's range:
+    smallest actuated nominal minus 40% of it to the largest plus the same; six-bar
+    (0.15, 0.35)). Certified morphing, inverse kinematics and the course obey them. See
+    docs/physics.md.
+
     Example:
         >>> import numpy as np, tensegrity_rs as tr
         >>> s = tr.six_bar()
@@ -54,9 +63,13 @@ class Structure:
         initial_guess: ArrayLike,
         actuated: ArrayLike | None = None,
         cable_law: CableLaw = "linear",
+        *,
+        rod_radius: float | None = None,
+        actuator_limits: tuple[float, float] | None = None,
     ) -> None:
         model = _model_arrays(members, is_rod, stiffness, rest_lengths, actuated)
-        core = _core.Structure(*model, _matrix(initial_guess, "initial_guess"))
+        rules = _rules(rod_radius, actuator_limits)
+        core = _core.Structure(*model, _matrix(initial_guess, "initial_guess"), *rules)
         self._core = _with_law(core, cable_law)
 
     @classmethod
@@ -69,6 +82,9 @@ class Structure:
         nominal_positions: ArrayLike,
         actuated: ArrayLike | None = None,
         cable_law: CableLaw = "linear",
+        *,
+        rod_radius: float | None = None,
+        actuator_limits: tuple[float, float] | None = None,
     ) -> Structure:
         """A structure from stored arrays, its ``nominal_positions`` (n, 3) kept bit for bit.
 
@@ -85,7 +101,9 @@ class Structure:
         """
         model = _model_arrays(members, is_rod, stiffness, rest_lengths, actuated)
         nominal = _matrix(nominal_positions, "nominal_positions")
-        return cls._wrap(_with_law(_core.Structure.from_nominal(*model, nominal), cable_law))
+        core = _core.Structure.from_nominal(*model, nominal)
+        core = core.with_rules(*_rules(rod_radius, actuator_limits))
+        return cls._wrap(_with_law(core, cable_law))
 
     @classmethod
     def from_file(cls, path: str | os.PathLike[str]) -> Structure:
@@ -165,8 +183,9 @@ class Structure:
         """The first part in which ``other`` is another structure, or None when it is the same.
 
         The parts: ``num_nodes``, ``members``, ``is_rod``, ``stiffness``, ``rest_lengths``,
-        ``actuated``, ``cable_law`` (compared exactly) and ``nominal_positions`` (within
-        1e-9: they are solved, and solves on other CPUs may differ in the last bits).
+        ``actuated``, ``cable_law`` (compared exactly), ``nominal_positions`` (within
+        1e-9: they are solved, and solves on other CPUs may differ in the last bits), then
+        the rules ``rod_radius`` and ``actuator_limits`` (exactly).
 
         Example:
             >>> six_bar().difference(six_bar().with_actuated(np.arange(30) < 12))
@@ -204,7 +223,7 @@ class Structure:
         """
         arrays = (self.members, self.is_rod, self.stiffness, self.rest_lengths)
         nominal = (self.nominal_positions, self.actuated, self.cable_law)
-        return Structure.from_nominal, (*arrays, *nominal)
+        return _unpickle, (*arrays, *nominal, self.rod_radius, self.actuator_limits)
 
     # Properties -------------------------------------------------------------------------
     @property
@@ -268,6 +287,33 @@ class Structure:
             ('tension_only', False, 'cable_law')
         """
         return Structure._wrap(_with_law(self._core, cable_law))
+
+    @property
+    def rod_radius(self) -> float:
+        """Radius of every rod: no two rods may come closer than twice it (0: no rule)."""
+        return self._core.rod_radius
+
+    @property
+    def actuator_limits(self) -> tuple[float, float]:
+        """``(low, high)`` range of every actuated rest length (the actuators' reach)."""
+        return self._core.actuator_limits
+
+    def with_rules(
+        self,
+        rod_radius: float | None = None,
+        actuator_limits: tuple[float, float] | None = None,
+    ) -> Structure:
+        """The same structure with other validity rules (None keeps the current one).
+
+        A negative radius, one that the nominal rods do not clear, or limits that exclude
+        an actuated nominal rest length raise TensegrityInputError naming the argument.
+
+        Example:
+            >>> s = six_bar().with_rules(rod_radius=0.01, actuator_limits=(0.2, 0.3))
+            >>> s.rod_radius, s.actuator_limits, s == six_bar(), s.difference(six_bar())
+            (0.01, (0.2, 0.3), False, 'rod_radius')
+        """
+        return Structure._wrap(self._core.with_rules(*_rules(rod_radius, actuator_limits)))
 
     def with_actuated(self, actuated: ArrayLike) -> Structure:
         """The same structure with another actuated set: an (m,) bool mask.
@@ -449,6 +495,23 @@ def _with_law(core: _core.Structure, cable_law: str) -> _core.Structure:
             f"cable_law: must be 'linear' or 'tension_only', got {cable_law!r}"
         )
     return core if core.cable_law == cable_law else core.with_cable_law(cable_law)
+
+
+def _unpickle(*arrays: Any) -> Structure:
+    """:meth:`Structure.__reduce__`'s inverse: model arrays, nominal, law, then the rules."""
+    *model, rod_radius, actuator_limits = arrays
+    return Structure.from_nominal(
+        *model, rod_radius=rod_radius, actuator_limits=tuple(actuator_limits)
+    )
+
+
+def _rules(
+    rod_radius: float | None, actuator_limits: tuple[float, float] | None
+) -> tuple[float | None, tuple[float, float] | None]:
+    """The rule arguments as the binding takes them (None: the default)."""
+    radius = None if rod_radius is None else real(rod_radius, "rod_radius")
+    limits = None if actuator_limits is None else pair(actuator_limits, "actuator_limits")
+    return radius, limits
 
 
 def _model_arrays(

@@ -209,3 +209,7 @@ def test_a_tension_only_structure_pickles_with_its_law() -> None:
                                   cable_law="tension_only")  # fmt: skip
     back = pickle.loads(pickle.dumps(s))
     assert back == s and back.cable_law == "tension_only" and back != six
+    # ... and so must the validity rules.
+    ruled = s.with_rules(rod_radius=0.01, actuator_limits=(0.2, 0.3))
+    back = pickle.loads(pickle.dumps(ruled))
+    assert back == ruled and (back.rod_radius, back.actuator_limits) == (0.01, (0.2, 0.3))

@@ -6,6 +6,7 @@ mod equilibrium;
 mod geometry;
 mod kinematics;
 mod morph;
+mod reachable;
 mod settings;
 mod structure;
 
@@ -98,11 +99,13 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     )?;
     m.add("MAX_THREADS", crate::batch::MAX_THREADS)?;
     m.add("MAX_PRISM_STRUTS", crate::presets::MAX_PRISM_STRUTS)?;
+    m.add("SPREAD_FRACTION", crate::structure::SPREAD_FRACTION)?;
     structure::register(m)?;
     equilibrium::register(m)?;
     dataset::register(m)?;
     kinematics::register(m)?;
     morph::register(m)?;
+    reachable::register(m)?;
     geometry::register(m)?;
     settings::register(m)?;
     Ok(())
