@@ -11,14 +11,14 @@ opening. :func:`replay_path` re-checks a certificate from the path alone.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from tensegrity_rs import _core
-from tensegrity_rs._checks import DEFAULTS, floats, integer, pair, real
+from tensegrity_rs._checks import DEFAULTS, flag, floats, integer, pair, real
 from tensegrity_rs._checks import threads as _threads
 from tensegrity_rs._summary import Summary, share, span, tally
 from tensegrity_rs.openings import check_openings
@@ -52,7 +52,11 @@ class MorphResult(Summary):
     ``stable`` says that every step of the path is valid (converged, stable, cables taut,
     within the bounds). ``slack`` (K, m) flags, per member, the cables of ``positions``
     shorter than their rest length (as in :class:`~tensegrity_rs.Equilibrium`; a certified
-    configuration has none).
+    configuration has none). ``limit`` (K,), filled by ``certify(..., explain=True)``: for
+    each opening that could not fit, the narrowest width along its direction that any valid
+    stable equilibrium within the rules was found to reach
+    (:func:`~tensegrity_rs.passability.narrowest_reachable`), NaN where it fitted; empty
+    when not asked for.
     """
 
     rest_lengths: NDArray[np.float64]
@@ -65,9 +69,10 @@ class MorphResult(Summary):
     iterations: NDArray[np.int64]
     path: tuple[NDArray[np.float64], ...]
     slack: NDArray[np.bool_]
+    limit: NDArray[np.float64] = field(default_factory=lambda: np.empty(0))
 
     def _summary(self) -> dict[str, object]:
-        return {
+        out = {
             "openings": len(self.fitted),
             "fitted": share(self.fitted),
             "stable": share(self.stable),
@@ -76,6 +81,9 @@ class MorphResult(Summary):
             "iterations": span(self.iterations),
             "path_steps": span([len(p) - 1 for p in self.path]),
         }
+        if np.isfinite(self.limit).any():
+            out["cannot_fit_limit"] = span(self.limit[np.isfinite(self.limit)], ".4f")
+        return out
 
     def _details(self) -> list[dict[str, object]]:
         return [
@@ -102,6 +110,8 @@ def certify(
     bounds: tuple[float, float] | None = None,
     max_iter: int = DEFAULTS["morph"]["max_iter"],
     threads: int | None = None,
+    explain: bool = False,
+    pool: Pool | None = None,
 ) -> MorphResult:
     """Verifies or repairs proposed full rest lengths (K, m) for openings (a, h).
 
@@ -115,7 +125,11 @@ def certify(
     shape before it is returned. ``bounds`` is the range of every actuated rest length
     (default the structure's ``actuator_limits``). Every step also keeps the rods at least
     two ``rod_radius`` apart; the repair pushes rod pairs nearing that apart. Runs in Rust
-    on ``threads`` std threads.
+    on ``threads`` std threads. With ``explain``, every opening that cannot fit gets its
+    ``limit``: the narrowest width along its direction that the search for the narrowest
+    passable gap reaches (from ``pool``'s narrowest configurations and nominal, under the
+    same rules), so "cannot fit" comes with the robot's limit: a gap below it is narrower
+    than anything found reachable, one above it was missed by the repair.
 
     Example:
         >>> import tensegrity_rs as tr
@@ -146,7 +160,14 @@ def certify(
     )  # fmt: skip
     source, path = np.array(out.pop("source")), tuple(out.pop("path"))
     slack = _core.slack_flags(structure._core, out["rest_lengths"], out["positions"])
-    return MorphResult(clearance=h - out["width"], source=source, path=path, slack=slack, **out)
+    result = MorphResult(clearance=h - out["width"], source=source, path=path, slack=slack, **out)
+    if not flag(explain, "explain"):
+        return result
+    from tensegrity_rs.passability import cannot_fit_limits
+
+    limit = cannot_fit_limits(structure, result, a, pool, bounds=bounds, margin=margin,
+                              max_iter=max_iter, threads=threads)  # fmt: skip
+    return replace(result, limit=limit)
 
 
 def _actuated_nominal(structure: Structure) -> NDArray[np.float64]:

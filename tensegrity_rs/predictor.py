@@ -348,6 +348,7 @@ class Predictor:
         margin: float = DEFAULTS["morph"]["margin"],
         bounds: tuple[float, float] | None = None,
         threads: int | None = None,
+        explain: bool = False,
     ) -> MorphResult:
         """Certified morphing: network proposal, FK, check, repair, pool fallback.
 
@@ -356,7 +357,8 @@ class Predictor:
         equilibrium's sensitivity to the rest lengths, and, with a ``pool``, retried from
         the nearest fitting pool configuration. Every returned configuration with
         ``fitted`` True is verified; otherwise the result says "cannot fit" with the
-        narrowest width reached. See :func:`tensegrity_rs.morphing.certify`.
+        narrowest width reached, and with ``explain`` the robot's limit along that direction
+        (``limit``). See :func:`tensegrity_rs.morphing.certify`.
 
         Example: see ``tests/test_predictor.py``.
         """
@@ -371,6 +373,7 @@ class Predictor:
         return certify(
             self.structure, self.structure.full_rest_lengths(rest), a, h,
             fallbacks=fallbacks, margin=margin, bounds=bounds, threads=threads,
+            explain=explain, pool=pool,
         )  # fmt: skip
 
     # Checkpoints ------------------------------------------------------------------------

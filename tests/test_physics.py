@@ -108,6 +108,24 @@ def test_the_narrowest_reachable_width_is_certified_and_at_most_the_pools() -> N
         assert abs(tr.width(reach.positions[k], a[k]) - reach.width[k]) < 1e-9
 
 
+def test_cannot_fit_comes_with_the_robots_limit_along_the_direction() -> None:
+    s = tr.six_bar()
+    a = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0]])
+    nominal = tr.width(s.nominal_positions, a[1])
+    # One gap far below anything reachable, one the nominal shape passes.
+    out = certify(s, np.tile(s.rest_lengths, (2, 1)), a, [0.01, 1.1 * nominal], explain=True)
+    assert out.source.tolist() == ["cannot_fit", "proposal"]
+    assert np.isnan(out.limit[1]) and out.limit[0] > 0.01
+    # The limit is the width the gap search certifies along that direction.
+    alone = narrowest_reachable(s, a[:1])
+    assert out.limit[0] == pytest.approx(alone.width[0], abs=1e-12)
+    assert out.limit[0] <= out.width[0] + 1e-12  # never wider than what the repair reached
+    assert "cannot_fit_limit" in repr(out)
+    assert certify(s, s.rest_lengths[None], a[:1], [0.01]).limit.size == 0
+    with pytest.raises(tr.TensegrityInputError, match="explain"):
+        certify(s, s.rest_lengths[None], a[:1], [0.01], explain=1)
+
+
 def test_a_predictor_checkpoint_keeps_the_structures_rules(tmp_path) -> None:
     pytest.importorskip("torch")
     from tensegrity_rs.predictor import OutputCodec, Predictor, StackedMLP
