@@ -78,7 +78,7 @@ def check_outline(outline: ArrayLike, name: str = "outline") -> NDArray[np.float
         >>> check_outline([[0, 0], [1, 0], [0, 1], [1, 1]])  # doctest: +ELLIPSIS
         Traceback (most recent call last):
         ...
-        tensegrity_rs._core.TensegrityInputError: outline: edges 1 and 3 cross (the outline is not a ...)
+        tensegrity_rs._core.TensegrityInputError: outline: edges 1 and 3 cross (the outline is ...)
     """
     p = floats(outline, name)
     if p.ndim != 2 or p.shape[1] != 2:
