@@ -225,6 +225,21 @@ def main(argv: list[str] | None = None) -> Path:
         f"median {np.median(clear):.4f}",
         "",
     ]
+    # What the robot's rules cost on the same openings and proposals -------------------------
+    from tensegrity_rs.passability import rule_cost_lines, rule_costs
+
+    proposals = robot.full_rest_lengths(predictor.predict(a, h)[0])
+    costs = rule_costs(robot, a, h, proposals, pool_proposer(pool)(a, h))
+    lines += [
+        f"The robot's rules (rod radius {robot.rod_radius:g}, actuator limits "
+        f"{robot.actuator_limits}, cables taut) on the same openings from the network's "
+        "proposals with the pool fallback: certified share without them, with the limits, "
+        "and with both; the last three columns count the rule-free certificates that break a "
+        "rule on some step ([physics.md](../../docs/physics.md)):",
+        "",
+        *rule_cost_lines("held-out, network proposal", costs),
+        "",
+    ]
 
     # Rotation-aware fitting (eq. 7) on the same openings with widths below the frozen limit --
     rng = np.random.default_rng(args.seed + 7)

@@ -269,16 +269,82 @@ def passability_map(reach: Reachable, path: str | Path, *, title: str = "six-bar
     return out
 
 
+def rule_costs(
+    structure: Structure,
+    directions: ArrayLike,
+    widths: ArrayLike,
+    proposals: ArrayLike,
+    fallbacks: ArrayLike | None = None,
+) -> list[dict[str, object]]:
+    """What the validity rules cost certified morphing on openings (K, 3), (K,) from full
+    rest-length ``proposals`` (K, m): one row each for no rules (rod radius 0, actuator range
+    (1e-3, inf)), the actuator limits alone, and limits with rod clearance (the structure's
+    rules), with the certified share and time per opening; the first row also counts the
+    rule-free certificates that break a rule on some step of their path (``outside``: an
+    actuated rest length beyond the limits, ``close``: rods closer than ``2 rod_radius``).
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> s = tr.six_bar()
+        >>> rows = rule_costs(s, [[0.0, 0, 1]], [0.4], s.rest_lengths[None])
+        >>> [r["rules"] for r in rows][-1], rows[-1]["certified"]
+        ('limits and rod clearance', 1.0)
+    """
+    from tensegrity_rs.morphing import DEFAULT_BOUNDS, certify, replay_path
+
+    a = np.atleast_2d(floats(directions, "directions"))
+    gaps = np.atleast_1d(floats(widths, "widths"))
+    free = structure.with_rules(rod_radius=0.0)
+    runs = {
+        "none": (free, DEFAULT_BOUNDS),
+        "actuator limits": (free, structure.actuator_limits),
+        "limits and rod clearance": (structure, None),
+    }
+    lo, hi = structure.actuator_limits
+    cols = structure.actuated_indices
+    rows: list[dict[str, object]] = []
+    for name, (model, bounds) in runs.items():
+        t0 = time.perf_counter()
+        out = certify(model, proposals, a, gaps, fallbacks=fallbacks, bounds=bounds)
+        row: dict[str, object] = {
+            "rules": name,
+            "certified": float(out.fitted.mean()),
+            "ms": 1e3 * (time.perf_counter() - t0) / len(gaps),
+        }
+        if name == "none":
+            outside = np.array([((p[:, cols] < lo) | (p[:, cols] > hi)).any()
+                                for p in out.path])  # fmt: skip
+            close = np.array([
+                (_core.min_rod_distance(structure._core, r.positions, None)
+                 < 2 * structure.rod_radius).any()
+                for r in (replay_path(free, p, ai, gi, bounds=DEFAULT_BOUNDS)
+                          for p, ai, gi in zip(out.path, a, gaps))
+            ])  # fmt: skip
+            outside, close = outside & out.fitted, close & out.fitted
+            row |= {"outside": int(outside.sum()), "close": int(close.sum()),
+                    "either": int((outside | close).sum())}  # fmt: skip
+        rows.append(row)
+    return rows
+
+
+def rule_cost_lines(openings: str, rows: list[dict[str, object]], header: bool = True) -> list[str]:
+    """Markdown rows of :func:`rule_costs` for the openings described by ``openings``."""
+    lines = [
+        "| openings | rules | certified | ms / opening | outside the limits | rods closer "
+        "than 2r | either |",
+        "|---|---|---|---|---|---|---|",
+    ] if header else []  # fmt: skip
+    for r in rows:
+        binds = f"{r['outside']} | {r['close']} | {r['either']}" if "outside" in r else " | | "
+        lines.append(f"| {openings} | {r['rules']} | {r['certified']:.2%} | {r['ms']:.2f} | "
+                     f"{binds} |")  # fmt: skip
+    return lines
+
+
 def _rules_table(args: argparse.Namespace) -> list[str]:
     """Certified share of the demo's held-out openings without and with the new rules."""
     import tensegrity_rs as tr
-    from tensegrity_rs.morphing import (
-        DEFAULT_BOUNDS,
-        actuator_bounds,
-        certify,
-        pool_proposer,
-        replay_path,
-    )
+    from tensegrity_rs.morphing import pool_proposer
     from tensegrity_rs.training import get_profile, split_indices
 
     robot = tr.six_bar()
@@ -290,21 +356,8 @@ def _rules_table(args: argparse.Namespace) -> list[str]:
     test = split_indices(len(arrays["widths"]), profile).report
     a, h = arrays["directions"][test], arrays["widths"][test]
     propose = pool_proposer(pool)
-    free = robot.with_rules(rod_radius=0.0)
-    runs = {
-        "no rules (radius 0, bounds (1e-3, inf))": (free, DEFAULT_BOUNDS),
-        "limits only (radius 0, the demo's bounds)": (free, actuator_bounds(robot, 0.1)),
-        "limits and rod clearance (the defaults)": (robot, None),
-    }
     tight = 0.75 * np.asarray(width(robot.nominal_positions, a))
     nominal = np.tile(robot.rest_lengths, (len(h), 1))
-    scenarios = {
-        "demo held-out openings, pool proposal": (h, propose(a, h), None),
-        "same directions at 0.75 w_nominal, nominal proposal, pool fallback": (
-            tight, nominal, propose(a, tight)),
-    }  # fmt: skip
-    lo, hi = robot.actuator_limits
-    cols = robot.actuated_indices
     lines = [
         f"{len(h)} held-out openings of the demo (pool {args.pool}, {args.openings} openings, "
         f"seed {args.seed}); no network is trained here: the proposal is the pool's best fit "
@@ -312,28 +365,12 @@ def _rules_table(args: argparse.Namespace) -> list[str]:
         f"{robot.actuator_limits}. The last three columns count the rule-free certificates "
         "that break a rule on some step of their path.",
         "",
-        "| openings | rules | certified | ms / opening | outside the limits | rods closer "
-        "than 2r | either |",
-        "|---|---|---|---|---|---|---|",
     ]
-    for scenario, (gaps, proposals, backs) in scenarios.items():
-        for i, (name, (structure, bounds)) in enumerate(runs.items()):
-            t0 = time.perf_counter()
-            out = certify(structure, proposals, a, gaps, fallbacks=backs, bounds=bounds)
-            ms = 1e3 * (time.perf_counter() - t0) / len(gaps)
-            binds = " | | "
-            if i == 0:
-                outside = np.array([((p[:, cols] < lo) | (p[:, cols] > hi)).any()
-                                    for p in out.path])  # fmt: skip
-                close = np.array([
-                    (_core.min_rod_distance(robot._core, r.positions, None)
-                     < 2 * robot.rod_radius).any()
-                    for r in (replay_path(free, p, ai, gi, bounds=DEFAULT_BOUNDS)
-                              for p, ai, gi in zip(out.path, a, gaps))
-                ]) & out.fitted  # fmt: skip
-                outside &= out.fitted
-                binds = f"{outside.sum()} | {close.sum()} | {(outside | close).sum()}"
-            lines.append(f"| {scenario} | {name} | {out.fitted.mean():.2%} | {ms:.2f} | {binds} |")
+    lines += rule_cost_lines("demo held-out openings, pool proposal",
+                             rule_costs(robot, a, h, propose(a, h)))  # fmt: skip
+    lines += rule_cost_lines(
+        "same directions at 0.75 w_nominal, nominal proposal, pool fallback",
+        rule_costs(robot, a, tight, nominal, propose(a, tight)), header=False)  # fmt: skip
     return lines
 
 
