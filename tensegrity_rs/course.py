@@ -261,11 +261,15 @@ def points_in_box(points: NDArray[np.float64], box: tuple) -> NDArray[np.bool_]:
 
 @dataclass(frozen=True, repr=False)
 class Transition(Summary):
-    """Quasi-static morph between two configurations: every step solved warm-started."""
+    """Quasi-static morph between two configurations: every step solved warm-started.
+
+    ``stable`` per step: converged and stable; ``valid``: also every cable taut and no two
+    rods closer than ``2 rod_radius`` (the rules a certificate's steps obey)."""
 
     rest_lengths: NDArray[np.float64]
     positions: NDArray[np.float64]
     stable: NDArray[np.bool_]
+    valid: NDArray[np.bool_]
     route: str
     continuous: bool
     max_step: float
@@ -280,6 +284,7 @@ class Transition(Summary):
             "steps": self.steps,
             "continuous": self.continuous,
             "stable": share(self.stable),
+            "valid": share(self.valid),
             "max_step": f"{self.max_step:.3g}",
         }
 
@@ -297,7 +302,8 @@ def morph_path(
 ) -> Transition:
     """Interpolates rest lengths in ``steps`` steps, solving each warm-started from the last.
 
-    The path is continuous when every step converged and is stable, no interpolated step
+    The path is continuous when every step converged, is stable and valid (cables taut,
+    rods clear), no interpolated step
     moved the nodes more than ``jump_ratio`` times the median one, and the path ends on the
     certified shape ``x_to``. Otherwise the route through the nominal rest lengths is tried:
     interpolated to nominal, then, when ``path`` (the certificate of ``rest_to``, (K, m) from
@@ -349,18 +355,22 @@ def _interpolate(
         rests.extend((1 - t) * p + t * q)
     interpolated = len(rests) - 1
     rests = np.array([*rests, *replayed])
-    positions, stable = [np.asarray(x_from)], [True]
+    positions, stable, taut = [np.asarray(x_from)], [True], [True]
     for rest in rests[1:]:
         eq = solve_equilibrium(structure, rest, positions[-1])
         positions.append(eq.positions)
         stable.append(bool(eq.converged and eq.stable))
+        taut.append(not eq.slack.any())
     positions, stable = np.array(positions), np.array(stable)
+    clear = _core.min_rod_distance(structure._core, positions, None) >= 2 * structure.rod_radius
+    valid = stable & np.array(taut) & clear
+    valid[0] = True  # the start is the previous certified configuration
     moves = np.abs(np.diff(positions, axis=0)).max(axis=(1, 2))
     checked = moves[:interpolated]
     typical = max(float(np.median(checked)), 1e-12)
     ends_right = np.abs(positions[-1] - x_to).max() < 1e-6
-    continuous = bool(stable.all() and checked.max() <= jump_ratio * typical and ends_right)
-    return Transition(rests, positions, stable, route, continuous, float(moves.max()))
+    continuous = bool(valid.all() and checked.max() <= jump_ratio * typical and ends_right)
+    return Transition(rests, positions, stable, valid, route, continuous, float(moves.max()))
 
 
 @dataclass(frozen=True, repr=False)

@@ -737,22 +737,53 @@ LAST_RENDERER = ""
 
 
 def _render_mujoco(replay: Replay, picks, paths, width, height) -> None:
-    from PIL import Image
+    """MuJoCo's renderer, in a child process: its OpenGL (Mesa's EGL) loads the system's
+    LLVM, and a later ``import triton`` (which torch does when it trains) in the same
+    process crashes on the clash of the two LLVMs (seen with Mesa's libLLVM-15), so the
+    renderer never runs in the caller's process."""
+    import json
+    import subprocess
+    import sys
+    import tempfile
 
-    mujoco = _mujoco()
     result = replay.result
     course, structure = result.course, result.structure
     boxes = [box for k in range(len(course.openings)) for box in course.plates(k)]
-    model = load_model(structure, None, boxes, cables=replay.cables,
-                       damping_ratio=replay.damping_ratio)  # fmt: skip
+    xml = to_mjcf(structure, None, boxes, cables=replay.cables,
+                  damping_ratio=replay.damping_ratio)  # fmt: skip
+    with tempfile.TemporaryDirectory() as tmp:
+        job = Path(tmp)
+        np.save(job / "frames.npy", np.array([replay.frames[f] for f in picks]))
+        spec = {"xml": xml, "width": width, "height": height, "paths": [str(p) for p in paths],
+                "distance": 2.2 * course.plate_size}  # fmt: skip
+        (job / "job.json").write_text(json.dumps(spec))
+        code = "import sys; from tensegrity_rs.mujoco import _render_job; _render_job(sys.argv[1])"
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in sys.path if p))
+        done = subprocess.run([sys.executable, "-c", code, str(job)], env=env,
+                              capture_output=True, text=True)  # fmt: skip
+        if done.returncode != 0:
+            raise RuntimeError(f"MuJoCo's renderer failed: {done.stderr.strip()[-500:]}")
+
+
+def _render_job(folder: str) -> None:
+    """The child process of :func:`_render_mujoco`: renders ``folder``'s job."""
+    import json
+
+    from PIL import Image
+
+    mujoco = _mujoco()
+    job = Path(folder)
+    spec = json.loads((job / "job.json").read_text())
+    frames = np.load(job / "frames.npy")
+    model = mujoco.MjModel.from_xml_string(spec["xml"])
+    width, height = spec["width"], spec["height"]
     model.vis.global_.offwidth, model.vis.global_.offheight = width, height
     data = mujoco.MjData(model)
     camera = mujoco.MjvCamera()
-    camera.distance = 2.2 * course.plate_size
+    camera.distance = spec["distance"]
     camera.azimuth, camera.elevation = 150.0, -20.0
     with mujoco.Renderer(model, height, width) as renderer:
-        for f, path in zip(picks, paths):
-            x = replay.frames[f]
+        for x, path in zip(frames, spec["paths"], strict=True):
             data.qpos.reshape(-1, 7)[:, :3] = x
             mujoco.mj_forward(model, data)
             camera.lookat[:] = x.mean(axis=0)

@@ -15,6 +15,7 @@ from tensegrity_rs.course import (
     random_course,
     run_course,
 )
+from tensegrity_rs.passability import min_rod_distance
 
 
 def numpy_width(x: np.ndarray, a: np.ndarray) -> float:
@@ -74,6 +75,27 @@ def test_a_jump_to_another_shape_is_not_continuous(robot) -> None:
     assert ok.continuous and ok.route == "direct"
     wrong = morph_path(robot, robot.rest_lengths, robot.nominal_positions, to, -x_to, steps=8)
     assert not wrong.continuous
+
+
+def test_a_transition_through_a_slack_cable_or_touching_rods_is_not_continuous(robot) -> None:
+    # Cable 3 at a rest length of 0.6 is slack at the end: a real cable would not push.
+    to = robot.full_rest_lengths(np.full(24, 0.25))
+    to[3] = 0.6
+    eq = tr.solve_equilibrium(robot, to)
+    assert eq.converged and eq.stable and eq.slack[3]
+    t = morph_path(robot, robot.rest_lengths, robot.nominal_positions, to, eq.positions, steps=8)
+    assert t.stable.all() and not t.valid[-1] and not t.continuous
+    # Rods: the same transition on a robot whose rods are too thick for the end shape.
+    to = robot.full_rest_lengths(np.full(24, 0.2))
+    x_to = tr.solve_equilibrium(robot, to).positions
+    closest = min_rod_distance(robot, x_to)
+    nominal = min_rod_distance(robot, robot.nominal_positions)
+    assert closest < nominal  # the end shape brings two rods closer than nominal
+    thick = robot.with_rules(rod_radius=(closest + nominal) / 4)  # 2r between the two
+    t = morph_path(thick, robot.rest_lengths, robot.nominal_positions, to, x_to, steps=8)
+    assert t.stable.all() and not t.valid[-1] and not t.continuous
+    ok = morph_path(robot, robot.rest_lengths, robot.nominal_positions, to, x_to, steps=8)
+    assert ok.valid.all() and ok.continuous
 
 
 def test_the_route_through_nominal_replays_the_certificate(robot) -> None:

@@ -237,6 +237,27 @@ def test_render_frames_writes_images(one, tmp_path) -> None:
 
 
 @needs_mujoco
+def test_rendering_leaves_the_process_able_to_train(tmp_path) -> None:
+    # Mesa's EGL loads the system LLVM; triton (imported by torch's training code) then
+    # crashed the process on the clash. The renderer runs in a child process instead.
+    pytest.importorskip("triton")
+    code = """
+import sys, tensegrity_rs as tr
+from tensegrity_rs import mujoco as tm
+from tensegrity_rs.course import preset_course, run_course
+s = tr.six_bar()
+one = run_course(s, preset_course(s), steps=4, frames_per_segment=1)
+tm.render_frames(tm.replay_course(one, 1.0), sys.argv[1], [0], width=32, height=24)
+import triton
+print(tm.LAST_RENDERER)
+"""
+    done = subprocess.run([sys.executable, "-c", code, str(tmp_path)], capture_output=True,
+                          text=True)  # fmt: skip
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.strip() in ("mujoco", "matplotlib")
+
+
+@needs_mujoco
 def test_course_command_replays_in_mujoco(capsys, tmp_path) -> None:
     from tensegrity_rs.cli import main
 
