@@ -290,6 +290,10 @@ def nominal_summary(structure: Structure) -> dict[str, Any]:
         "min_width": float(w_min),
         "min_width_direction": direction.tolist(),
         "max_width": nominal_diameter(structure),
+        # The rules every certified configuration obeys (docs/physics.md, docs/cables.md).
+        "cable_law": structure.cable_law,
+        "rod_radius": structure.rod_radius,
+        "actuator_limits": list(structure.actuator_limits),
     }
     return numbers
 

@@ -499,8 +499,8 @@ def add_course(subparsers: argparse._SubParsersAction) -> None:
         type=float,
         default=None,
         help="actuator range: every actuated rest length within [smallest actuated nominal "
-        "rest length - spread, largest + spread] (default: 40%% of the smallest actuated "
-        "nominal rest length, 0.1 for the six-bar)",
+        "rest length - spread, largest + spread] (default: the structure's actuator_limits, "
+        "(0.15, 0.35) for the six-bar)",
     )
     course.add_argument("--no-animation", action="store_true", help="skip the GIF")
     course.add_argument(
@@ -541,6 +541,9 @@ def _run_structure(args: argparse.Namespace) -> int:
                   f"rest lengths {rest.min():g} .. {rest.max():g}")  # fmt: skip
     print(f"  width: exact minimum {n['min_width']:.4f}, largest node distance "
           f"{n['max_width']:.4f}")  # fmt: skip
+    lo, hi = n["actuator_limits"]
+    print(f"  rules: cables {n['cable_law']}, rod radius {n['rod_radius']:g}, actuator "
+          f"limits {lo:g} .. {hi:g}")  # fmt: skip
     if args.write is not None:
         print(f"wrote {s.write(args.write, overwrite=args.force)}", file=sys.stderr)
     return 0
@@ -589,14 +592,42 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Runs the command line; returns the exit code (2 for bad input or an unusable file)."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    # SIGTERM (timeout, Slurm, Kubernetes) unwinds like Ctrl-C, so that temporary outputs
+    # are removed by the same clean-up; only where this runs in the main thread.
+    terminate = _Terminated.install()
     try:
         return int(args.run(args))
     except (_core.TensegrityInputError, OSError) as e:
         print(f"tensegrity: error: {e}", file=sys.stderr)
         return 2
+    except _Terminated:
+        print("tensegrity: terminated", file=sys.stderr)
+        return 143
     except KeyboardInterrupt:
         print("tensegrity: interrupted", file=sys.stderr)
         return 130
+    finally:
+        terminate()
+
+
+class _Terminated(BaseException):
+    """Raised in the main thread on SIGTERM (a BaseException, like KeyboardInterrupt, so that
+    no `except Exception` swallows it)."""
+
+    @classmethod
+    def install(cls) -> Callable[[], None]:
+        """Installs the SIGTERM handler; returns what restores the previous one."""
+        import signal
+        import threading
+
+        if threading.current_thread() is not threading.main_thread():
+            return lambda: None
+
+        def handler(signum: int, frame: object) -> None:
+            raise cls()
+
+        previous = signal.signal(signal.SIGTERM, handler)
+        return lambda: signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

@@ -197,18 +197,23 @@ def default_spread(structure: Structure, fraction: float = SPREAD_FRACTION) -> f
 
 
 def actuator_bounds(structure: Structure, spread: float | None = None) -> tuple[float, float]:
-    """The actuator range ``(lo, hi)`` of :func:`certify` for a rest-length ``spread``
-    (default :func:`default_spread`): the smallest actuated nominal rest length minus the
-    spread to the largest plus the spread. One range holds for every actuated member, so
-    with actuated rest lengths that differ it is wider than nominal +/- spread for some.
+    """The actuator range ``(lo, hi)`` of :func:`certify` for a rest-length ``spread``: the
+    smallest actuated nominal rest length minus the spread to the largest plus the spread.
+    One range holds for every actuated member, so with actuated rest lengths that differ it
+    is wider than nominal +/- spread for some. Without a ``spread``, the structure's own
+    ``actuator_limits`` (by default the range of :func:`default_spread`).
 
     Example:
         >>> import tensegrity_rs as tr
         >>> actuator_bounds(tr.six_bar(), 0.05)
         (0.2, 0.3)
+        >>> actuator_bounds(tr.six_bar().with_rules(actuator_limits=(0.2, 0.32)))
+        (0.2, 0.32)
     """
+    if spread is None:
+        return structure.actuator_limits
     rest = _actuated_nominal(structure)
-    s = default_spread(structure) if spread is None else real(spread, "spread")
+    s = real(spread, "spread")
     lo, hi = float(rest.min()) - s, float(rest.max()) + s
     if not (np.isfinite(s) and s >= 0 and lo > 0):
         raise _core.TensegrityInputError(

@@ -12,6 +12,7 @@ equilibria exactly; what it adds is inertia, damping and contact:
 - every member is a spatial tendon between two node sites with ``stiffness`` = its
   stiffness and ``springlength`` = its rest length, so its force is ``k (l - rho)``, ours;
   ``cables="tension_only"`` gives cables the dead band ``springlength="0 rho"`` (no push);
+  ``cables`` defaults to the structure's own ``cable_law``;
 - the joints are damped, ``c = 2 zeta sqrt(lambda_min m)`` with ``lambda_min`` the
   smallest non-rigid eigenvalue of the nominal tangent stiffness: with equal node masses the
   damping is mass-proportional, every elastic mode decouples, the slowest one is damped
@@ -128,7 +129,7 @@ def to_mjcf(
     plates: Sequence[Box] | None = None,
     *,
     positions: ArrayLike | None = None,
-    cables: Cables = "linear",
+    cables: Cables | None = None,
     node_mass: float = NODE_MASS,
     node_radius: float | None = None,
     damping_ratio: float = 1.0,
@@ -240,7 +241,7 @@ def settle(
     initial: ArrayLike | None = None,
     *,
     time_constants: float = 60.0,
-    cables: Cables = "linear",
+    cables: Cables | None = None,
     node_mass: float = NODE_MASS,
     damping_ratio: float = 1.0,
     progress: bool = False,
@@ -264,6 +265,7 @@ def settle(
 
     mujoco = _mujoco()
     structure = structure_arg(structure)
+    cables = _cable_law(structure, cables)
     rest = floats(rest_lengths, "rest_lengths")
     batched = rest.ndim == 2
     rest = np.atleast_2d(rest)
@@ -405,7 +407,7 @@ def replay_course(
     *,
     travel_speed: float | None = None,
     tolerance: float | None = None,
-    cables: Cables = "linear",
+    cables: Cables | None = None,
     node_mass: float = NODE_MASS,
     damping_ratio: float = 1.0,
     hold_orientation: bool = True,
@@ -452,6 +454,7 @@ def replay_course(
             f"hold_orientation: must be True or False, got {hold_orientation!r}"
         )
     structure, course = result.structure, result.course
+    cables = _cable_law(structure, cables)
     diameter = _diameter(structure)
     v = diameter if travel_speed is None else _positive(travel_speed, "travel_speed")
     tol = 1e-3 * diameter if tolerance is None else _positive(tolerance, "tolerance")
@@ -581,7 +584,9 @@ class _Simulation:
             self.times.append(float(self.data.time))
 
     def _leg_steps(self, p0, p1, v) -> int:
-        return max(int(np.ceil(np.linalg.norm(p1 - p0) / v / self.dt)), 1)
+        steps = float(np.linalg.norm(p1 - p0) / v / self.dt)
+        _check_steps(steps, self.dt, "travel_speed")
+        return max(int(np.ceil(steps)), 1)
 
     def hold(self, shape, p0, p1, v) -> None:
         """Travel from p0 to p1 at speed v with the spring lengths as they are."""
@@ -600,6 +605,7 @@ class _Simulation:
         ends. Each planned shape is compared when its step is reached. Returns the morph's
         time."""
         changes = np.abs(np.diff(rests, axis=0)).max(axis=1)
+        _check_steps(float(np.sum(changes / speed / self.dt)), self.dt, "speed")
         counts = np.maximum(np.ceil(changes / speed / self.dt).astype(int), 1)
         steps = int(counts.sum())
         arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(route, axis=0), axis=1))])
@@ -907,7 +913,26 @@ def _diameter(structure: Structure) -> float:
     return nominal_diameter(structure)
 
 
-def _tension_only(structure: Structure, cables: str) -> NDArray[np.bool_]:
+MAX_STEPS = 2_000_000
+"""Most MuJoCo time steps one morph or one leg of travel may take (about 45 min simulated
+for the six-bar, minutes of computing): a slower speed is refused rather than run."""
+
+
+def _check_steps(steps: float, dt: float, name: str) -> None:
+    if not steps <= MAX_STEPS:
+        raise _core.TensegrityInputError(
+            f"{name}: too slow: one leg would take {steps:.3g} time steps of {dt:.3g} s "
+            f"(over {MAX_STEPS:,}, {MAX_STEPS * dt:.0f} s simulated); choose a faster speed"
+        )
+
+
+def _cable_law(structure: Structure, cables: str | None) -> str:
+    """The cables' law of the model: ``cables``, or the structure's own when None."""
+    return structure.cable_law if cables is None else cables
+
+
+def _tension_only(structure: Structure, cables: str | None) -> NDArray[np.bool_]:
+    cables = _cable_law(structure, cables)
     if cables not in ("linear", "tension_only"):
         raise _core.TensegrityInputError(
             f"cables: must be 'linear' or 'tension_only', got {cables!r}"

@@ -136,10 +136,11 @@ def narrowest_reachable(
     d = _core.unit_directions(d, "directions")
     count = integer(starts, "starts", 0)
     m = structure.num_members
-    if pool is not None and pool.structure != structure.with_rules(
-        pool.structure.rod_radius, pool.structure.actuator_limits
-    ):
-        raise _core.TensegrityInputError("pool: is of another structure")
+    # The pool only gives starts: its structure may have other rules, not another model
+    # (the rules are compared last, so a first difference there means the rest is equal).
+    differs = None if pool is None else pool.structure.difference(structure)
+    if differs not in (None, "rod_radius", "actuator_limits"):
+        raise _core.TensegrityInputError(f"pool: is of another structure (its {differs} differ)")
     index = (
         best_starts(pool, d, count) if pool is not None and count else np.zeros((len(d), 0), int)
     )

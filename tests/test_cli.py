@@ -89,3 +89,27 @@ def test_train_refuses_bad_settings_up_front(tmp_path, capsys, option, match) ->
     train = ["train", "--profile", "quick", "--no-progress", "--pool-size", "10000000"]
     one_line_error(capsys, [*train, "--out", str(out), *option], match)
     assert not out.exists()
+
+
+@pytest.mark.skipif(not hasattr(__import__("signal"), "SIGTERM"), reason="no SIGTERM")
+def test_sigterm_stops_a_sharded_job_and_leaves_no_output(tmp_path: Path) -> None:
+    # timeout, Slurm and Kubernetes stop jobs with SIGTERM: clean up as after Ctrl-C.
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    argv = ["generate", "pool", "--count", "2000000", "--shards", "4", "--threads", "1",
+            "--quiet", str(tmp_path / "pool")]  # fmt: skip
+    code = f"import sys; from tensegrity_rs.cli import main; sys.exit(main({argv!r}))"
+    child = subprocess.Popen([sys.executable, "-c", code], stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while not any(tmp_path.iterdir()) and time.monotonic() < deadline:
+            time.sleep(0.1)  # until the job has started writing its temporary folder
+        child.send_signal(signal.SIGTERM)
+        _, err = child.communicate(timeout=60)
+    finally:
+        child.kill()
+    assert child.returncode == 143 and "terminated" in err, err
+    assert list(tmp_path.iterdir()) == []

@@ -124,6 +124,9 @@ def test_cannot_fit_comes_with_the_robots_limit_along_the_direction() -> None:
     assert certify(s, s.rest_lengths[None], a[:1], [0.01]).limit.size == 0
     with pytest.raises(tr.TensegrityInputError, match="explain"):
         certify(s, s.rest_lengths[None], a[:1], [0.01], explain=1)
+    other = tr.generate_pool(tr.prism(4), 20, progress=False)
+    with pytest.raises(tr.TensegrityInputError, match="pool: is of another structure"):
+        certify(s, s.rest_lengths[None], a[:1], [0.01], explain=True, pool=other)
 
 
 def test_a_predictor_checkpoint_keeps_the_structures_rules(tmp_path) -> None:

@@ -355,8 +355,9 @@ impl Structure {
         }
     }
 
-    /// Same members and nominal shape, another actuated set (the actuator limits become the
-    /// new set's default).
+    /// Same members and nominal shape, another actuated set. Default actuator limits become
+    /// the new set's default; limits set explicitly are kept (and refused, naming
+    /// `actuator_limits`, when they exclude a nominal rest length of the new set).
     pub fn with_actuated(&self, actuated: &[bool]) -> Result<Self> {
         if actuated.len() != self.members.len() {
             return Err(InputError::new(
@@ -368,11 +369,16 @@ impl Structure {
                 ),
             ));
         }
+        let explicit = self.actuator_limits != self.default_actuator_limits();
         let mut out = self.clone();
         for (m, &a) in out.members.iter_mut().zip(actuated) {
             m.actuated = a;
         }
         out.actuator_limits = out.default_actuator_limits();
+        if explicit {
+            // Limits the user chose are kept, and must still hold the new set's nominal.
+            return out.with_rules(None, Some(self.actuator_limits));
+        }
         Ok(out)
     }
 
@@ -502,6 +508,23 @@ impl Structure {
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn another_actuated_set_keeps_explicit_limits_and_moves_default_ones() {
+        let six = crate::presets::six_bar();
+        let all = vec![true; 24].into_iter().chain([false; 6]).collect::<Vec<_>>();
+        let ruled = six.with_rules(None, Some((0.2, 0.3))).expect("limits hold nominal");
+        let same = ruled.with_actuated(&all).expect("same set");
+        assert_eq!(same.actuator_limits(), (0.2, 0.3));
+        assert_eq!(ruled.difference(&same), None);
+        let half: Vec<bool> = (0..30).map(|k| k < 12).collect();
+        let moved = six.with_actuated(&half).expect("default limits");
+        assert_eq!(moved.actuator_limits(), moved.default_actuator_limits());
+        // Rods actuated at nominal 0.5: the explicit limits exclude them.
+        let rods: Vec<bool> = (0..30).map(|k| k >= 24).collect();
+        let err = ruled.with_actuated(&rods).expect_err("0.5 is outside (0.2, 0.3)");
+        assert_eq!(err.argument, "actuator_limits");
+    }
     use super::*;
     use crate::presets::{prism, six_bar};
 
