@@ -783,10 +783,18 @@ def _publish_folder(tmp: Path, path: Path, overwrite: bool) -> None:
         shutil.rmtree(old, ignore_errors=True)
 
 
-def _manifest(path: Path) -> tuple[dict[str, Any], list[Path]]:
-    """A dataset folder's manifest checked against the folder: shards ``0..N-1`` listed
-    once each, every file there with its SHA-256, and no other Parquet file in the
-    folder. Returns the manifest and the shard files in shard order."""
+_FOLDER_KINDS = ("pool", "openings", "inverse")
+
+
+def _manifest(
+    path: Path, kinds: tuple[str, ...] = _FOLDER_KINDS
+) -> tuple[dict[str, Any], list[Path]]:
+    """A dataset folder's manifest checked against the folder: its ``format``, ``version``
+    (1) and ``kind`` (one of ``kinds``, what the reader expects); its ``job`` hashing to its
+    ``job_id``; shards ``0..N-1`` listed once each, with int indices, as the plain file names
+    :func:`shard_file` gives inside the folder, every file there with its SHA-256; and
+    nothing else in the folder (no other file or directory of any name). Returns the
+    manifest and the shard files in shard order."""
     where = path / MANIFEST
     fail = lambda problem: _Error(f"path: {path}: {problem}")  # noqa: E731
     if not where.is_file():
@@ -796,23 +804,61 @@ def _manifest(path: Path) -> tuple[dict[str, Any], list[Path]]:
         )
     try:
         manifest = json.loads(where.read_text())
-        entries = manifest["shards"]
-        indices = [int(e["index"]) for e in entries]
-        files = [path / str(e["file"]) for e in entries]
-    except (ValueError, KeyError, TypeError) as e:
+    except (ValueError, UnicodeDecodeError) as e:
         raise fail(f"{MANIFEST} is not a dataset folder manifest ({e!r})") from None
+    if not isinstance(manifest, dict):
+        raise fail(f"{MANIFEST} is not a dataset folder manifest (not a JSON object)")
     if manifest.get("format") != FOLDER_FORMAT:
         raise fail(f"{MANIFEST} has format {manifest.get('format')!r}, not {FOLDER_FORMAT!r}")
+    version = manifest.get("version")
+    if type(version) is not int or version != 1:
+        raise fail(f"{MANIFEST}: version is {version!r}; this reader reads version 1")
+    kind = manifest.get("kind")
+    if not isinstance(kind, str) or kind not in kinds:
+        raise fail(f"{MANIFEST}: kind is {kind!r}, expected one of {list(kinds)}")
+    job, job_id = manifest.get("job"), manifest.get("job_id")
+    if not isinstance(job, dict) or not isinstance(job_id, str):
+        raise fail(f"{MANIFEST}: job must be an object and job_id a string")
+    if _job_id(job) != job_id:
+        raise fail(f"{MANIFEST}: job does not hash to job_id {job_id!r} (the job was edited)")
+    if job.get("kind") != kind:
+        raise fail(f"{MANIFEST}: kind is {kind!r} but the job's kind is {job.get('kind')!r}")
+    entries = manifest.get("shards")
+    if not isinstance(entries, list) or not entries:
+        raise fail(f"{MANIFEST}: shards must be a non-empty list")
+    count = len(entries)
+    for k, e in enumerate(entries):
+        at = f"{MANIFEST}: shards[{k}]"
+        if not isinstance(e, dict):
+            raise fail(f"{at} is not an object")
+        for field in ("index", "rows"):
+            if type(e.get(field)) is not int:  # not bool, not "0"
+                raise fail(f"{at}.{field} is {e.get(field)!r}, not an int")
+        for field in ("digest", "sha256", "shard"):
+            if not isinstance(e.get(field), str):
+                raise fail(f"{at}.{field} is {e.get(field)!r}, not a string")
+    indices = [e["index"] for e in entries]
     doubled = sorted({i for i in indices if indices.count(i) > 1})
-    missing = sorted(set(range(len(indices))) - set(indices))
+    missing = sorted(set(range(count)) - set(indices))
     if doubled or missing:
         raise fail(f"{MANIFEST} lists shard(s) {doubled} twice and misses {missing}")
-    order = sorted(range(len(indices)), key=indices.__getitem__)
-    entries, files = [entries[k] for k in order], [files[k] for k in order]
-    listed = {f.name for f in files}
-    foreign = sorted(p.name for p in path.glob("*.parquet") if p.name not in listed)
+    entries = sorted(entries, key=lambda e: e["index"])
+    for e in entries:
+        at = f"{MANIFEST}: shard {e['index']}"
+        name = shard_file(e["index"], count)
+        if e.get("file") != name:  # a plain name in the folder: no "../x", no absolute path
+            raise fail(f"{at} has file {e.get('file')!r}, expected {name!r}")
+        if e["shard"] != f"{e['index']}/{count}":
+            raise fail(f"{at} has shard {e['shard']!r}, expected '{e['index']}/{count}'")
+    files = [path / e["file"] for e in entries]
+    # Only what write_folder puts there: any other entry (a foreign shard of any spelling,
+    # a subdirectory, a stray file) means the folder is not the job's as written.
+    listed = {MANIFEST, *(f.name for f in files)}
+    foreign = sorted(p.name for p in path.iterdir() if p.name not in listed)
     if foreign:
-        raise fail(f"holds Parquet file(s) the manifest does not list (foreign shards): {foreign}")
+        raise fail(
+            f"holds file(s) or directories the manifest does not list (foreign shards): {foreign}"
+        )
     for entry, file in zip(entries, files):
         if not file.is_file():
             raise fail(f"shard {entry['index']} ({file.name}) is missing")
@@ -821,6 +867,7 @@ def _manifest(path: Path) -> tuple[dict[str, Any], list[Path]]:
                 f"shard {entry['index']} ({file.name}) is not the file the job wrote "
                 "(its SHA-256 differs from the manifest's): damaged, or a shard of another job"
             )
+    manifest["shards"] = entries
     return manifest, files
 
 
@@ -831,7 +878,7 @@ def _read_folder(
     shard through the one reader, each checked to be shard ``i/N`` of the manifest's job.
     The rows are joined in shard order and the metadata is the unsharded job's: its
     sampling range the whole job, counts and digest of all rows, plus ``shards``."""
-    manifest, files = _manifest(path)
+    manifest, files = _manifest(path, kinds)
     frames, metas = [], []
     for index, file in enumerate(files):
         frame, text, structure = _read(file, kinds, structure)
@@ -842,8 +889,24 @@ def _read_folder(
                 f"path: {file}: is shard {meta['sampling'].get('shard')!r}, the manifest "
                 f"lists it as {spec!r}"
             )
-        if _job_id(_identity(meta, structure)) != manifest.get("job_id"):
+        if _job_id(_identity(meta, structure)) != manifest["job_id"]:
             raise _Error(f"path: {file}: is a shard of another job than the manifest's")
+        if meta.get("kind") != manifest["kind"]:
+            raise _Error(
+                f"path: {file}: kind is {meta.get('kind')!r}, the manifest's is "
+                f"{manifest['kind']!r}"
+            )
+        entry = manifest["shards"][index]
+        if len(frame) != entry["rows"]:
+            raise _Error(
+                f"path: {file}: has {len(frame)} rows, the manifest's shard {index} "
+                f"rows is {entry['rows']}"
+            )
+        if meta.get("digest") != entry["digest"]:
+            raise _Error(
+                f"path: {file}: digest is {meta.get('digest')!r}, the manifest's shard "
+                f"{index} digest is {entry['digest']!r}"
+            )
         frames.append(frame)
         metas.append(meta)
     assert structure is not None  # a manifest lists at least one shard
@@ -867,9 +930,10 @@ def _read_folder(
 
 def scan(path: str | os.PathLike) -> pl.LazyFrame:
     """A lazy polars frame over a dataset folder's shards in shard order, for data larger
-    than memory. The manifest is checked first (shards ``0..N-1`` once each, no foreign
-    file) and every shard file's SHA-256 against it, so polars reads exactly the bytes the
-    job wrote; the rows' own checks are :meth:`Pool.read`'s.
+    than memory. The manifest is checked first (as :meth:`Pool.read` does: format, version,
+    kind, job against job_id, shards ``0..N-1`` once each by their plain file names, nothing
+    else in the folder) and every shard file's SHA-256 against it, so polars reads exactly
+    the bytes the job wrote; the rows' own checks are :meth:`Pool.read`'s.
 
     Example:
         >>> import tempfile, pathlib, tensegrity_rs as tr

@@ -139,3 +139,92 @@ def test_an_interrupted_job_leaves_no_folder(tmp_path: Path) -> None:
         mixed = [(0, tr.generate_pool(s, 20, shard="0/2", progress=False)), (1, other)]
         write_folder(tmp_path / "pool", 2, mixed, progress=False)
     assert list(tmp_path.iterdir()) == []
+
+
+def _forge_digest(m: dict, bad: Path) -> None:
+    m["shards"][0]["digest"] = "sha256:" + "0" * 64
+
+
+def _outside(m: dict, bad: Path) -> None:
+    # The shard moved out of the folder, the manifest pointing at it (SHA-256 still right).
+    shutil.move(bad / shard_file(2, 3), bad.parent / "outside.parquet")
+    m["shards"][2]["file"] = "../outside.parquet"
+
+
+def _absolute(m: dict, bad: Path) -> None:
+    m["shards"][2]["file"] = str((bad / shard_file(2, 3)).resolve())
+
+
+def _tampered_job(m: dict, bad: Path) -> None:
+    m["job"]["sampling"]["seed"] = 999  # job_id unchanged
+
+
+def _rehashed_job(m: dict, bad: Path) -> None:
+    # The job edited and its id recomputed: the shards' own metadata give it away.
+    from tensegrity_rs.datasets import _job_id
+
+    m["job"]["sampling"]["seed"] = 999
+    m["job_id"] = _job_id(m["job"])
+
+
+def _field(*keys, value):
+    def damage(m: dict, bad: Path) -> None:
+        target = m
+        for k in keys[:-1]:
+            target = target[k]
+        target[keys[-1]] = value
+
+    return damage
+
+
+def _write(name: str, directory: bool = False):
+    def damage(m: dict, bad: Path) -> None:
+        if directory:
+            (bad / name).mkdir(parents=True)
+        else:
+            (bad / name).parent.mkdir(parents=True, exist_ok=True)
+            (bad / name).write_bytes((bad / shard_file(0, 3)).read_bytes())
+
+    return damage
+
+
+@pytest.mark.parametrize(
+    "damage, match",
+    [
+        (_forge_digest, "the manifest's shard 0 digest is 'sha256:000"),
+        (_field("kind", value="openings"), "manifest.json: kind is 'openings'"),
+        (_field("version", value=7), "version is 7; this reader reads version 1"),
+        (_field("version", value=True), "version is True"),
+        (_field("format", value="other"), "has format 'other'"),
+        (_field("shards", 1, "index", value=True), "shards[1].index is True, not an int"),
+        (_field("shards", 0, "index", value="0"), "shards[0].index is '0', not an int"),
+        (_field("shards", 0, "rows", value=1), "the manifest's shard 0 rows is 1"),
+        (_field("shards", 1, "shard", value="0/3"), "shard 1 has shard '0/3', expected '1/3'"),
+        (_outside, "shard 2 has file '../outside.parquet', expected 'shard-00002-of-00003"),
+        (_absolute, "shard 2 has file '/"),
+        (_tampered_job, "job does not hash to job_id"),
+        (_rehashed_job, "is a shard of another job than the manifest's"),
+        (_field("job", value=None), "job must be an object"),
+        (_write("extra.PARQUET"), "(foreign shards): ['extra.PARQUET']"),
+        (_write("sub/x.parquet"), "(foreign shards): ['sub']"),
+        (_write("empty", directory=True), "(foreign shards): ['empty']"),
+        (_write("notes.txt"), "(foreign shards): ['notes.txt']"),
+    ],
+)
+def test_a_forged_or_foreign_manifest_is_refused(folder, tmp_path, damage, match) -> None:
+    bad = broken(folder, tmp_path)
+    tr.Pool.read(bad)  # the copy reads before the damage
+    m = manifest(bad)
+    damage(m, bad)
+    (bad / MANIFEST).write_text(json.dumps(m))
+    with pytest.raises(tr.TensegrityInputError, match=re.escape(match)) as error:
+        tr.Pool.read(bad)
+    assert str(bad) in str(error.value)  # names the folder (or its shard file)
+    if "manifest's shard" not in match and "another job" not in match:
+        with pytest.raises(tr.TensegrityInputError, match=re.escape(match)):
+            scan(bad)  # the lazy scan checks the same manifest
+
+
+def test_labels_refuse_a_pool_folder(folder: Path) -> None:
+    with pytest.raises(tr.TensegrityInputError, match=re.escape("kind is 'pool', expected one")):
+        tr.Openings.read(folder)
