@@ -29,7 +29,11 @@ The format (``docs/courses.md``)::
 
 Obstacles lie on the path and are listed in the order the path meets them. Every error
 names the file and the field, e.g. ``scene.toml: obstacles[2].outline: ...``; unknown keys
-are refused (a typo must not fall back to a default).
+are refused (a typo must not fall back to a default), and so are keys given twice (JSON
+would keep the last). Every number is at most ``1e9`` in magnitude and every size (a width,
+height, thickness, extent, plate size) at least ``1e-9``, in the course's units
+(:data:`~tensegrity_rs.windows.MIN_LENGTH`, :data:`~tensegrity_rs.windows.MAX_LENGTH`).
+A normal already of unit length (within ``1e-15``) is kept as written.
 """
 
 from __future__ import annotations
@@ -44,7 +48,8 @@ import tomllib
 
 from tensegrity_rs import _core
 from tensegrity_rs.course import Course, Opening
-from tensegrity_rs.windows import Window
+from tensegrity_rs.openings import unit_directions
+from tensegrity_rs.windows import MAX_LENGTH, MIN_LENGTH, UNIT_TOLERANCE, Window
 
 _TOP = {"name", "structure", "path", "obstacles", "plate_size", "plate_thickness"}
 _PLATES = {"type", "position", "normal", "width", "plate_size", "plate_thickness"}
@@ -70,11 +75,25 @@ class _Field:
         return _core.TensegrityInputError(f"{self.file}: {where}: {problem}")
 
     def number(self, value: Any, where: str, positive: bool = False) -> float:
+        """A finite number at most MAX_LENGTH in magnitude; with ``positive``, a size from
+        MIN_LENGTH to MAX_LENGTH."""
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise self.error(where, f"must be a number, got {value!r}")
+        if isinstance(value, int) and abs(value) > MAX_LENGTH:  # before float() overflows
+            digits = len(str(abs(value)))
+            shown = repr(value) if digits <= 20 else f"an integer of {digits} digits"
+            raise self.error(where, f"must be at most {MAX_LENGTH:g} in magnitude (course "
+                             f"units), got {shown}")  # fmt: skip
         v = float(value)
         if not np.isfinite(v) or (positive and v <= 0):
             raise self.error(where, f"must be finite{' and > 0' if positive else ''}, got {v}")
+        if abs(v) > MAX_LENGTH:
+            raise self.error(
+                where, f"must be at most {MAX_LENGTH:g} in magnitude (course units), got {v:g}"
+            )
+        if positive and v < MIN_LENGTH:
+            raise self.error(where, f"must be from {MIN_LENGTH:g} to {MAX_LENGTH:g} (course "
+                             f"units), got {v:g}")  # fmt: skip
         return v
 
     def points(self, value: Any, where: str, dim: int) -> np.ndarray:
@@ -103,6 +122,34 @@ class _Field:
         return table
 
 
+class _Object(dict):
+    """A JSON object that remembers the first key given twice in it."""
+
+    twice: str | None = None
+
+
+def _pairs(pairs: list[tuple[str, Any]]) -> _Object:
+    out = _Object()
+    for key, value in pairs:
+        if key in out and out.twice is None:
+            out.twice = key
+        out[key] = value
+    return out
+
+
+def _twice(value: Any, where: str = "") -> str | None:
+    """Where the first key given twice is (``obstacles[0].width``), or None."""
+    if isinstance(value, _Object):
+        if value.twice is not None:
+            return f"{where}.{value.twice}" if where else value.twice
+        found = (_twice(v, f"{where}.{k}" if where else k) for k, v in value.items())
+    elif isinstance(value, list):
+        found = (_twice(v, f"{where}[{k}]") for k, v in enumerate(value))
+    else:
+        return None
+    return next((w for w in found if w is not None), None)
+
+
 def read_scene(path: str | Path) -> Scene:
     """Reads a course file (``.json`` or ``.toml``); see the module notes for the format.
 
@@ -121,17 +168,20 @@ def read_scene(path: str | Path) -> Scene:
     if not path.is_file():
         raise _core.TensegrityInputError(f"scene: {path} is not a file")
     text = path.read_bytes()
+    if path.suffix not in (".json", ".toml"):
+        raise _core.TensegrityInputError(
+            f"scene: {path.name} must end in .json or .toml (the format)"
+        )
     try:
         if path.suffix == ".toml":
             data = tomllib.loads(text.decode())
-        elif path.suffix == ".json":
-            data = json.loads(text)
         else:
-            raise _core.TensegrityInputError(
-                f"scene: {path.name} must end in .json or .toml (the format)"
-            )
-    except (tomllib.TOMLDecodeError, json.JSONDecodeError, UnicodeDecodeError) as e:
+            data = json.loads(text, object_pairs_hook=_pairs)
+    except (ValueError, UnicodeDecodeError) as e:  # decode errors; too long an integer
         raise _core.TensegrityInputError(f"{path.name}: not valid {path.suffix[1:]}: {e}") from None
+    twice = _twice(data)  # JSON only: TOML refuses a key given twice itself
+    if twice is not None:
+        raise f.error(twice, "key given twice (JSON would keep the last silently)")
     top = f.keys(data, _TOP, "")
     for key in ("path", "obstacles"):
         if key not in top:
@@ -178,7 +228,8 @@ def _obstacle(f: _Field, table: Any, where: str) -> Opening | Window:
     normal = f.vector(table["normal"], f"{where}.normal")
     if not np.any(normal):
         raise f.error(f"{where}.normal", "is the zero vector")
-    normal = normal / np.linalg.norm(normal)
+    if abs(float(np.linalg.norm(normal)) - 1) > UNIT_TOLERANCE:  # a unit one stays as written
+        normal = unit_directions(normal, f"{where}.normal")[0]
     if kind == "plates":
         if "width" not in table:
             raise f.error(f"{where}.width", "is required")

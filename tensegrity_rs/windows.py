@@ -19,6 +19,7 @@ share on random windows of decreasing size (:func:`window_study`).
 from __future__ import annotations
 
 import argparse
+from collections.abc import Iterable
 from dataclasses import dataclass, field, fields
 
 import numpy as np
@@ -34,6 +35,16 @@ from tensegrity_rs.structure import Structure
 
 MAX_VERTICES = 32
 """Most vertices of an outline (the exact excess enumerates triples of faces)."""
+
+MIN_LENGTH, MAX_LENGTH = 1e-9, 1e9
+"""The sane range of lengths, in the course's units: every coordinate (a position, an
+outline vertex) at most ``MAX_LENGTH`` in magnitude, every size (a rectangle's width and
+height, ``thickness``, ``extent``, an outline's extent across) from ``MIN_LENGTH`` to
+``MAX_LENGTH``. Within it squares and products of lengths neither overflow nor underflow."""
+
+UNIT_TOLERANCE = 1e-15
+"""A direction whose length is within this of 1 is kept as given (not renormalised), so
+that a written course reads back with the same floats."""
 
 
 def _error(message: str) -> _core.TensegrityInputError:
@@ -64,13 +75,41 @@ def _segments_touch(p, q, r, s, tol: float) -> bool:
     return on(p, q, r, o1) or on(p, q, s, o2) or on(r, s, p, o3) or on(r, s, q, o4)
 
 
+def _coordinates(values: NDArray, name: str) -> None:
+    """Finite coordinates within :data:`MAX_LENGTH` of zero, else an error naming ``name``."""
+    if not np.isfinite(values).all():
+        raise _error(f"{name}: must be finite, got {values.tolist()}")
+    big = float(np.abs(values).max(initial=0.0))
+    if big > MAX_LENGTH:
+        raise _error(
+            f"{name}: coordinates must be at most {MAX_LENGTH:g} in magnitude (course units), "
+            f"got {big:g}"
+        )
+
+
+def _size(value: object, name: str) -> float:
+    """A size: a real number from :data:`MIN_LENGTH` to :data:`MAX_LENGTH`."""
+    v = real(value, name)
+    if not (np.isfinite(v) and v > 0):
+        raise _error(f"{name}: must be finite and > 0, got {v}")
+    if not MIN_LENGTH <= v <= MAX_LENGTH:
+        raise _error(
+            f"{name}: must be from {MIN_LENGTH:g} to {MAX_LENGTH:g} (course units), got {v:g}"
+        )
+    return v
+
+
 def check_outline(outline: ArrayLike, name: str = "outline") -> NDArray[np.float64]:
     """A window outline (V, 2) validated and ordered counter-clockwise.
 
-    At least 3 and at most :data:`MAX_VERTICES` finite vertices, none repeated, a simple
-    polygon (no two edges cross or touch except neighbours at their shared vertex), nonzero
-    area, convex (the certificate is a fit into the convex prism over it), no three
-    consecutive vertices on a line, and the origin (the window's position) strictly inside.
+    At least 3 and at most :data:`MAX_VERTICES` finite vertices within :data:`MAX_LENGTH`
+    of the origin, none repeated, at least :data:`MIN_LENGTH` across, a simple polygon (no
+    two edges cross or touch except neighbours at their shared vertex), nonzero area,
+    convex (the certificate is a fit into the convex prism over it), no three consecutive
+    vertices on a line, and the origin (the window's position) strictly inside. The
+    tolerances are relative to the outline's own size, about its own centre, so a shape is
+    judged alike at any scale and anywhere (a unit triangle far from the origin is refused
+    for not containing it, not for its area).
 
     Example:
         >>> check_outline([[1, -1], [-1, -1], [-1, 1], [1, 1]]).tolist()[0]
@@ -88,21 +127,26 @@ def check_outline(outline: ArrayLike, name: str = "outline") -> NDArray[np.float
         raise _error(f"{name}: needs 3 to {MAX_VERTICES} vertices, got {v}")
     if not np.isfinite(p).all():
         raise _error(f"{name}: vertices must be finite")
-    scale = max(float(np.abs(p).max()), 1e-300)
+    _coordinates(p, name)
+    # The shape about its own centre and size: tolerances scale with the polygon.
+    q = p - (p.max(axis=0) + p.min(axis=0)) / 2
+    scale = float(np.abs(q).max())
     tol = 1e-12 * scale
     for i in range(v):
         for j in range(i + 1, v):
             if np.abs(p[i] - p[j]).max() <= tol:
                 raise _error(f"{name}: vertices {i} and {j} are the same point")
+    if 2 * scale < MIN_LENGTH:
+        raise _error(f"{name}: is {2 * scale:g} across, less than {MIN_LENGTH:g} (course units)")
     for i in range(v):
         for j in range(i + 1, v):
             if j == i + 1 or (i == 0 and j == v - 1):
                 continue  # neighbours share a vertex
-            if _segments_touch(p[i], p[(i + 1) % v], p[j], p[(j + 1) % v], tol * scale):
+            if _segments_touch(q[i], q[(i + 1) % v], q[j], q[(j + 1) % v], tol * scale):
                 raise _error(
                     f"{name}: edges {i} and {j} cross (the outline is not a simple polygon)"
                 )
-    area = 0.5 * float(_cross2(p, np.roll(p, -1, axis=0)).sum())
+    area = 0.5 * float(_cross2(q, np.roll(q, -1, axis=0)).sum())
     if abs(area) <= 1e-12 * scale**2:
         raise _error(f"{name}: has zero area")
     if area < 0:
@@ -129,9 +173,13 @@ def check_outline(outline: ArrayLike, name: str = "outline") -> NDArray[np.float
 
 
 def _unit(v: ArrayLike, name: str) -> NDArray[np.float64]:
+    """A unit direction: ``v`` as given when already unit (within :data:`UNIT_TOLERANCE`),
+    else normalised by the core's rule."""
     a = floats(v, name)
     if a.shape != (3,):
         raise _error(f"{name}: must have shape (3,), got {a.shape}")
+    if np.isfinite(a).all() and abs(float(np.linalg.norm(a)) - 1) <= UNIT_TOLERANCE:
+        return a.copy()
     return unit_directions(a, name)[0]
 
 
@@ -180,6 +228,7 @@ class Window:
         position = floats(self.position, "position")
         if position.shape != (3,) or not np.isfinite(position).all():
             raise _error(f"position: must be 3 finite coordinates, got {position}")
+        _coordinates(position, "position")
         n = _unit(self.normal, "normal")
         up = default_up(n) if self.up is None else _unit(self.up, "up")
         v = up - (up @ n) * n
@@ -187,10 +236,7 @@ class Window:
             raise _error("up: is parallel to the normal (it must lie in the wall's plane)")
         v /= np.linalg.norm(v)
         for name in ("thickness", "extent"):
-            value = real(getattr(self, name), name)
-            if not (np.isfinite(value) and value > 0):
-                raise _error(f"{name}: must be finite and > 0, got {value}")
-            object.__setattr__(self, name, value)
+            object.__setattr__(self, name, _size(getattr(self, name), name))
         object.__setattr__(self, "position", position)
         object.__setattr__(self, "normal", n)
         object.__setattr__(self, "up", v)
@@ -206,16 +252,14 @@ class Window:
     def rectangle(
         cls, position: ArrayLike, normal: ArrayLike, width: float, height: float, **kw
     ) -> Window:
-        """A ``width`` (along u) by ``height`` (along up) rectangle centred on ``position``.
+        """A ``width`` (along u) by ``height`` (along up) rectangle centred on ``position``;
+        both from :data:`MIN_LENGTH` to :data:`MAX_LENGTH`.
 
         Example:
             >>> Window.rectangle([0, 0, 0], [0, 1, 0], 0.5, 0.4).outline.shape
             (4, 2)
         """
-        w, h = real(width, "width") / 2, real(height, "height") / 2
-        for name, value in (("width", w), ("height", h)):
-            if not (np.isfinite(value) and value > 0):
-                raise _error(f"{name}: must be finite and > 0, got {2 * value}")
+        w, h = _size(width, "width") / 2, _size(height, "height") / 2
         return cls(position, normal, [[w, -h], [w, h], [-w, h], [-w, -h]], **kw)
 
     @property
@@ -367,7 +411,8 @@ def turned(window: Window, rotation: ArrayLike) -> Window:
     """The window as a robot turned by ``rotation`` (3, 3) sees it in its own body frame:
     the window turned by the inverse rotation about its position. Certifying the turned
     window certifies the robot turned rigidly (at nominal, before morphing) by
-    ``rotation``: its nodes ``rotation @ r_k + position + rotation @ translation`` lie in
+    ``rotation`` (orthogonal with determinant +1; a reflection is refused): its nodes
+    ``rotation @ r_k + position + rotation @ translation`` lie in
     the original window, ``translation`` being the turned certificate's.
 
     Example:
@@ -377,8 +422,15 @@ def turned(window: Window, rotation: ArrayLike) -> Window:
         [0.0, -1.0, 0.0]
     """
     r = floats(rotation, "rotation")
-    if r.shape != (3, 3) or not np.allclose(r @ r.T, np.eye(3), atol=1e-9):
-        raise _error("rotation: must be a (3, 3) rotation matrix")
+    if r.shape != (3, 3) or not np.isfinite(r).all():
+        raise _error(f"rotation: must be a (3, 3) rotation matrix, got shape {r.shape}")
+    if not np.allclose(r @ r.T, np.eye(3), atol=1e-9):
+        raise _error("rotation: must be a (3, 3) rotation matrix (R R^T = I)")
+    det = float(np.linalg.det(r))
+    if det < 0:
+        raise _error(
+            f"rotation: has determinant {det:+.3g}, a reflection; a rotation has determinant +1"
+        )
     back = r.T
     return Window(window.position, back @ window.normal, window.outline, back @ window.up,
                   window.thickness, window.extent)  # fmt: skip
@@ -505,7 +557,8 @@ def window_study(
     threads: int | None = None,
 ) -> list[dict[str, object]]:
     """Certified share on random windows, each scaled to ``fraction`` of the size at which
-    the nominal shape just passes it (translating, orientation kept).
+    the nominal shape just passes it (translating, orientation kept). ``fractions`` is a
+    sequence of positive numbers (a string such as ``"0.9"`` is refused, not iterated).
 
     ``count`` windows per fraction, half rectangles and half polygons
     (:func:`random_outline`), random normals and in-plane rotations. Each is certified
@@ -525,6 +578,8 @@ def window_study(
     from tensegrity_rs.morphing import certify
     from tensegrity_rs.openings import min_width_opening
 
+    if isinstance(fractions, str | bytes) or not isinstance(fractions, Iterable):
+        raise _error(f"fractions: must be a sequence of numbers (e.g. (0.9,)), got {fractions!r}")
     count, seed = integer(count, "count", 1), integer(seed, "seed", 0, SEED_MAX)
     rng = np.random.default_rng(seed)
     nominal_min = float(min_width_opening(structure.nominal_positions)[1])

@@ -342,3 +342,115 @@ def test_the_course_command_refuses_a_bad_file_in_one_line(tmp_path, capsys) -> 
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "bad.json: obstacles[0].position: lies behind" in err
     assert not out.exists(), "nothing written"
+
+
+def test_scene_files_keep_normals_exactly(robot, tmp_path) -> None:
+    # Unit normals of every direction read back bit for bit (no renormalising by an ulp).
+    course = preset_course(robot, "slots")
+    for suffix in (".json", ".toml"):
+        back = read_scene(write_scene(course, tmp_path / f"s{suffix}")).course
+        for got, want in zip(back.openings, course.openings):
+            assert got.normal.tolist() == want.normal.tolist()
+    # A normal that is not unit is still normalised.
+    f = tmp_path / "scene.json"
+    f.write_text(json.dumps(_with(lambda d: d["obstacles"][1].update(normal=[3.0, 0, 0]))))
+    assert read_scene(f).course.openings[1].normal.tolist() == [1.0, 0.0, 0.0]
+
+
+def test_a_json_key_given_twice_is_refused(tmp_path) -> None:
+    f = tmp_path / "dup.json"
+    good = json.dumps(GOOD)
+    f.write_text(good)
+    assert read_scene(f).course.openings[1].size() == "rectangle 0.500 x 0.500"
+    f.write_text(good.replace('"width": 0.5,', '"width": 0.5, "width": 0.01,'))
+    with pytest.raises(
+        tr.TensegrityInputError, match=_escape("dup.json: obstacles[1].width: key given twice")
+    ):
+        read_scene(f)
+    f.write_text(good.replace('{"path"', '{"name": "a", "name": "b", "path"'))
+    with pytest.raises(tr.TensegrityInputError, match=_escape("dup.json: name: key given twice")):
+        read_scene(f)
+
+
+BIG_INT = int("9" * 400)
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (
+            lambda d: d["obstacles"][1].update(width=1e160),
+            "obstacles[1].width: must be at most 1e+09",
+        ),
+        (
+            lambda d: d["obstacles"][1].update(width=1e-170),
+            "obstacles[1].width: must be from 1e-09",
+        ),
+        (
+            lambda d: d["obstacles"][1].update(height=BIG_INT),
+            "obstacles[1].height: must be at most",
+        ),
+        (lambda d: d["obstacles"][0].update(width=2e-10), "obstacles[0].width: must be from 1e-09"),
+        (lambda d: d["obstacles"][1].update(thickness=1e10), "obstacles[1].thickness: must be at"),
+        (lambda d: d.update(plate_size=1e-12), "plate_size: must be from 1e-09 to 1e+09"),
+        (lambda d: d["path"][2].__setitem__(0, BIG_INT), "path[2]: must be at most 1e+09"),
+        (lambda d: d["path"][2].__setitem__(0, -2e9), "path[2]: must be at most 1e+09"),
+        (lambda d: d["obstacles"][1].update(normal=[1e300, 0, 0]), "obstacles[1].normal[0]: must"),
+        (
+            lambda d: (
+                d["obstacles"][1].pop("width"),
+                d["obstacles"][1].pop("height"),
+                d["obstacles"][1].update(outline=[[1e-10, 1e-10], [-1e-10, 1e-10], [0, -1e-10]]),
+            ),
+            "obstacles[1]: outline: is 2e-10 across, less than 1e-09",
+        ),
+    ],
+)
+def test_numbers_out_of_range_name_the_field(tmp_path, change, message) -> None:
+    f = tmp_path / "scene.json"
+    f.write_text(json.dumps(_with(change)))
+    with pytest.raises(tr.TensegrityInputError, match="^scene.json: .*" + _escape(message)):
+        read_scene(f)
+
+
+def test_windows_refuse_sizes_out_of_range_and_judge_shapes_by_scale() -> None:
+    for size in (1e160, 1e200, 1e-170, 1e10, 1e-10):
+        with pytest.raises(tr.TensegrityInputError, match=r"^width: must be from 1e-09 to 1e\+09"):
+            Window.rectangle([0, 0, 0], [1, 0, 0], size, size)
+    with pytest.raises(tr.TensegrityInputError, match=r"^position: coordinates must be at most"):
+        Window.rectangle([1e10, 0, 0], [1, 0, 0], 0.5, 0.5)
+    with pytest.raises(tr.TensegrityInputError, match=r"^extent: must be from 1e-09"):
+        Window.rectangle([0, 0, 0], [1, 0, 0], 0.5, 0.5, extent=1e-12)
+    with pytest.raises(tr.TensegrityInputError, match=r"^outline: coordinates must be at most"):
+        check_outline([[2e9, 1], [-1, 1], [0, -1]])
+    # The same square at the extremes of the range passes; tolerances scale with it.
+    square = np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]], float)
+    for scale in (1e-9, 1e-3, 1.0, 1e8):
+        np.testing.assert_array_equal(check_outline(scale * square), scale * square)
+        with pytest.raises(tr.TensegrityInputError, match="is not a simple polygon"):
+            check_outline(scale * square[[0, 2, 1, 3]])
+        with pytest.raises(tr.TensegrityInputError, match="has zero area"):
+            check_outline(scale * np.array([[-1, 0], [0, 0], [1, 0]]))
+    # A unit triangle far from the origin is a triangle that misses the window's position.
+    far = np.array([[0, 0], [1, 0], [0, 1]]) + 1e8
+    with pytest.raises(tr.TensegrityInputError, match=_escape("(0, 0) in its coordinates")):
+        check_outline(far)
+
+
+def test_turned_refuses_a_reflection() -> None:
+    w = Window.rectangle([0, 0, 0], [1, 0, 0], 0.5, 0.4)
+    np.testing.assert_array_equal(turned(w, np.eye(3)).normal, w.normal)
+    with pytest.raises(
+        tr.TensegrityInputError, match=r"^rotation: has determinant -1, a reflection"
+    ):
+        turned(w, np.diag([1.0, 1.0, -1.0]))
+    with pytest.raises(tr.TensegrityInputError, match=r"^rotation: must be a \(3, 3\) rotation"):
+        turned(w, 2 * np.eye(3))
+
+
+def test_window_study_refuses_a_string_of_sizes(robot) -> None:
+    from tensegrity_rs.windows import window_study
+
+    for bad in ("0.9", 0.9):
+        with pytest.raises(tr.TensegrityInputError, match=r"^fractions: must be a sequence"):
+            window_study(robot, bad, count=2)
