@@ -316,7 +316,9 @@ class Structure:
         return Structure._wrap(self._core.with_rules(*_rules(rod_radius, actuator_limits)))
 
     def with_actuated(self, actuated: ArrayLike) -> Structure:
-        """The same structure with another actuated set: an (m,) bool mask.
+        """The same structure with another actuated set: an (m,) bool mask. Default actuator
+        limits follow the new set; limits set with :meth:`with_rules` are kept (and refused,
+        naming ``actuator_limits``, when they exclude a nominal rest length of the new set).
 
         Example:
             >>> s = six_bar().with_actuated(np.arange(30) < 12)

@@ -155,6 +155,15 @@ def test_slow_replay_passes_and_ends_certified(slots) -> None:
         assert o.morph_time == pytest.approx(change / 0.05, rel=0.05)
 
 
+def test_the_export_takes_the_structures_cable_law() -> None:
+    # No MuJoCo needed to write the model: a tension-only robot's cables get the dead band.
+    s = tr.six_bar()
+    assert 'springlength="0 0.25"' not in tm.to_mjcf(s)
+    loose = s.with_cable_law("tension_only")
+    assert tm.to_mjcf(loose).count('springlength="0 0.25"') == 24
+    assert 'springlength="0 0.25"' not in tm.to_mjcf(loose, cables="linear")
+
+
 @needs_mujoco
 def test_windows_course_replays_through_every_wall(robot) -> None:
     # Windows own one box per edge and the path has waypoints between obstacles.

@@ -508,12 +508,19 @@ impl Structure {
 
 #[cfg(test)]
 mod tests {
+    use super::*;
+    use crate::presets::{prism, six_bar};
 
     #[test]
     fn another_actuated_set_keeps_explicit_limits_and_moves_default_ones() {
-        let six = crate::presets::six_bar();
-        let all = vec![true; 24].into_iter().chain([false; 6]).collect::<Vec<_>>();
-        let ruled = six.with_rules(None, Some((0.2, 0.3))).expect("limits hold nominal");
+        let six = six_bar();
+        let all = vec![true; 24]
+            .into_iter()
+            .chain([false; 6])
+            .collect::<Vec<_>>();
+        let ruled = six
+            .with_rules(None, Some((0.2, 0.3)))
+            .expect("limits hold nominal");
         let same = ruled.with_actuated(&all).expect("same set");
         assert_eq!(same.actuator_limits(), (0.2, 0.3));
         assert_eq!(ruled.difference(&same), None);
@@ -522,11 +529,11 @@ mod tests {
         assert_eq!(moved.actuator_limits(), moved.default_actuator_limits());
         // Rods actuated at nominal 0.5: the explicit limits exclude them.
         let rods: Vec<bool> = (0..30).map(|k| k >= 24).collect();
-        let err = ruled.with_actuated(&rods).expect_err("0.5 is outside (0.2, 0.3)");
+        let err = ruled
+            .with_actuated(&rods)
+            .expect_err("0.5 is outside (0.2, 0.3)");
         assert_eq!(err.argument, "actuator_limits");
     }
-    use super::*;
-    use crate::presets::{prism, six_bar};
 
     /// `s` with member `k`'s stiffness replaced by `f(stiffness)`.
     fn with_stiffness(s: &Structure, k: usize, f: impl Fn(f64) -> f64) -> Structure {
