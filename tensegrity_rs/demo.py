@@ -70,9 +70,9 @@ def _mujoco_section(robot: tr.Structure, courses: list, run: Path, seed: int) ->
         f"error against our equilibria {error:.1e}",
         "- replays: rest lengths along the planned transitions at the speed (rest length per "
         "second), the morph ending as the robot reaches the next plates, travel one nominal "
-        "diameter per second; an opening passes when the robot ends within 1e-3 diameters "
-        "of the certified configuration and no node touches a plate; speed ladder 0.01 x 4^k "
-        "up to 41, then two bisections",
+        "diameter per second, tension-only cables (a real cable cannot push); an opening "
+        "passes when the robot ends within 1e-3 diameters of the certified configuration "
+        "and no node touches a plate; speed ladder 0.01 x 4^k up to 41, then two bisections",
         "",
     ]
     search = dict(slowest=0.01, factor=4.0, fastest=41.0, refine=2)

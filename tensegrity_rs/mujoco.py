@@ -12,7 +12,9 @@ equilibria exactly; what it adds is inertia, damping and contact:
 - every member is a spatial tendon between two node sites with ``stiffness`` = its
   stiffness and ``springlength`` = its rest length, so its force is ``k (l - rho)``, ours;
   ``cables="tension_only"`` gives cables the dead band ``springlength="0 rho"`` (no push);
-  ``cables`` defaults to the structure's own ``cable_law``;
+  ``cables`` defaults to the structure's own ``cable_law`` for the model and its
+  equilibria, and to ``"tension_only"`` for a course replay (the robot's cables cannot
+  push; a replay with linear cables fails an opening where a cable pushed);
 - the joints are damped, ``c = 2 zeta sqrt(lambda_min m)`` with ``lambda_min`` the
   smallest non-rigid eigenvalue of the nominal tangent stiffness: with equal node masses the
   damping is mass-proportional, every elastic mode decouples, the slowest one is damped
@@ -310,9 +312,10 @@ class OpeningReplay(Summary):
     MuJoCo's contacts of node spheres with this opening's plates, as distinct (node, plate)
     pairs; ``penetration`` the deepest (0 without contact). ``planned``: the plan fitted
     the opening on a continuous, collision-free transition. ``slack``: some cable was
-    shorter than its rest length at a compared step (the linear law then pushes through
-    it, which a cable cannot: replay with ``cables="tension_only"`` for the physical
-    answer; the deviation samples tell).
+    shorter than its rest length at a compared step (a transient; the plan's own steps keep
+    every cable taut). ``pushed``: slack while the replay's cables follow the linear law,
+    which then pushes through the cable, as no real cable can: such an opening does not
+    pass (the default tension-only replay lets the cable go slack instead).
     """
 
     index: int
@@ -324,10 +327,11 @@ class OpeningReplay(Summary):
     penetration: float
     morph_time: float
     slack: bool
+    pushed: bool
 
     @property
     def passed(self) -> bool:
-        return self.planned and self.certified and self.contacts == 0
+        return self.planned and self.certified and self.contacts == 0 and not self.pushed
 
     def _summary(self) -> dict[str, object]:
         return {
@@ -340,6 +344,7 @@ class OpeningReplay(Summary):
             "penetration": f"{self.penetration:.3g}",
             "morph_time": f"{self.morph_time:.3g}",
             "slack": self.slack,
+            "pushed": self.pushed,
         }
 
 
@@ -396,7 +401,7 @@ class Replay(Summary):
             rows.append(
                 f"| {o.index} | {o.passed} | {o.deviation:.2e} | {o.end_error:.2e} "
                 f"| {o.certified} | {o.contacts} | {o.penetration:.2e} | {o.morph_time:.3g} "
-                f"| {o.slack} |"
+                f"| {o.slack}{' (pushed)' if o.pushed else ''} |"
             )
         return "\n".join(rows)
 
@@ -429,9 +434,11 @@ def replay_course(
     plan assumes; free, a robot with no angular momentum still turns a little as its shape
     changes, about 1e-3 over the slots course). The morph, the damping and the contacts with
     the plates are MuJoCo's. ``tolerance`` (default a thousandth of the nominal diameter)
-    bounds ``end_error`` for ``certified``. ``cables``, ``node_mass`` and ``damping_ratio``
-    are :func:`to_mjcf`'s; ``frames_per_segment`` frames a leg are kept for figures. An
-    opening passes when the plan fitted it, the robot ends certified and touches no plate.
+    bounds ``end_error`` for ``certified``. ``cables`` (default ``"tension_only"``: the
+    robot's cables cannot push, whatever the structure's law; ``"linear"`` replays the
+    spring model), ``node_mass`` and ``damping_ratio`` are :func:`to_mjcf`'s;
+    ``frames_per_segment`` frames a leg are kept for figures. An opening passes when the
+    plan fitted it, the robot ends certified, touches no plate and no cable pushed.
 
     Example:
         >>> import tensegrity_rs as tr
@@ -454,7 +461,9 @@ def replay_course(
             f"hold_orientation: must be True or False, got {hold_orientation!r}"
         )
     structure, course = result.structure, result.course
-    cables = _cable_law(structure, cables)
+    # The replay is the robot, whose cables cannot push, whatever law the plan was solved
+    # with: at the plan's equilibria every cable is taut, where the two laws agree.
+    cables = "tension_only" if cables is None else cables
     diameter = _diameter(structure)
     v = diameter if travel_speed is None else _positive(travel_speed, "travel_speed")
     tol = 1e-3 * diameter if tolerance is None else _positive(tolerance, "tolerance")
@@ -506,6 +515,7 @@ def replay_course(
             sim.penetration.get(k, 0.0),
             morph_times[k],
             slacks[k],
+            slacks[k] and cables == "linear",
         )  # fmt: skip
         for k, run in enumerate(result.openings)
     ]
@@ -835,8 +845,10 @@ def course_report(
         >>> s = tr.six_bar()
         >>> r = run_course(s, preset_course(s), steps=4, frames_per_segment=2)
         >>> lines, replay = course_report(r, 0.5)
-        >>> lines[0], replay.passed
-        ('MuJoCo replay of slots at 0.5 rest length/s (damping ratio 1): passed=True', True)
+        >>> replay.passed, replay.cables
+        (True, 'tension_only')
+        >>> lines[0].endswith("(damping ratio 1, tension_only cables): passed=True")
+        True
     """
     name = result.course.name
     lines = []
@@ -854,7 +866,7 @@ def course_report(
         if found.failure is not None:
             lines[-1] += f". At {found.failing:.3g}: " + "; ".join(
                 f"opening {o.index} end error {o.end_error:.2g}, {o.contacts} contacts "
-                f"(deepest {o.penetration:.2g})"
+                f"(deepest {o.penetration:.2g})" + (", a cable pushed" if o.pushed else "")
                 for o in found.failure.openings
                 if not o.passed
             )
@@ -866,7 +878,7 @@ def course_report(
         replay = replay_course(result, speed, damping_ratio=damping_ratio)
     lines += [
         f"MuJoCo replay of {name} at {replay.speed:.3g} rest length/s (damping ratio "
-        f"{damping_ratio:g}): passed={replay.passed}",
+        f"{damping_ratio:g}, {replay.cables} cables): passed={replay.passed}",
         "",
         replay.table(),
         "",

@@ -13,6 +13,7 @@ import tensegrity_rs as tr
 import tensegrity_rs.mujoco as tm  # imports without MuJoCo
 from conftest import numpy_forces
 from tensegrity_rs.course import Course, preset_course, run_course
+from tensegrity_rs.morphing import pool_proposer
 from tensegrity_rs.windows import Window
 
 try:
@@ -64,6 +65,7 @@ sys.modules["mujoco"] = None
 import tensegrity_rs as tr
 from tensegrity_rs import mujoco as tm
 from tensegrity_rs.course import Course, preset_course, run_course
+from tensegrity_rs.morphing import pool_proposer
 s = tr.six_bar()
 assert tr.solve_equilibrium(s, s.rest_lengths).converged
 assert tm.to_mjcf(s).count("<spatial") == 30  # writing the model needs no MuJoCo
@@ -179,6 +181,32 @@ def test_windows_course_replays_through_every_wall(robot) -> None:
 
 
 @needs_mujoco
+def test_a_replay_never_lets_a_cable_push(robot) -> None:
+    # A pool configuration for the vertical slot, reached fast: rest lengths jump ahead of
+    # the cables, which go slack for a moment. A real cable then goes limp; a linear spring
+    # pushes, so with linear cables that opening must not pass.
+    full = preset_course(robot, "slots")
+    o = full.openings[1]
+    course = Course.from_arrays([o.position], [o.normal], [o.width], lead=1.5,
+                                plate_size=full.plate_size,
+                                plate_thickness=full.plate_thickness)  # fmt: skip
+    pool = tr.generate_pool(robot, 300, spread=0.1, seed=0, progress=False)
+    result = run_course(robot, course, pool_proposer(pool), steps=10, frames_per_segment=2)
+    assert robot.cable_law == "linear"
+    robot_replay = tm.replay_course(result, 41.0)  # the robot's cables by default
+    spring_replay = tm.replay_course(result, 41.0, cables="linear")
+    assert robot_replay.cables == "tension_only" and spring_replay.cables == "linear"
+    for replay in (robot_replay, spring_replay):
+        assert replay.openings[0].slack and replay.openings[0].certified
+    assert robot_replay.passed and not robot_replay.openings[0].pushed
+    assert spring_replay.openings[0].pushed and not spring_replay.passed
+    assert "True (pushed)" in spring_replay.table()
+    # Slowly every cable stays taut and both laws pass.
+    slow = tm.replay_course(result, 0.05, cables="linear")
+    assert slow.passed and not slow.openings[0].slack
+
+
+@needs_mujoco
 def test_absurd_speed_deviates_and_lightly_damped_fails(one) -> None:
     slow = tm.replay_course(one, 0.05)
     fast = tm.replay_course(one, 1e4)
@@ -277,7 +305,8 @@ def test_course_command_replays_in_mujoco(capsys, tmp_path) -> None:
     assert not (tmp_path / "run").exists()  # refused before any work
     assert main([*args, "--mujoco", "0.5"]) == 0
     out = capsys.readouterr().out
-    assert "MuJoCo replay of slots at 0.5 rest length/s (damping ratio 1): passed=True" in out
+    line = "MuJoCo replay of slots at 0.5 rest length/s (damping ratio 1, tension_only cables)"
+    assert f"{line}: passed=True" in out
     assert (tmp_path / "run" / "slots-mujoco-opening-3.png").exists()
 
 

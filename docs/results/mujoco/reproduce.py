@@ -1,6 +1,7 @@
 """The numbers of docs/mujoco.md: settling against our equilibria, and the fastest actuation
-speed that passes the two demo scenes (nominal proposals, repaired and certified), for
-both cable laws and two damping ratios. About a minute on 2 cores.
+speed that passes the two demo scenes (nominal proposals, repaired and certified) and the
+slots scene from pool proposals (whose fast morphs slacken cables), for both cable laws
+and three damping ratios. A few minutes on 2 cores.
 
 Run: python docs/results/mujoco/reproduce.py > docs/results/mujoco/results.md
 """
@@ -14,6 +15,7 @@ import numpy as np
 import tensegrity_rs as tr
 from tensegrity_rs import mujoco as tm
 from tensegrity_rs.course import preset_course, random_course, run_course
+from tensegrity_rs.morphing import pool_proposer
 
 
 def main() -> None:
@@ -35,8 +37,12 @@ def main() -> None:
           "replays | failing openings at that speed | s |")
     print("|---|---|---|---|---|---|---|---|")
     search = dict(slowest=0.01, factor=4.0, fastest=41.0, refine=2)
-    for course in (preset_course(robot, "slots"), random_course(robot, 6, 0)):
-        result = run_course(robot, course)
+    pool = tr.generate_pool(robot, 2000, spread=0.1, seed=0, progress=False)
+    scenes = [("slots", preset_course(robot, "slots"), None),
+              ("random-0", random_course(robot, 6, 0), None),
+              ("slots, pool proposals", preset_course(robot, "slots"), pool_proposer(pool))]
+    for name, course, proposer in scenes:
+        result = run_course(robot, course, proposer)
         assert result.passed
         for cables in ("linear", "tension_only"):
             for zeta in (1.0, 0.3, 0.1):
@@ -44,10 +50,11 @@ def main() -> None:
                 found = tm.fastest_speed(result, cables=cables, damping_ratio=zeta, **search)
                 failing = "none up to 41" if found.failing is None else f"{found.failing:.3g}"
                 bad = [] if found.failure is None else [
-                    f"{o.index} ({o.contacts} contacts, end error {o.end_error:.1e})"
+                    f"{o.index} ({o.contacts} contacts, end error {o.end_error:.1e}"
+                    f"{', a cable pushed' if o.pushed else ''})"
                     for o in found.failure.openings if not o.passed]
                 slack = found.replay is not None and any(o.slack for o in found.replay.openings)
-                print(f"| {course.name} | {cables} | {zeta:g} | {found.passing:.3g} | {failing} "
+                print(f"| {name} | {cables} | {zeta:g} | {found.passing:.3g} | {failing} "
                       f"| {len(found.tried)} | {', '.join(bad) or '-'}"
                       f"{' (slack at passing)' if slack else ''} "
                       f"| {time.perf_counter() - t0:.0f} |")
