@@ -179,43 +179,25 @@ mod tests {
         (x, rest)
     }
 
-    #[test]
-    fn gradient_matches_central_differences() {
-        let s = six_bar();
-        let (x, rest) = perturbed(&s);
-        let mut g = vec![0.0; s.dof()];
-        energy_gradient(&s, &x, &rest, &mut g);
-        let eps = 1e-6;
-        for k in 0..s.dof() {
-            let mut xp = x.clone();
-            let mut xm = x.clone();
-            xp[k] += eps;
-            xm[k] -= eps;
-            let fd = (energy(&s, &xp, &rest) - energy(&s, &xm, &rest)) / (2.0 * eps);
-            assert!(
-                (fd - g[k]).abs() < 1e-6 * (1.0 + g[k].abs()),
-                "dof {k}: {fd} vs {}",
-                g[k]
-            );
-        }
-    }
-
-    #[test]
-    fn hessian_matches_gradient_differences_and_is_symmetric() {
-        let s = six_bar();
-        let (x, rest) = perturbed(&s);
+    /// The dense Hessian against central differences of the gradient, and its symmetry;
+    /// the energy gradient against central differences of the energy.
+    fn assert_derivatives_match_differences(s: &Structure, x: &[f64], rest: &[f64]) {
         let n = s.dof();
+        let mut g = vec![0.0; n];
+        energy_gradient(s, x, rest, &mut g);
         let mut h = vec![0.0; n * n];
-        hessian_dense(&s, &x, &rest, &mut h);
+        hessian_dense(s, x, rest, &mut h);
         let eps = 1e-6;
         let (mut gp, mut gm) = (vec![0.0; n], vec![0.0; n]);
         for c in 0..n {
-            let mut xp = x.clone();
-            let mut xm = x.clone();
+            let mut xp = x.to_vec();
+            let mut xm = x.to_vec();
             xp[c] += eps;
             xm[c] -= eps;
-            energy_gradient(&s, &xp, &rest, &mut gp);
-            energy_gradient(&s, &xm, &rest, &mut gm);
+            let fd = (energy(s, &xp, rest) - energy(s, &xm, rest)) / (2.0 * eps);
+            assert!((fd - g[c]).abs() < 1e-6 * (1.0 + g[c].abs()), "dof {c}");
+            energy_gradient(s, &xp, rest, &mut gp);
+            energy_gradient(s, &xm, rest, &mut gm);
             for r in 0..n {
                 let fd = (gp[r] - gm[r]) / (2.0 * eps);
                 assert!(
@@ -225,6 +207,13 @@ mod tests {
                 assert_eq!(h[c * n + r], h[r * n + c], "symmetry at ({r},{c})");
             }
         }
+    }
+
+    #[test]
+    fn gradient_and_hessian_match_central_differences_and_hessian_is_symmetric() {
+        let s = six_bar();
+        let (x, rest) = perturbed(&s);
+        assert_derivatives_match_differences(&s, &x, &rest);
     }
 
     /// The six-bar under the tension-only law at a perturbed shape where cables 2, 7 and
@@ -247,7 +236,6 @@ mod tests {
     #[test]
     fn tension_only_energy_drops_slack_cables_and_its_derivatives_match_differences() {
         let (s, x, rest) = slack_case();
-        let n = s.dof();
         // The energy written out: cables mu max(0, l - rho)^2 / 2, rods bilateral.
         let expected: f64 = s
             .members()
@@ -264,30 +252,7 @@ mod tests {
             })
             .sum();
         assert!((energy(&s, &x, &rest) - expected).abs() <= 1e-14 * expected);
-        let mut g = vec![0.0; n];
-        energy_gradient(&s, &x, &rest, &mut g);
-        let mut h = vec![0.0; n * n];
-        hessian_dense(&s, &x, &rest, &mut h);
-        let eps = 1e-6;
-        let (mut gp, mut gm) = (vec![0.0; n], vec![0.0; n]);
-        for c in 0..n {
-            let mut xp = x.clone();
-            let mut xm = x.clone();
-            xp[c] += eps;
-            xm[c] -= eps;
-            let fd = (energy(&s, &xp, &rest) - energy(&s, &xm, &rest)) / (2.0 * eps);
-            assert!((fd - g[c]).abs() < 1e-6 * (1.0 + g[c].abs()), "dof {c}");
-            energy_gradient(&s, &xp, &rest, &mut gp);
-            energy_gradient(&s, &xm, &rest, &mut gm);
-            for r in 0..n {
-                let fd = (gp[r] - gm[r]) / (2.0 * eps);
-                assert!(
-                    (fd - h[c * n + r]).abs() < 1e-4 * (1.0 + fd.abs()),
-                    "({r},{c})"
-                );
-                assert_eq!(h[c * n + r], h[r * n + c], "symmetry at ({r},{c})");
-            }
-        }
+        assert_derivatives_match_differences(&s, &x, &rest);
         // A slack cable adds nothing: its block is zero, and the linear law's differs.
         for k in [2, 7, 13] {
             assert!(is_slack(s.cable_law(), &s.members()[k], 0.9, 1.0));

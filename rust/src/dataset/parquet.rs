@@ -174,40 +174,42 @@ fn append(
             let ColumnType::F64List(k) = ty else {
                 return None;
             };
-            let list = array.as_fixed_size_list_opt()?;
-            let child = list.values();
-            let start = if list.is_empty() {
-                0
-            } else {
-                list.value_offset_at(0)
-            };
+            let (child, items) = fixed_list_items(array, k, valid)?;
             let floats = child.as_primitive_opt::<Float64Type>()?;
-            v.extend(&floats.values()[start..start + list.len() * k]);
-            let first = valid.len() - list.len();
-            for (row, ok) in valid[first..].iter_mut().enumerate() {
-                *ok = *ok && (0..k).all(|j| child.is_valid(start + row * k + j));
-            }
+            v.extend(&floats.values()[items]);
         }
         Values::BoolList(v) => {
             let ColumnType::BoolList(k) = ty else {
                 return None;
             };
-            let list = array.as_fixed_size_list_opt()?;
-            let child = list.values();
-            let start = if list.is_empty() {
-                0
-            } else {
-                list.value_offset_at(0)
-            };
+            let (child, items) = fixed_list_items(array, k, valid)?;
             let flags = child.as_boolean_opt()?;
-            v.extend((start..start + list.len() * k).map(|i| flags.value(i)));
-            let first = valid.len() - list.len();
-            for (row, ok) in valid[first..].iter_mut().enumerate() {
-                *ok = *ok && (0..k).all(|j| child.is_valid(start + row * k + j));
-            }
+            v.extend(items.map(|i| flags.value(i)));
         }
     }
     Some(())
+}
+
+/// The child array of a fixed-size list column of `k` items per row, and the range of its
+/// items that this batch's rows hold; a row is valid only where all its items are (the
+/// last `list.len()` entries of `valid` are this batch's rows).
+fn fixed_list_items<'a>(
+    array: &'a dyn Array,
+    k: usize,
+    valid: &mut [bool],
+) -> Option<(&'a ArrayRef, std::ops::Range<usize>)> {
+    let list = array.as_fixed_size_list_opt()?;
+    let child = list.values();
+    let start = if list.is_empty() {
+        0
+    } else {
+        list.value_offset_at(0)
+    };
+    let first = valid.len() - list.len();
+    for (row, ok) in valid[first..].iter_mut().enumerate() {
+        *ok = *ok && (0..k).all(|j| child.is_valid(start + row * k + j));
+    }
+    Some((child, start..start + list.len() * k))
 }
 
 fn empty(ty: ColumnType) -> Values {

@@ -42,7 +42,7 @@ fn starts<'a>(
 }
 
 /// The morph settings of a binding call, validated.
-fn morph_settings(
+pub(super) fn morph_settings(
     s: &Structure,
     margin: f64,
     max_iter: usize,
@@ -57,6 +57,20 @@ fn morph_settings(
     };
     settings.validate(s)?;
     Ok(settings)
+}
+
+/// `job` on `settings` with the caller's Ctrl-C wired to the solver's cancel flag.
+pub(super) fn interruptible_morph<T: Send>(
+    py: Python<'_>,
+    effort: usize,
+    settings: &MorphSettings,
+    job: impl Fn(&MorphSettings) -> T + Send + Sync,
+) -> PyResult<T> {
+    interruptible(py, effort, |cancel| {
+        let mut settings = settings.clone();
+        settings.solver.cancel = cancel.clone();
+        job(&settings)
+    })
 }
 
 /// Every repair iteration runs a few solves of up to 100 Newton iterations.
@@ -101,11 +115,9 @@ fn certify<'py>(
     }
     let threads = thread_count(threads)?;
     let settings = morph_settings(s, margin, max_iter, bounds)?;
-    let out = interruptible(py, effort(s, count, max_iter), |cancel| {
-        let mut settings = settings.clone();
-        settings.solver.cancel = cancel.clone();
+    let out = interruptible_morph(py, effort(s, count, max_iter), &settings, |settings| {
         certify_batch(
-            s, proposals, fallbacks, directions, widths, &settings, threads,
+            s, proposals, fallbacks, directions, widths, settings, threads,
         )
     })?;
     outcomes(py, s, &out, "width")
@@ -173,10 +185,8 @@ fn certify_windows<'py>(
     }
     let threads = thread_count(threads)?;
     let settings = morph_settings(s, margin, max_iter, bounds)?;
-    let out = interruptible(py, effort(s, count, max_iter), |cancel| {
-        let mut settings = settings.clone();
-        settings.solver.cancel = cancel.clone();
-        certify_windows_batch(s, proposals, fallbacks, &prisms, &settings, threads)
+    let out = interruptible_morph(py, effort(s, count, max_iter), &settings, |settings| {
+        certify_windows_batch(s, proposals, fallbacks, &prisms, settings, threads)
     })?;
     let dict = outcomes(py, s, &out, "excess")?;
     let moved: Vec<f64> = out

@@ -1,12 +1,11 @@
 //! Binding of the narrowest passable gap: conversion and errors only.
 
 use super::equilibrium::flat;
+use super::morph::{interruptible_morph, morph_settings};
 use super::structure::PyStructure;
-use super::{array, interruptible, thread_count};
-use crate::equilibrium::SolverSettings;
+use super::{array, thread_count};
 use crate::error::InputError;
 use crate::geometry::unit_directions;
-use crate::morph::MorphSettings;
 use crate::reachable::narrowest_reachable_batch;
 use numpy::{PyArray1, PyReadonlyArrayDyn};
 use pyo3::prelude::*;
@@ -43,22 +42,14 @@ fn narrowest_reachable<'py>(
         )
         .into());
     }
-    let settings = MorphSettings {
-        margin,
-        max_iter,
-        bounds: bounds.unwrap_or(s.actuator_limits()),
-        solver: SolverSettings::default(),
-    };
-    settings.validate(s)?;
+    let settings = morph_settings(s, margin, max_iter, bounds)?;
     let threads = thread_count(threads)?;
     let per = starts.len() / (count * s.num_members()) + 1;
     let effort = count
         .saturating_mul(per)
         .saturating_mul(30 * 1000 * max_iter.max(1));
-    let out = interruptible(py, effort.saturating_mul(s.dof()), |cancel| {
-        let mut settings = settings.clone();
-        settings.solver.cancel = cancel.clone();
-        narrowest_reachable_batch(s, &a, starts, &settings, threads)
+    let out = interruptible_morph(py, effort.saturating_mul(s.dof()), &settings, |settings| {
+        narrowest_reachable_batch(s, &a, starts, settings, threads)
     })?;
     let (m, n) = (s.num_members(), s.num_nodes());
     let nominal = (s.rest_lengths(), s.nominal_positions().to_vec());
