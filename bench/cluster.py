@@ -87,7 +87,7 @@ def main() -> None:
             tag = f"Ray, {workers} worker{'s' if workers > 1 else ''}"
             temp = tempfile.mkdtemp(prefix="ray-", dir="/tmp")
             t0 = time.perf_counter()
-            ray.init(num_cpus=workers, include_dashboard=False, _temp_dir=temp,
+            ray.init(address="local", num_cpus=workers, include_dashboard=False, _temp_dir=temp,
                      log_to_driver=False)  # fmt: skip
             warm = cluster.map_shards(tr.generate_pool, s, 2 * workers, shards=workers)
             write_folder(work / f"warm-{workers}-{k}", workers, warm, progress=False)

@@ -19,7 +19,7 @@ import argparse
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from tensegrity_rs import _core
 from tensegrity_rs._checks import DEFAULTS
@@ -106,6 +106,23 @@ def add_ray_options(p: argparse.ArgumentParser) -> None:
     )
 
 
+def ray_session(args: argparse.Namespace) -> Any:
+    """The Ray session of ``--ray [ADDRESS]``; ``--num-cpus`` sizes a local instance only
+    (refused otherwise rather than ignored)."""
+    from tensegrity_rs import cluster
+
+    check_num_cpus(args)
+    return cluster.session(args.ray or None, num_cpus=args.num_cpus)
+
+
+def check_num_cpus(args: argparse.Namespace) -> None:
+    if args.num_cpus is not None and args.ray not in ("", "local"):
+        raise _core.TensegrityInputError(
+            "--num-cpus: sizes the local Ray instance of --ray alone; "
+            + ("a cluster has its own CPUs" if args.ray else "pass --ray too")
+        )
+
+
 def _shard_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--shards",
@@ -119,7 +136,9 @@ def _shard_options(p: argparse.ArgumentParser) -> None:
 
 
 def _output_options(p: argparse.ArgumentParser, sharded: bool = False) -> None:
-    p.add_argument("--threads", type=int, default=None, help="worker threads (default: all cores)")
+    threads = "worker threads (default: all cores" + ("; per task with --ray, default 1)"
+                                                       if sharded else ")")  # fmt: skip
+    p.add_argument("--threads", type=int, default=None, help=threads)
     p.add_argument("--force", action="store_true", help="replace OUT if it exists")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     if not sharded:
@@ -137,11 +156,16 @@ def _output_options(p: argparse.ArgumentParser, sharded: bool = False) -> None:
 
 
 def _ray_out(args: argparse.Namespace) -> None:
-    """OUT is required: where it is missing, ``--ray`` took it for an address."""
+    """OUT is required: where it is missing, ``--ray`` took it for an address, unless it
+    is written as one (then OUT was left off, and the job must not run on a local
+    instance into a folder named after the address)."""
+    from tensegrity_rs.cluster import looks_like_address
+
     if args.out is None:
-        if not args.ray:
+        if not args.ray or looks_like_address(args.ray):
             raise _core.TensegrityInputError("OUT: the output path is missing")
         args.out, args.ray = Path(args.ray), ""
+    check_num_cpus(args)
 
 
 def _check_out(args: argparse.Namespace, folder: bool = False) -> None:
@@ -189,8 +213,12 @@ def _sharded(
     else:
         from tensegrity_rs import cluster
 
-        with cluster.session(args.ray or None, num_cpus=args.num_cpus):
-            write(cluster.map_shards(job, source, args.count, shards=args.shards, **kwargs))
+        with ray_session(args):
+            cpus = args.threads or 1  # a task's solver threads, and the CPUs it reserves
+            shards = cluster.map_shards(
+                job, source, args.count, shards=args.shards, cpus_per_task=cpus, **kwargs
+            )
+            write(shards)
     return _done(args, read(args.out).counts)
 
 

@@ -300,15 +300,17 @@ def _write_tree(files: dict[str, bytes], path: Path) -> None:
     import shutil
 
     tmp = path.with_name(f".{path.name}.{secrets.token_hex(6)}.tmp")
+    old = tmp.with_suffix(".old")
     tmp.mkdir(parents=True)
     try:
         for name, data in files.items():
             (tmp / name).write_bytes(data)
-        if path.exists():
-            shutil.rmtree(path)
+        if path.exists():  # moved aside first: a crash never leaves no folder at all
+            path.rename(old)
         tmp.rename(path)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+        shutil.rmtree(old, ignore_errors=True)
 
 
 def _save_checkpoint(files: dict[str, bytes], out: Path, name: str) -> None:
@@ -348,7 +350,14 @@ def _open_results(folder: Path, job: dict) -> Path:
     stamp = folder / "job.json"
     text = json.dumps(job, indent=1, sort_keys=True, default=str)
     if stamp.is_file():
-        stored = json.loads(stamp.read_text())
+        try:
+            stored = json.loads(stamp.read_text())
+        except ValueError:
+            stored = None
+        if not isinstance(stored, dict):
+            raise _core.TensegrityInputError(
+                f"--out: {stamp} is not the job.json of a grid; pass another --out or --label"
+            )
         fresh = json.loads(text)
         if stored != fresh:
             keys = fresh.keys() | stored.keys()
@@ -364,7 +373,9 @@ def _open_results(folder: Path, job: dict) -> Path:
         )
     else:
         folder.mkdir(parents=True, exist_ok=True)
-        stamp.write_text(text)
+        partial = stamp.with_name(".job.json.tmp")  # renamed into place: never half written
+        partial.write_text(text)
+        partial.replace(stamp)
     tasks.mkdir(exist_ok=True)
     return tasks
 
@@ -383,7 +394,7 @@ def train_command(args: argparse.Namespace) -> int:
     """
     import polars as pl
 
-    from tensegrity_rs.cli import _structure
+    from tensegrity_rs.cli import _structure, check_num_cpus, ray_session
     from tensegrity_rs.evaluation import headline_table, table1, write_results
     from tensegrity_rs.training import (
         LAYOUTS,
@@ -401,11 +412,10 @@ def train_command(args: argparse.Namespace) -> int:
     out = Path(args.out)
     label = args.label or profile.name
     grid = [(fraction, name) for fraction in fractions for name in layouts]
+    check_num_cpus(args)
     if args.ray is not None:
-        from tensegrity_rs.cluster import session
-
         # Joined (or started) before the data are made: a bad address fails at once.
-        with session(args.ray or None, num_cpus=args.num_cpus):
+        with ray_session(args):
             arrays, provenance = load_arrays(args, structure)
             results = _ray_grid(args, structure, arrays, provenance, profile, label, grid, out)
         runs = [results[task]["runs"] for task in grid]
@@ -488,12 +498,12 @@ def _ray_grid(
     options, device = task_resources(args.device)
     tasks = _open_results(folder, _grid_job(structure, arrays, profile, provenance, device))
     _write_profile(folder, profile, provenance)
-    first = {fraction: name for fraction, name in reversed(grid)}
     results: dict[tuple[float, str], dict[str, Any]] = {}
     todo = []
     for fraction, name in grid:
-        where = tasks / _model_name(label, name, fraction)
-        if where.is_dir():
+        model = _model_name(label, name, fraction)
+        where = tasks / model
+        if where.is_dir() and (out / "models" / model).is_dir():
             results[fraction, name] = {
                 key: pl.read_parquet(where / f"{key}.parquet") for key in ("runs", "history")
             }
@@ -509,7 +519,7 @@ def _ray_grid(
         calls = [
             (
                 (structure, ref, provenance, profile, label, name, fraction, device),
-                {"baseline": first[fraction] == name},
+                {"baseline": name == grid[0][1]},  # as in one process: the first layout
             )
             for fraction, name in todo
         ]

@@ -60,20 +60,36 @@ def require_ray() -> ModuleType:
     return ray
 
 
+def _host_port(address: str) -> tuple[str, int] | None:
+    """``(host, port)`` of ``HOST:PORT`` or ``ray://HOST:PORT``, else None."""
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    return (host, int(port)) if sep and host and port.isdigit() else None
+
+
+def looks_like_address(text: str) -> bool:
+    """Whether ``text`` is written as a Ray address (``auto``, ``local``, ``HOST:PORT``,
+    ``ray://...``) rather than an output path; needs no Ray.
+
+    Example:
+        >>> looks_like_address("10.0.0.1:6379"), looks_like_address("runs/pool")
+        (True, False)
+    """
+    return text in ("auto", "local") or text.startswith("ray://") or _host_port(text) is not None
+
+
 def _check_reachable(address: str) -> None:
     """Fails fast, naming the address, where nothing listens at ``host:port`` (Ray itself
     would retry for a minute and more); ``auto`` is Ray's to resolve."""
     if address == "auto":
         return
-    hostport = address.removeprefix("ray://")
-    host, sep, port = hostport.rpartition(":")
-    if not sep or not host or not port.isdigit():
+    found = _host_port(address)
+    if found is None:
         raise _Error(
             f"--ray: {address!r} is not a Ray cluster address (expected HOST:PORT, e.g. "
             "10.0.0.1:6379 from `ray start --head`, ray://HOST:10001, or auto)"
         )
     try:
-        socket.create_connection((host, int(port)), timeout=CONNECT_TIMEOUT_S).close()
+        socket.create_connection(found, timeout=CONNECT_TIMEOUT_S).close()
     except OSError as e:
         raise _Error(
             f"--ray: cannot reach a Ray cluster at {address} ({e}); start one with "

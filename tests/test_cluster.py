@@ -51,6 +51,38 @@ def test_without_ray_the_ray_paths_say_how_to_install(monkeypatch, tmp_path, cap
     assert not (tmp_path / "pool").exists()
 
 
+def test_an_address_is_never_taken_for_a_missing_out(tmp_path, capsys, monkeypatch) -> None:
+    # `--ray HOST:PORT` with OUT left off must not run locally into a folder "HOST:PORT".
+    monkeypatch.chdir(tmp_path)
+    for address in ("127.0.0.1:1", "ray://10.0.0.1:10001", "auto", "local"):
+        argv = ["generate", "pool", "--count", "4", "--shards", "2", "--ray", address]
+        assert main(argv) == 2
+        assert "OUT: the output path is missing" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
+    assert cluster.looks_like_address("10.0.0.1:6379") and not cluster.looks_like_address("out")
+    # --num-cpus sizes a local instance only: refused, not ignored, elsewhere.
+    for extra in ([], ["--ray", "127.0.0.1:1"]):
+        argv = ["generate", "pool", "--count", "4", "--shards", "2", "--num-cpus", "2", *extra]
+        assert main([*argv, "pool"]) == 2
+        assert "--num-cpus: sizes the local Ray instance" in capsys.readouterr().err
+    assert main(["train", "--num-cpus", "2", "--out", "runs"]) == 2
+    assert "--num-cpus" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_damaged_job_stamp_is_refused_by_name(tmp_path) -> None:
+    from tensegrity_rs.cli_train import _open_results
+
+    job = {"structure": "abc", "arrays": "sha256:0"}
+    tasks = _open_results(tmp_path / "grid", job)  # a new grid: the stamp, then its tasks
+    assert tasks.is_dir() and sorted(p.name for p in (tmp_path / "grid").iterdir()) == [
+        "job.json", "tasks"]  # fmt: skip
+    for damaged in ("{trunc", "[1, 2]"):
+        (tmp_path / "grid" / "job.json").write_text(damaged)
+        with pytest.raises(tr.TensegrityInputError, match="is not the job.json of a grid"):
+            _open_results(tmp_path / "grid", job)
+
+
 @pytest.fixture(scope="module")
 def ray():
     ray = pytest.importorskip(

@@ -157,6 +157,14 @@ pub fn check_regular_file(argument: &str, path: &Path) -> Result<()> {
             format!("{} does not exist", path.display()),
         )),
         Err(e) => Err(io_error(argument, path, "cannot open", e)),
+        Ok(m) if m.is_dir() && path.join("manifest.json").is_file() => Err(InputError::new(
+            argument,
+            format!(
+                "{} is a dataset folder (shards and manifest.json): pass one of its shard \
+                 files here, or read the folder with tensegrity (Python)",
+                path.display()
+            ),
+        )),
         Ok(m) if !m.is_file() => Err(InputError::new(
             argument,
             format!(
@@ -228,6 +236,9 @@ mod tests {
         assert!(e.problem.contains("does not exist"), "{e}");
         std::fs::write(dir.join("f"), b"").unwrap();
         check_regular_file("pool", &dir.join("f")).unwrap();
+        std::fs::write(dir.join("manifest.json"), b"{}").unwrap();
+        let e = check_regular_file("pool", &dir).unwrap_err();
+        assert!(e.problem.contains("is a dataset folder"), "{e}");
         let e = check_destination("out", &dir, true).unwrap_err();
         assert!(e.problem.ends_with("is a directory"), "{e}");
         let e = check_destination("out", &dir.join("no").join("f"), true).unwrap_err();
