@@ -16,7 +16,7 @@ certificate's own path, and a failure is reported).
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -65,6 +65,60 @@ Obstacle = Opening | Window
 """What a course is made of: plate pairs and windows."""
 
 
+def check_on_path(waypoints: NDArray[np.float64], obstacles: Sequence[Obstacle]) -> None:
+    """Every obstacle on the path of ``waypoints``, after its start, before its end, in
+    order; windows crossed by the path. Errors name the obstacle's field, as in a course
+    file (``obstacles[k].position``).
+
+    Example:
+        >>> gap = Opening(np.zeros(3), np.array([1.0, 0, 0]), 0.4)
+        >>> check_on_path(np.array([[-1.0, 0, 0], [1, 0, 0]]), [gap])  # on it: fine
+        >>> try:
+        ...     check_on_path(np.array([[-1.0, 5, 0], [1, 5, 0]]), [gap])
+        ... except _core.TensegrityInputError as e:
+        ...     print(e)
+        obstacles[0].position: is 5 from the path (an obstacle must lie on it)
+    """
+    seg = np.diff(waypoints, axis=0)
+    length = np.linalg.norm(seg, axis=1)
+    total = float(length.sum())
+    tol = 1e-9 * max(total, float(np.abs(waypoints).max()), 1.0)
+    before = np.concatenate([[0.0], np.cumsum(length)])
+    last = -np.inf
+    for k, o in enumerate(obstacles):
+        where = f"obstacles[{k}].position"
+        rel = o.position - waypoints[:-1]
+        t = np.einsum("ij,ij->i", rel, seg) / length**2
+        foot = waypoints[:-1] + np.clip(t, 0, 1)[:, None] * seg
+        gap = np.linalg.norm(foot - o.position, axis=1)
+        j = int(np.argmin(gap))
+        # Behind the start / beyond the end: on the first / last segment's line outside it.
+        line = np.linalg.norm(rel - t[:, None] * seg, axis=1)
+        if t[0] <= 0 and line[0] <= tol and gap[j] >= gap[0] - tol:
+            raise _field_error(where, "lies behind the start of the path (or on it)")
+        if t[-1] >= 1 and line[-1] <= tol and gap[j] >= gap[-1] - tol:
+            raise _field_error(where, "lies beyond the end of the path (or on it)")
+        if gap[j] > tol:
+            raise _field_error(where, f"is {gap[j]:.4g} from the path (an obstacle must lie on it)")
+        s = before[j] + np.clip(t[j], 0, 1) * length[j]
+        if s <= last + tol:
+            raise _field_error(where, f"is met before obstacles[{k - 1}] along the path (list "
+                          "obstacles in the order the path meets them)")  # fmt: skip
+        last = s
+        if isinstance(o, Window):
+            tangent = seg[j] / length[j]
+            at_vertex = t[j] >= 1 - 1e-12 and j + 1 < len(seg)
+            if at_vertex:
+                tangent = tangent + seg[j + 1] / length[j + 1]
+            if abs(o.normal @ tangent) <= 1e-6 * np.linalg.norm(tangent):
+                raise _field_error(f"obstacles[{k}].normal", "the path runs along the window's "
+                              "wall instead of crossing it")  # fmt: skip
+
+
+def _field_error(where: str, problem: str) -> _core.TensegrityInputError:
+    return _core.TensegrityInputError(f"{where}: {problem}")
+
+
 @dataclass(frozen=True)
 class Course:
     """Obstacles (plate pairs and windows) in the order the robot meets them, with the
@@ -73,7 +127,9 @@ class Course:
 
     ``plate_size`` is the side of each square plate and ``plate_thickness`` its thickness.
     Validation: at least one obstacle, a path of at least two distinct points, finite
-    positive widths, unit-normalisable normals, and no two obstacles whose solids intersect.
+    positive widths, unit-normalisable normals, and no two obstacles whose solids intersect;
+    with ``waypoints``, ``start`` and ``end`` are its first and last points and every
+    obstacle lies on it in order (:func:`check_on_path`).
 
     Example:
         >>> c = Course.from_arrays([[0, 0, 0], [2, 0, 0]], [[0, 0, 1], [0, 1, 0]], [0.4, 0.45])
@@ -106,6 +162,17 @@ class Course:
             raise _core.TensegrityInputError("positions: the path needs two distinct points")
         if not np.isfinite(path).all():
             raise _core.TensegrityInputError("positions: must be finite")
+        if self.waypoints is not None:
+            ends = (np.asarray(self.start, float), np.asarray(self.end, float))
+            if not (np.array_equal(ends[0], path[0]) and np.array_equal(ends[1], path[-1])):
+                raise _core.TensegrityInputError(
+                    "start/end: must be the first and last of the waypoints"
+                )
+            if (np.linalg.norm(np.diff(path, axis=0), axis=1) == 0).any():
+                raise _core.TensegrityInputError(
+                    "waypoints: repeat a point in a row (every segment needs a length)"
+                )
+            check_on_path(path, self.openings)
         owned = [(k, box) for k in range(len(self.openings)) for box in self.plates(k)]
         for i in range(len(owned)):
             for j in range(i + 1, len(owned)):

@@ -47,7 +47,7 @@ import numpy as np
 import tomllib
 
 from tensegrity_rs import _core
-from tensegrity_rs.course import Course, Opening
+from tensegrity_rs.course import Course, Opening, check_on_path
 from tensegrity_rs.openings import unit_directions
 from tensegrity_rs.windows import MAX_LENGTH, MIN_LENGTH, UNIT_TOLERANCE, Window
 
@@ -205,7 +205,10 @@ def read_scene(path: str | Path) -> Scene:
     if not isinstance(top["obstacles"], list) or not top["obstacles"]:
         raise f.error("obstacles", "must be a nonempty list of obstacle tables")
     obstacles = [_obstacle(f, o, f"obstacles[{k}]") for k, o in enumerate(top["obstacles"])]
-    _check_on_path(f, waypoints, obstacles)
+    try:
+        check_on_path(waypoints, obstacles)
+    except _core.TensegrityInputError as e:  # names the field already
+        raise _core.TensegrityInputError(f"{f.file}: {e}") from None
     try:
         course = Course(tuple(obstacles), waypoints[0], waypoints[-1], name,
                         waypoints=waypoints, **defaults)  # fmt: skip
@@ -256,45 +259,6 @@ def _obstacle(f: _Field, table: Any, where: str) -> Opening | Window:
         if str(e).startswith(f.file):
             raise
         raise f.error(where, str(e)) from None
-
-
-def _check_on_path(f: _Field, waypoints: np.ndarray, obstacles: list) -> None:
-    """Every obstacle on the path, after its start, before its end, in order; windows
-    crossed by the path."""
-    seg = np.diff(waypoints, axis=0)
-    length = np.linalg.norm(seg, axis=1)
-    total = float(length.sum())
-    tol = 1e-9 * max(total, float(np.abs(waypoints).max()), 1.0)
-    before = np.concatenate([[0.0], np.cumsum(length)])
-    last = -np.inf
-    for k, o in enumerate(obstacles):
-        where = f"obstacles[{k}].position"
-        rel = o.position - waypoints[:-1]
-        t = np.einsum("ij,ij->i", rel, seg) / length**2
-        foot = waypoints[:-1] + np.clip(t, 0, 1)[:, None] * seg
-        gap = np.linalg.norm(foot - o.position, axis=1)
-        j = int(np.argmin(gap))
-        # Behind the start / beyond the end: on the first / last segment's line outside it.
-        line = np.linalg.norm(rel - t[:, None] * seg, axis=1)
-        if t[0] <= 0 and line[0] <= tol and gap[j] >= gap[0] - tol:
-            raise f.error(where, "lies behind the start of the path (or on it)")
-        if t[-1] >= 1 and line[-1] <= tol and gap[j] >= gap[-1] - tol:
-            raise f.error(where, "lies beyond the end of the path (or on it)")
-        if gap[j] > tol:
-            raise f.error(where, f"is {gap[j]:.4g} from the path (an obstacle must lie on it)")
-        s = before[j] + np.clip(t[j], 0, 1) * length[j]
-        if s <= last + tol:
-            raise f.error(where, f"is met before obstacles[{k - 1}] along the path (list "
-                          "obstacles in the order the path meets them)")  # fmt: skip
-        last = s
-        if isinstance(o, Window):
-            tangent = seg[j] / length[j]
-            at_vertex = t[j] >= 1 - 1e-12 and j + 1 < len(seg)
-            if at_vertex:
-                tangent = tangent + seg[j + 1] / length[j + 1]
-            if abs(o.normal @ tangent) <= 1e-6 * np.linalg.norm(tangent):
-                raise f.error(f"obstacles[{k}].normal", "the path runs along the window's "
-                              "wall instead of crossing it")  # fmt: skip
 
 
 def scene_data(course: Course, structure: str | None = None) -> dict[str, Any]:

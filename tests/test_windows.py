@@ -344,6 +344,20 @@ def test_the_course_command_refuses_a_bad_file_in_one_line(tmp_path, capsys) -> 
     assert not out.exists(), "nothing written"
 
 
+def test_a_course_built_in_python_checks_its_waypoints_too(robot) -> None:
+    # The same rules as a course file: a window beside the path is not passed by walking
+    # past it, and start and end are the path's own.
+    from tensegrity_rs.course import Course
+
+    c = preset_course(robot, "windows")
+    beside = c.path + np.array([0.0, 5.0, 0.0])
+    with pytest.raises(tr.TensegrityInputError, match=r"obstacles\[0\].position: is 5 from"):
+        Course(c.openings, beside[0], beside[-1], waypoints=beside)
+    with pytest.raises(tr.TensegrityInputError, match="start/end: must be the first and last"):
+        Course(c.openings, c.path[0] - 1, c.path[-1], waypoints=c.path)
+    assert Course(c.openings, c.path[0], c.path[-1], waypoints=c.path).path.shape == c.path.shape
+
+
 def test_scene_files_keep_normals_exactly(robot, tmp_path) -> None:
     # Unit normals of every direction read back bit for bit (no renormalising by an ulp).
     course = preset_course(robot, "slots")
