@@ -480,6 +480,8 @@ def _run_course(args: argparse.Namespace) -> int:
     if args.pool is not None:
         fallbacks = pool_proposer(Pool.read(args.pool, structure))
     result = run_course(structure, course, proposer, fallbacks=fallbacks, bounds=bounds)
+    if args.mujoco is not None:  # replayed before anything is written: it may refuse the speed
+        lines, replay = mujoco.course_report(result, speed)
     args.out.mkdir(exist_ok=True)
     print(result.table())
     figures = [plot_course(result, args.out / f"{course.name}.png")]
@@ -491,7 +493,8 @@ def _run_course(args: argparse.Namespace) -> int:
         figures.append(view_course(result, args.out / f"{course.name}.html"))
     passed = result.passed
     if args.mujoco is not None:
-        lines, replay = mujoco.course_report(result, speed, args.out)
+        if replay is not None:
+            lines += mujoco.frame_lines(replay, args.out)
         print("\n".join(lines))
         passed = passed and replay is not None and replay.passed
     print("\n".join(f"wrote {f}" for f in figures), file=sys.stderr)

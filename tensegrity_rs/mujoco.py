@@ -884,9 +884,24 @@ def course_report(
         "",
     ]
     if folder is not None:
-        paths = render_frames(replay, folder, name=f"{name}-mujoco")
-        lines += [" ".join(f"![{p.stem}]({p.name})" for p in paths) + f" ({LAST_RENDERER})", ""]
+        lines += frame_lines(replay, folder)
     return lines, replay
+
+
+def frame_lines(replay: Replay, folder: str | os.PathLike[str]) -> list[str]:
+    """Renders ``replay``'s frames at the gap centres into ``folder`` (:func:`render_frames`,
+    named after the course) and returns the markdown lines that link them.
+
+    Example:
+        >>> import tensegrity_rs as tr, tempfile
+        >>> from tensegrity_rs.course import preset_course, run_course
+        >>> s = tr.six_bar()
+        >>> r = run_course(s, preset_course(s), steps=4, frames_per_segment=2)
+        >>> frame_lines(replay_course(r, 0.5), tempfile.mkdtemp())[0].startswith("![slots")
+        True
+    """
+    paths = render_frames(replay, folder, name=f"{replay.result.course.name}-mujoco")
+    return [" ".join(f"![{p.stem}]({p.name})" for p in paths) + f" ({LAST_RENDERER})", ""]
 
 
 def parse_speed(text: str) -> float | None:

@@ -155,6 +155,7 @@ def test_replay_flags_every_step_that_breaks_a_rule(robot) -> None:
         (dict(width=0.0), "width"),
         (dict(width=np.nan), "width"),
         (dict(bounds=(0.3, 0.2)), "bounds"),
+        (dict(bounds=(0.26, 0.4)), r"bounds: \(0.26, 0.4\) excludes member 0's nominal"),
     ],
 )
 def test_replay_bad_input(robot, kwargs, message) -> None:
@@ -175,6 +176,7 @@ def test_replay_bad_input(robot, kwargs, message) -> None:
         (dict(proposals=np.ones((1, 29))), "proposals"),
         (dict(margin=1.5), "margin"),
         (dict(bounds=(0.3, 0.2)), "bounds"),
+        (dict(bounds=(0.26, 0.4)), "bounds: .* excludes member 0's nominal rest length"),
         (dict(threads=0), "threads"),
         (dict(threads=10**6), r"threads: must be between 1 and 1024, got 1000000"),
         (dict(threads=1.5), "threads"),

@@ -303,6 +303,9 @@ def test_course_command_replays_in_mujoco(capsys, tmp_path) -> None:
         assert main([*args, "--mujoco", bad]) == 2
         assert "--mujoco: must be a speed > 0" in capsys.readouterr().err
     assert not (tmp_path / "run").exists()  # refused before any work
+    assert main([*args, "--mujoco", "1e-6"]) == 2  # known too slow only from the plan
+    assert "speed: too slow" in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()  # refused before any figure
     assert main([*args, "--mujoco", "0.5"]) == 0
     out = capsys.readouterr().out
     line = "MuJoCo replay of slots at 0.5 rest length/s (damping ratio 1, tension_only cables)"

@@ -31,7 +31,7 @@ use crate::lm::{check_iterations, minimise, LmProblem};
 use crate::sensitivity::equilibrium_jacobian;
 use crate::structure::Structure;
 use crate::validity::{
-    actuatable, cables_taut, check_bounds, project_actuatable, rod_gap_gradient, rod_gaps,
+    actuatable, cables_taut, check_limits, project_actuatable, rod_gap_gradient, rod_gaps,
     rods_clear,
 };
 use crate::window::Prism;
@@ -84,7 +84,7 @@ impl MorphSettings {
             ));
         }
         check_iterations(self.max_iter)?;
-        check_bounds("bounds", self.bounds)?;
+        check_limits(structure, "bounds", self.bounds)?;
         self.solver.validate(structure)
     }
 }

@@ -249,22 +249,7 @@ impl Structure {
             out.rod_radius = r;
         }
         if let Some(limits) = actuator_limits {
-            crate::validity::check_bounds("actuator_limits", limits)?;
-            let outside = self
-                .members
-                .iter()
-                .enumerate()
-                .find(|(_, m)| m.actuated && !(limits.0..=limits.1).contains(&m.rest_length));
-            if let Some((k, m)) = outside {
-                return Err(InputError::new(
-                    "actuator_limits",
-                    format!(
-                        "{limits:?} excludes member {k}'s nominal rest length {} (the nominal \
-                         shape must be reachable)",
-                        m.rest_length
-                    ),
-                ));
-            }
+            crate::validity::check_limits(self, "actuator_limits", limits)?;
             out.actuator_limits = limits;
         }
         Ok(out)

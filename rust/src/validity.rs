@@ -61,6 +61,29 @@ pub fn check_bounds(argument: &str, bounds: (f64, f64)) -> Result<()> {
     ))
 }
 
+/// `limits` of the actuated rest lengths (`argument` names them), valid bounds that hold
+/// every actuated nominal rest length: the nominal shape, where every certificate starts,
+/// must be reachable.
+pub fn check_limits(structure: &Structure, argument: &str, limits: (f64, f64)) -> Result<()> {
+    check_bounds(argument, limits)?;
+    let outside = structure
+        .members()
+        .iter()
+        .enumerate()
+        .find(|(_, m)| m.actuated && !(limits.0..=limits.1).contains(&m.rest_length));
+    match outside {
+        Some((k, m)) => Err(InputError::new(
+            argument,
+            format!(
+                "{limits:?} excludes member {k}'s nominal rest length {} (the nominal shape \
+                 must be reachable)",
+                m.rest_length
+            ),
+        )),
+        None => Ok(()),
+    }
+}
+
 /// Rest lengths that the actuators can hold: every actuated one within `bounds`, every
 /// passive one at the structure's rest length (no actuator changes it).
 pub fn actuatable(structure: &Structure, rest: &[f64], bounds: (f64, f64)) -> bool {

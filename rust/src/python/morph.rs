@@ -9,7 +9,7 @@ use crate::morph::{
     StepCheck,
 };
 use crate::structure::Structure;
-use crate::validity::check_bounds;
+use crate::validity::check_limits;
 use crate::window::Prism;
 use numpy::{PyArray1, PyReadonlyArrayDyn};
 use pyo3::prelude::*;
@@ -301,7 +301,7 @@ fn replay_path<'py>(
     let path = flat("path", &path)?;
     let steps = check_path(s, "path", path)?;
     let a = unit_direction("direction", flat("direction", &direction)?)?;
-    check_bounds("bounds", bounds)?;
+    check_limits(s, "bounds", bounds)?;
     let effort = steps.saturating_mul(100).saturating_mul(s.dof());
     let out = interruptible(py, effort, |cancel| {
         let solver = SolverSettings {
