@@ -255,7 +255,12 @@ mod tests {
         assert_derivatives_match_differences(&s, &x, &rest);
         // A slack cable adds nothing: its block is zero, and the linear law's differs.
         for k in [2, 7, 13] {
-            assert!(is_slack(s.cable_law(), &s.members()[k], 0.9, 1.0));
+            let m = &s.members()[k];
+            let (_, l) = member_vector(&x, m.nodes[0], m.nodes[1]);
+            assert!(
+                is_slack(s.cable_law(), m, l, rest[k]),
+                "cable {k} at its slack length"
+            );
             assert_eq!(member_block(&s, &x, &rest, k).1, [[0.0; 3]; 3]);
             assert_ne!(member_block(&six_bar(), &x, &rest, k).1, [[0.0; 3]; 3]);
         }

@@ -322,6 +322,9 @@ impl Repair<'_> {
         (jm, residual): (DMatrix<f64>, DVector<f64>),
     ) -> (DMatrix<f64>, DVector<f64>) {
         let want = 2.0 * self.structure.rod_radius() * (1.0 + ROD_BAND);
+        if want == 0.0 {
+            return (jm, residual); // no clearance rule: no rows, no distances to compute
+        }
         let (k, dof) = (self.actuated.len(), self.structure.dof());
         let mut extra: Vec<(Vec<f64>, f64)> = Vec::new();
         for rod in rod_gaps(self.structure, &c.x) {

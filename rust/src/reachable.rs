@@ -15,7 +15,7 @@ use crate::morph::{certify, MorphOutcome, MorphSettings};
 /// Each round asks for a gap this share narrower than the width reached.
 const SHRINK: f64 = 0.03;
 /// Rounds per start: the first ones gain most; then the repair stalls on its own.
-const MAX_ROUNDS: usize = 30;
+pub const MAX_ROUNDS: usize = 30;
 
 /// The narrowest certified configuration along `a` (unit) from `starts` (full rest-length
 /// vectors, K * m; the nominal rest lengths are always tried too) and the index of the

@@ -402,6 +402,10 @@ impl Structure {
             .any(|(a, b)| (a - b).abs() > SAME_NOMINAL_TOLERANCE)
         {
             Some("nominal_positions")
+        } else if self.default_rules() && other.default_rules() {
+            // Default rules follow from the rest of the model (the rod radius from nominal
+            // positions, which compare within a tolerance): equal models, equal rules.
+            None
         } else if self.rod_radius != other.rod_radius {
             Some("rod_radius")
         } else if self.actuator_limits != other.actuator_limits {
@@ -579,6 +583,19 @@ mod tests {
         let shortest = rod.map(|m| m.rest_length).fold(f64::INFINITY, f64::min);
         assert!(p.rod_radius() < ROD_RADIUS_FRACTION * shortest);
         assert!((2.0 * p.rod_radius() - 0.9 * d).abs() < 1e-12);
+        // That default follows the nominal positions, which compare within a tolerance: the
+        // same prism solved a hair apart has another default radius, and is the same.
+        let mut x = p.nominal_positions().to_vec();
+        for (k, v) in x.iter_mut().enumerate() {
+            *v += 1e-13 * ((k as f64) * 0.77).sin();
+        }
+        crate::geometry::center(&mut x);
+        let q = Structure::with_nominal(p.num_nodes(), p.members().to_vec(), &x).expect("same");
+        assert!(q.default_rules() && q.rod_radius() != p.rod_radius());
+        assert_eq!(p.difference(&q), None);
+        assert_eq!(p.digest(), q.digest());
+        let ruled = q.with_rules(Some(0.001), None).expect("a smaller radius");
+        assert_eq!(p.difference(&ruled), Some("rod_radius"));
     }
 
     #[test]

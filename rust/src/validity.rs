@@ -290,8 +290,8 @@ mod tests {
         assert!(check_bounds("bounds", (0.0, f64::INFINITY)).is_ok());
     }
 
-    /// Distance of segments by dense sampling of both parameters, then refined by ternary
-    /// search in s of the exact point-to-segment distance: an independent estimate.
+    /// Distance of segments by ternary search in s of the exact point-to-segment distance
+    /// (convex in s): an independent estimate.
     fn brute(p0: &[f64], p1: &[f64], q0: &[f64], q1: &[f64]) -> f64 {
         let at = |a: &[f64], b: &[f64], u: f64| -> [f64; 3] {
             [
@@ -300,7 +300,20 @@ mod tests {
                 a[2] + u * (b[2] - a[2]),
             ]
         };
-        let point_seg = |p: [f64; 3]| segment_distance(&p, &p, q0, q1).distance;
+        // Point to segment written out on its own (not through `segment_distance`).
+        let point_seg = |p: [f64; 3]| {
+            let d: Vec<f64> = (0..3).map(|i| q1[i] - q0[i]).collect();
+            let dd: f64 = d.iter().map(|v| v * v).sum();
+            let t = if dd == 0.0 {
+                0.0
+            } else {
+                ((0..3).map(|i| (p[i] - q0[i]) * d[i]).sum::<f64>() / dd).clamp(0.0, 1.0)
+            };
+            (0..3)
+                .map(|i| (p[i] - q0[i] - t * d[i]).powi(2))
+                .sum::<f64>()
+                .sqrt()
+        };
         let f = |s: f64| point_seg(at(p0, p1, s));
         let (mut lo, mut hi) = (0.0, 1.0);
         for _ in 0..200 {

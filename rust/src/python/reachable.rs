@@ -6,7 +6,7 @@ use super::structure::PyStructure;
 use super::{array, thread_count};
 use crate::error::InputError;
 use crate::geometry::unit_directions;
-use crate::reachable::narrowest_reachable_batch;
+use crate::reachable::{narrowest_reachable_batch, MAX_ROUNDS};
 use numpy::{PyArray1, PyReadonlyArrayDyn};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -47,7 +47,7 @@ fn narrowest_reachable<'py>(
     let per = starts.len() / (count * s.num_members()) + 1;
     let effort = count
         .saturating_mul(per)
-        .saturating_mul(30 * 1000 * max_iter.max(1));
+        .saturating_mul(MAX_ROUNDS * 1000 * max_iter.max(1));
     let out = interruptible_morph(py, effort.saturating_mul(s.dof()), &settings, |settings| {
         narrowest_reachable_batch(s, &a, starts, settings, threads)
     })?;
@@ -89,7 +89,8 @@ fn narrowest_reachable<'py>(
             let path = o
                 .as_ref()
                 .map_or(nominal.0.clone(), |(o, _)| o.path.clone());
-            array(py, path.clone(), &[path.len() / m, m])
+            let steps = path.len() / m;
+            array(py, path, &[steps, m])
         })
         .collect::<PyResult<Vec<_>>>()?;
     dict.set_item("path", paths)?;
