@@ -50,7 +50,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from tensegrity_rs import _core
-from tensegrity_rs._checks import floats, integer, real, structure_arg
+from tensegrity_rs._checks import flag, floats, integer, real, structure_arg
 from tensegrity_rs._summary import Summary, share, span
 from tensegrity_rs.equilibrium import stiffness_matrix
 from tensegrity_rs.structure import Structure
@@ -271,6 +271,8 @@ def settle(
     rest = floats(rest_lengths, "rest_lengths")
     batched = rest.ndim == 2
     rest = np.atleast_2d(rest)
+    if len(rest) == 0:
+        raise _core.TensegrityInputError("rest_lengths: needs at least one rest-length vector")
     for r in rest:
         _rest_lengths(structure, r)
     spans = _positive(time_constants, "time_constants")
@@ -305,7 +307,7 @@ class OpeningReplay(Summary):
 
     ``deviation``: the largest pairwise-distance error against the planned shape (the
     quasi-static equilibrium at the same rest lengths, compared at every planned step of the
-    transition and every simulation step of holding a shape), from the previous gap centre
+    transition and every 5th simulation step of holding a shape), from the previous gap centre
     to this one (for the last opening, on to the end). ``end_error``: the largest node
     distance from the certified configuration (placed in the gap) when the robot's
     placement is at the gap centre; ``certified`` when at most the tolerance. ``contacts``:
@@ -456,10 +458,7 @@ def replay_course(
             f"result: must be a tensegrity_rs.course.CourseResult, got {type(result).__name__}"
         )
     speed = _positive(speed, "speed")
-    if not isinstance(hold_orientation, bool | np.bool_):
-        raise _core.TensegrityInputError(
-            f"hold_orientation: must be True or False, got {hold_orientation!r}"
-        )
+    hold_orientation = flag(hold_orientation, "hold_orientation")
     structure, course = result.structure, result.course
     # The replay is the robot, whose cables cannot push, whatever law the plan was solved
     # with: at the plan's equilibria every cable is taut, where the two laws agree.
@@ -542,7 +541,6 @@ class _Simulation:
         # Views into MuJoCo's state: writing them moves the nodes.
         self.xyz = data.qpos.reshape(nodes, 7)[:, :3]
         self.vel = data.qvel.reshape(nodes, 6)[:, :3]
-        self.pairs = np.triu_indices(nodes, 1)
         self.deviation, self.count, self.slack = 0.0, 0, False
         self.cables = cables
         self.contacts: dict[int, set] = {}
@@ -553,12 +551,8 @@ class _Simulation:
     def positions(self) -> NDArray[np.float64]:
         return self.xyz.copy()
 
-    def _distances(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
-        i, j = self.pairs
-        return np.sqrt(((x[i] - x[j]) ** 2).sum(axis=1))
-
     def _compare(self, planned: NDArray[np.float64]) -> None:
-        error = np.abs(self._distances(self.xyz) - self._distances(planned)).max()
+        error = np.abs(pairwise_distances(self.xyz) - pairwise_distances(planned)).max()
         self.deviation = max(self.deviation, float(error))
         short = self.data.ten_length[self.cables] < self.model.tendon_lengthspring[self.cables, 1]
         self.slack = self.slack or bool(short.any())
@@ -680,6 +674,10 @@ def fastest_speed(
                     _positive(factor, "factor"))  # fmt: skip
     if f <= 1:
         raise _core.TensegrityInputError(f"factor: must be > 1, got {factor}")
+    if high < low:
+        raise _core.TensegrityInputError(
+            f"fastest: must be at least slowest ({slowest}), got {fastest}"
+        )
     refine = integer(refine, "refine")
     tried: list[tuple[float, bool]] = []
     best: Replay | None = None

@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from tensegrity_rs import _core
-from tensegrity_rs._checks import DEFAULTS, floats, integer, pair, real
+from tensegrity_rs._checks import DEFAULTS, floats, integer, pair, real, structure_arg
 from tensegrity_rs._checks import threads as _threads
 from tensegrity_rs._summary import Summary, span
 from tensegrity_rs.openings import narrowest_along, width
@@ -75,6 +75,7 @@ def min_rod_distance(
         >>> round(d, 4), d > 2 * s.rod_radius
         (0.122, True)
     """
+    structure = structure_arg(structure)
     x = floats(positions, "positions")
     n = structure.num_nodes
     if x.shape[-2:] != (n, 3) or x.ndim not in (2, 3):
@@ -130,6 +131,7 @@ def narrowest_reachable(
         >>> bool(r.width[0] < 0.8 * tr.width(s.nominal_positions, [0, 0, 1]))
         True
     """
+    structure = structure_arg(structure)
     d = np.atleast_2d(floats(directions, "directions"))
     if d.ndim != 2 or d.shape[1] != 3 or len(d) == 0:
         raise _core.TensegrityInputError(f"directions: must have shape (K, 3), got {d.shape}")
@@ -353,7 +355,7 @@ def _rules_table(args: argparse.Namespace) -> list[str]:
     labels = tr.label_openings(pool, args.openings, seed=args.seed + 1, clearance=0.03,
                                progress=True)  # fmt: skip
     arrays = tr.training_arrays(labels, pool)
-    profile = get_profile("default", epochs=args.epochs, repeats=1, test_fraction=0.1)
+    profile = get_profile("default", repeats=1, test_fraction=0.1)  # only its split is used
     test = split_indices(len(arrays["widths"]), profile).report
     a, h = arrays["directions"][test], arrays["widths"][test]
     propose = pool_proposer(pool)
@@ -399,7 +401,6 @@ def main(argv: list[str] | None = None) -> None:
     rules = sub.add_parser("rules", help="certified share before and after the rules")
     rules.add_argument("--pool", type=int, default=10_000)
     rules.add_argument("--openings", type=int, default=20_000)
-    rules.add_argument("--epochs", type=int, default=100)
     rules.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
     if args.command == "rules":

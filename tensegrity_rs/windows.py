@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from tensegrity_rs import _core
-from tensegrity_rs._checks import DEFAULTS, SEED_MAX, floats, integer, real
+from tensegrity_rs._checks import DEFAULTS, SEED_MAX, floats, integer, real, structure_arg
 from tensegrity_rs._checks import threads as _threads
 from tensegrity_rs._summary import span
 from tensegrity_rs.morphing import MorphResult, _bounds
@@ -381,6 +381,7 @@ def certify_windows(
         >>> bool(out.fitted[0]), str(out.source[0]), bool(out.excess[0] <= 0)
         (True, 'repaired', True)
     """
+    structure = structure_arg(structure)
     m = structure.num_members
     rest = np.atleast_2d(floats(proposals, "proposals"))
     if rest.ndim != 2 or rest.shape[1] != m:

@@ -239,6 +239,12 @@ def test_replay_and_export_refuse_bad_input(robot, slots) -> None:
     # than MuJoCo's smallest mass).
     with pytest.raises(err, match="structure: MuJoCo rejects"):
         tm.to_mjcf(robot, node_mass=1e-30)
+    with pytest.raises(err, match="fastest: must be at least slowest"):
+        tm.fastest_speed(slots, slowest=10.0, fastest=1.0)
+    with pytest.raises(err, match="rest_lengths: needs at least one"):
+        tm.settle(robot, np.zeros((0, 30)))
+    with pytest.raises(err, match="structure: must be a tensegrity_rs.Structure"):
+        tm.settle(5, robot.rest_lengths)
 
 
 @needs_mujoco

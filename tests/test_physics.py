@@ -68,6 +68,15 @@ def test_rules_have_stated_defaults_and_bad_values_name_their_argument(tmp_path)
     ]:
         with pytest.raises(tr.TensegrityInputError, match=f"^{argument}:"):
             s.with_rules(**kwargs)
+    from tensegrity_rs.passability import min_rod_distance
+    from tensegrity_rs.windows import Window, certify_windows
+
+    window = Window.rectangle([0, 0, 0], [1, 0, 0], 0.42, 0.42)
+    for call in (lambda: min_rod_distance(5, s.nominal_positions),
+                 lambda: narrowest_reachable(5, [[0.0, 0.0, 1.0]]),
+                 lambda: certify_windows(5, s.rest_lengths[None], [window])):  # fmt: skip
+        with pytest.raises(tr.TensegrityInputError, match="^structure: must be a"):
+            call()
     ruled = s.with_rules(rod_radius=0.02, actuator_limits=(0.2, 0.3))
     back = tr.Structure.from_file(ruled.write(tmp_path / "r.json"))
     assert back == ruled and back.rod_radius == 0.02 and back.actuator_limits == (0.2, 0.3)

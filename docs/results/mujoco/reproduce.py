@@ -1,7 +1,7 @@
 """The numbers of docs/mujoco.md: settling against our equilibria, and the fastest actuation
 speed that passes the two demo scenes (nominal proposals, repaired and certified) and the
 slots scene from pool proposals (whose fast morphs slacken cables), for both cable laws
-and three damping ratios. A few minutes on 2 cores.
+and three damping ratios. About a minute on 2 cores.
 
 Run: python docs/results/mujoco/reproduce.py > docs/results/mujoco/results.md
 """
@@ -34,8 +34,9 @@ def main() -> None:
                   f"stable) | {spans} | {error.max():.1e} | {time.perf_counter() - t0:.1f} |")
     print()
     print("| course | cables | damping ratio | fastest passing speed | first failing | "
-          "replays | failing openings at that speed | s |")
-    print("|---|---|---|---|---|---|---|---|")
+          "replays | failing openings at that speed | largest deviation at the passing "
+          "speed | s |")
+    print("|---|---|---|---|---|---|---|---|---|")
     search = dict(slowest=0.01, factor=4.0, fastest=41.0, refine=2)
     pool = tr.generate_pool(robot, 2000, spread=0.1, seed=0, progress=False)
     scenes = [("slots", preset_course(robot, "slots"), None),
@@ -53,10 +54,12 @@ def main() -> None:
                     f"{o.index} ({o.contacts} contacts, end error {o.end_error:.1e}"
                     f"{', a cable pushed' if o.pushed else ''})"
                     for o in found.failure.openings if not o.passed]
-                slack = found.replay is not None and any(o.slack for o in found.replay.openings)
+                at = found.replay.openings if found.replay is not None else []
+                slack = any(o.slack for o in at)
+                deviation = max((o.deviation for o in at), default=float("nan"))
                 print(f"| {name} | {cables} | {zeta:g} | {found.passing:.3g} | {failing} "
                       f"| {len(found.tried)} | {', '.join(bad) or '-'}"
-                      f"{' (slack at passing)' if slack else ''} "
+                      f"{' (slack at passing)' if slack else ''} | {deviation:.2g} "
                       f"| {time.perf_counter() - t0:.0f} |")
 
     print()
