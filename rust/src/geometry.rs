@@ -79,17 +79,17 @@ pub fn unit_directions(argument: &str, directions: &[f64]) -> Result<Vec<f64>> {
 }
 
 #[inline]
-fn dot(a: &[f64; 3], p: &[f64]) -> f64 {
+pub(crate) fn dot(a: &[f64; 3], p: &[f64]) -> f64 {
     a[0] * p[0] + a[1] * p[1] + a[2] * p[2]
 }
 
 #[inline]
-fn sub(p: &[f64], q: &[f64]) -> [f64; 3] {
+pub(crate) fn sub(p: &[f64], q: &[f64]) -> [f64; 3] {
     [p[0] - q[0], p[1] - q[1], p[2] - q[2]]
 }
 
 #[inline]
-fn cross(u: &[f64; 3], v: &[f64; 3]) -> [f64; 3] {
+pub(crate) fn cross(u: &[f64; 3], v: &[f64; 3]) -> [f64; 3] {
     [
         u[1] * v[2] - u[2] * v[1],
         u[2] * v[0] - u[0] * v[2],

@@ -26,7 +26,7 @@
 
 use crate::equilibrium::{solve, SolverSettings, Workspace};
 use crate::error::{InputError, Result};
-use crate::geometry::width;
+use crate::geometry::{dot, width};
 use crate::lm::{check_iterations, minimise, LmProblem};
 use crate::sensitivity::equilibrium_jacobian;
 use crate::structure::Structure;
@@ -444,7 +444,6 @@ impl Repair<'_> {
         let (k, dof) = (self.actuated.len(), self.structure.dof());
         let t = prism.excess(&c.x).translation;
         let basis = prism.basis();
-        let dot = |e: &[f64; 3], p: &[f64]| e[0] * p[0] + e[1] * p[1] + e[2] * p[2];
         // (node, face normal, residual goal offset - e.(r + t)).
         let mut rows: Vec<(usize, [f64; 3], f64)> = Vec::new();
         for (e, b) in prism.faces() {

@@ -7,7 +7,8 @@
 
 use crate::energy::member_vector;
 use crate::error::{InputError, Result};
-use crate::structure::{MemberKind, Structure};
+use crate::geometry::{dot, sub};
+use crate::structure::{Member, MemberKind, Structure};
 
 /// Relative round-off allowed on a cable's length: a cable this close to its rest length
 /// carries a force below the solver's tolerance either way.
@@ -16,17 +17,21 @@ const TAUT_RTOL: f64 = 1e-12;
 /// Per member of `x`, whether it is a cable shorter than its rest length: under the
 /// linear law it pushes, under the tension-only law it is slack (a cable cannot push).
 /// Rods are never flagged; a NaN length (diverged) counts as slack.
+///
+/// Not [`crate::energy::is_slack`], the force law's own test (no force in a tension-only
+/// cable shorter than its rest length): this one is a check of a result, law-independent,
+/// with a round-off allowance.
 pub fn slack_flags(structure: &Structure, rest: &[f64], x: &[f64]) -> Vec<bool> {
-    structure
-        .members()
-        .iter()
-        .zip(rest)
-        .map(|(m, &rho)| {
-            let (_, l) = member_vector(x, m.nodes[0], m.nodes[1]);
-            let taut = l >= rho * (1.0 - TAUT_RTOL);
-            m.kind == MemberKind::Cable && !taut
-        })
+    let members = structure.members().iter().zip(rest);
+    members
+        .map(|(m, &rho)| shorter_than_rest(x, m, rho))
         .collect()
+}
+
+fn shorter_than_rest(x: &[f64], m: &Member, rho: f64) -> bool {
+    let (_, l) = member_vector(x, m.nodes[0], m.nodes[1]);
+    let taut = l >= rho * (1.0 - TAUT_RTOL); // false for a NaN length: it counts as slack
+    m.kind == MemberKind::Cable && !taut
 }
 
 /// The members flagged by [`slack_flags`], in member order.
@@ -47,7 +52,8 @@ pub fn slack_flags_batch(structure: &Structure, rest: &[f64], x: &[f64]) -> Vec<
 
 /// Every cable of `x` at or above its rest length.
 pub fn cables_taut(structure: &Structure, rest: &[f64], x: &[f64]) -> bool {
-    slack_cables(structure, rest, x).is_empty()
+    let mut members = structure.members().iter().zip(rest);
+    !members.any(|(m, &rho)| shorter_than_rest(x, m, rho))
 }
 
 /// Actuator range `(low, high)` of every actuated rest length: `0 <= low < high`.
@@ -115,14 +121,6 @@ pub struct SegmentGap {
     pub distance: f64,
     pub s: f64,
     pub t: f64,
-}
-
-fn sub(a: &[f64], b: &[f64]) -> [f64; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-
-fn dot(a: &[f64; 3], b: &[f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 
 /// Exact distance between segments `p0 p1` and `q0 q1` (3 values each): the minimum of

@@ -11,7 +11,7 @@
 //! the slab centre of `morph`'s slab repair, so it is that repair's measure for windows.
 
 use crate::error::{check_finite, check_len, InputError, Result};
-use crate::geometry::unit_direction;
+use crate::geometry::{cross, dot, unit_direction};
 
 /// Most faces a window may have: the exact excess enumerates triples of faces, `O(r^4)`.
 pub const MAX_FACES: usize = 32;
@@ -37,11 +37,6 @@ pub struct Excess {
     pub excess: f64,
     /// An in-plane translation attaining it: the centre of the optimal translations.
     pub translation: [f64; 3],
-}
-
-#[inline]
-fn dot(a: &[f64; 3], p: &[f64]) -> f64 {
-    a[0] * p[0] + a[1] * p[1] + a[2] * p[2]
 }
 
 impl Prism {
@@ -248,14 +243,6 @@ fn solve_active(rows: [([f64; 2], f64); 3]) -> Option<([f64; 2], f64)> {
         det3(a) / det
     };
     Some(([column(0), column(1)], column(2)))
-}
-
-fn cross(u: &[f64; 3], v: &[f64; 3]) -> [f64; 3] {
-    [
-        u[1] * v[2] - u[2] * v[1],
-        u[2] * v[0] - u[0] * v[2],
-        u[0] * v[1] - u[1] * v[0],
-    ]
 }
 
 #[cfg(test)]
