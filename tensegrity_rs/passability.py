@@ -418,7 +418,27 @@ def main(argv: list[str] | None = None) -> None:
     ratio = reach.width / reach.pool_width
     print(f"{reach!r}\n{seconds:.1f} s; reachable/pool median {np.median(ratio):.3f}, "
           f"min {ratio.min():.3f}, max {ratio.max():.3f}; figure {out}")  # fmt: skip
+    print("\n".join(_narrowest_lines(robot, pool, reach)))
 
+
+def _narrowest_lines(robot: Structure, pool: Pool, reach: Reachable) -> list[str]:
+    """What the pool's rods keep, and what the narrowest certified configuration looks like
+    (the numbers docs/physics.md quotes)."""
+    k = int(np.argmin(reach.width))
+    x, u = reach.positions[k], reach.rest_lengths[k][robot.actuated_indices]
+    i, j = robot.members[robot.is_rod].T
+    rods = np.linalg.norm(x[i] - x[j], axis=1)
+    nominal = np.linalg.norm(robot.nominal_positions[i] - robot.nominal_positions[j], axis=1)
+    at_limit = int(np.isclose(u[:, None], robot.actuator_limits, rtol=0, atol=1e-9).sum())
+    spread = np.linalg.svd(x - x.mean(axis=0), compute_uv=False)  # a flat shape: one ~0
+    kept = min_rod_distance(robot, pool.positions[pool.usable]).min()
+    return [
+        f"pool: closest rod pair {kept:.4f} (2r = {2 * robot.rod_radius:.4f})",
+        f"narrowest certified configuration (width {reach.width[k]:.4f}): rods "
+        f"{rods.min():.3f} to {rods.max():.3f} long (nominal {nominal.mean():.3f}), closest "
+        f"rod pair {min_rod_distance(robot, x):.4f}, {at_limit} of {len(u)} actuated rest "
+        f"lengths at a limit, singular values of the centred nodes {np.round(spread, 3)}",
+    ]
 
 if __name__ == "__main__":
     main()
