@@ -740,10 +740,19 @@ def render_frames(
     try:
         _render_mujoco(replay, picks, paths, width, height)
         LAST_RENDERER = "mujoco"
-    except Exception:  # no OpenGL context (no EGL/OSMesa, no display): draw the states
+    except NoGLContext:  # no EGL/OSMesa, no display: draw the same states ourselves
         _render_matplotlib(replay, picks, paths)
         LAST_RENDERER = "matplotlib"
     return paths
+
+
+class NoGLContext(RuntimeError):
+    """MuJoCo's renderer could not open an OpenGL context here (any other failure of the
+    renderer is an error, not a reason to fall back)."""
+
+
+# Exit status of the renderer's child process when no OpenGL context opens.
+_NO_CONTEXT_STATUS = 3
 
 
 LAST_RENDERER = ""
@@ -775,13 +784,18 @@ def _render_mujoco(replay: Replay, picks, paths, width, height) -> None:
         env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in sys.path if p))
         done = subprocess.run([sys.executable, "-c", code, str(job)], env=env,
                               capture_output=True, text=True)  # fmt: skip
+        why = done.stderr.strip()[-500:]
+        # A signal (a GL driver crashing on start-up, typically) counts as no context too.
+        if done.returncode == _NO_CONTEXT_STATUS or done.returncode < 0:
+            raise NoGLContext(f"no OpenGL context for MuJoCo's renderer: {why}")
         if done.returncode != 0:
-            raise RuntimeError(f"MuJoCo's renderer failed: {done.stderr.strip()[-500:]}")
+            raise RuntimeError(f"MuJoCo's renderer failed: {why}")
 
 
 def _render_job(folder: str) -> None:
     """The child process of :func:`_render_mujoco`: renders ``folder``'s job."""
     import json
+    import sys
 
     from PIL import Image
 
@@ -796,7 +810,12 @@ def _render_job(folder: str) -> None:
     camera = mujoco.MjvCamera()
     camera.distance = spec["distance"]
     camera.azimuth, camera.elevation = 150.0, -20.0
-    with mujoco.Renderer(model, height, width) as renderer:
+    try:
+        renderer = mujoco.Renderer(model, height, width)
+    except Exception as e:  # the context: EGL/OSMesa/GLFW missing or refusing
+        print(f"{type(e).__name__}: {e}", file=sys.stderr)
+        sys.exit(_NO_CONTEXT_STATUS)
+    with renderer:
         for x, path in zip(frames, spec["paths"], strict=True):
             data.qpos.reshape(-1, 7)[:, :3] = x
             mujoco.mj_forward(model, data)

@@ -3,6 +3,7 @@ equilibria, a course replay passes slowly and fails or deviates when absurdly fa
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 
@@ -324,10 +325,31 @@ def test_render_falls_back_to_matplotlib_views_of_mujoco_states(one, tmp_path, m
     from PIL import Image
 
     def no_context(*args, **kwargs):
-        raise RuntimeError("no OpenGL context")
+        raise tm.NoGLContext("no OpenGL context")
 
     monkeypatch.setattr(tm, "_render_mujoco", no_context)
     replay = tm.replay_course(one, 1.0)
     (path,) = tm.render_frames(replay, tmp_path, name="fallback")
     assert tm.LAST_RENDERER == "matplotlib" and path.name == "fallback-opening-0.png"
     assert np.asarray(Image.open(path)).std() > 0
+
+    # For real: a GL back end that cannot open a context here (GLFW without a display).
+    code = (
+        "import sys; import tensegrity_rs as tr; from tensegrity_rs import mujoco as tm\n"
+        "from tensegrity_rs.course import preset_course, run_course\n"
+        "s = tr.six_bar(); c = run_course(s, preset_course(s), steps=4, frames_per_segment=1)\n"
+        "tm.render_frames(tm.replay_course(c, 1.0), sys.argv[1], [0], width=32, height=24)\n"
+        "print(tm.LAST_RENDERER)"
+    )
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    run = subprocess.run([sys.executable, "-c", code, str(tmp_path)], capture_output=True,
+                         text=True, env=dict(env, MUJOCO_GL="glfw"), timeout=300)  # fmt: skip
+    assert run.returncode == 0 and run.stdout.strip() == "matplotlib", run.stderr[-500:]
+
+    # Any other failure of the renderer is an error, not a quiet fallback.
+    def broken(*args, **kwargs):
+        raise RuntimeError("MuJoCo's renderer failed: a bug")
+
+    monkeypatch.setattr(tm, "_render_mujoco", broken)
+    with pytest.raises(RuntimeError, match="a bug"):
+        tm.render_frames(replay, tmp_path, name="broken")
