@@ -48,8 +48,7 @@ import tomllib
 
 from tensegrity_rs import _core
 from tensegrity_rs.course import Course, Opening, check_on_path
-from tensegrity_rs.openings import unit_directions
-from tensegrity_rs.windows import MAX_LENGTH, MIN_LENGTH, UNIT_TOLERANCE, Window
+from tensegrity_rs.windows import MAX_LENGTH, MIN_LENGTH, Window, unit_vector
 
 _TOP = {"name", "structure", "path", "obstacles", "plate_size", "plate_thickness"}
 _PLATES = {"type", "position", "normal", "width", "plate_size", "plate_thickness"}
@@ -231,8 +230,7 @@ def _obstacle(f: _Field, table: Any, where: str) -> Opening | Window:
     normal = f.vector(table["normal"], f"{where}.normal")
     if not np.any(normal):
         raise f.error(f"{where}.normal", "is the zero vector")
-    if abs(float(np.linalg.norm(normal)) - 1) > UNIT_TOLERANCE:  # a unit one stays as written
-        normal = unit_directions(normal, f"{where}.normal")[0]
+    normal = unit_vector(normal, f"{where}.normal")  # a unit one stays as written
     if kind == "plates":
         if "width" not in table:
             raise f.error(f"{where}.width", "is required")

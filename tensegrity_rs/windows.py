@@ -172,9 +172,14 @@ def check_outline(outline: ArrayLike, name: str = "outline") -> NDArray[np.float
     return p
 
 
-def _unit(v: ArrayLike, name: str) -> NDArray[np.float64]:
+def unit_vector(v: ArrayLike, name: str) -> NDArray[np.float64]:
     """A unit direction: ``v`` as given when already unit (within :data:`UNIT_TOLERANCE`),
-    else normalised by the core's rule."""
+    else normalised by the core's rule; errors name ``name``.
+
+    Example:
+        >>> unit_vector([0, 3, 4], "normal").tolist()
+        [0.0, 0.6, 0.8]
+    """
     a = floats(v, name)
     if a.shape != (3,):
         raise _error(f"{name}: must have shape (3,), got {a.shape}")
@@ -190,7 +195,7 @@ def default_up(normal: ArrayLike) -> NDArray[np.float64]:
         >>> default_up([1.0, 0, 0]).tolist()
         [0.0, 0.0, 1.0]
     """
-    n = _unit(normal, "normal")
+    n = unit_vector(normal, "normal")
     z = np.array([0.0, 0.0, 1.0]) if abs(n[2]) < 0.9 else np.array([0.0, 1.0, 0.0])
     up = z - (z @ n) * n
     return up / np.linalg.norm(up)
@@ -229,8 +234,8 @@ class Window:
         if position.shape != (3,) or not np.isfinite(position).all():
             raise _error(f"position: must be 3 finite coordinates, got {position}")
         _coordinates(position, "position")
-        n = _unit(self.normal, "normal")
-        up = default_up(n) if self.up is None else _unit(self.up, "up")
+        n = unit_vector(self.normal, "normal")
+        up = default_up(n) if self.up is None else unit_vector(self.up, "up")
         v = up - (up @ n) * n
         if np.linalg.norm(v) < 1e-6:
             raise _error("up: is parallel to the normal (it must lie in the wall's plane)")
