@@ -461,9 +461,22 @@ def rotation_between(source: ArrayLike, target: ArrayLike) -> NDArray[np.float64
     s, c = np.linalg.norm(axis), float(u @ v)
     if s < 1e-15:
         return np.eye(3)
-    k = axis / s
+    return _rodrigues(axis / s, s, c)
+
+
+def rotation_about(axis: NDArray[np.float64], angle: float) -> NDArray[np.float64]:
+    """The rotation (3, 3) by ``angle`` (radians) about the unit ``axis``.
+
+    Example:
+        >>> np.round(rotation_about(np.array([0.0, 0, 1]), np.pi / 2) @ [1.0, 0, 0], 12).tolist()
+        [0.0, 1.0, 0.0]
+    """
+    return _rodrigues(axis, np.sin(angle), np.cos(angle))
+
+
+def _rodrigues(k: NDArray[np.float64], sin: float, cos: float) -> NDArray[np.float64]:
     kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + s * kx + (1 - c) * kx @ kx  # Rodrigues
+    return np.eye(3) + sin * kx + (1 - cos) * kx @ kx
 
 
 def fit_with_rotation(

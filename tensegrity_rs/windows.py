@@ -459,7 +459,7 @@ def best_turn(positions: ArrayLike, window: Window, samples: int = 36) -> tuple[
         >>> bool(w.excess(s.nominal_positions)[0] > 0), bool(e <= 0)
         (True, True)
     """
-    from tensegrity_rs.openings import min_width_opening, rotation_between
+    from tensegrity_rs.openings import min_width_opening, rotation_about, rotation_between
 
     x = floats(positions, "positions")
     if x.ndim != 2 or x.shape[1] != 3:
@@ -467,17 +467,13 @@ def best_turn(positions: ArrayLike, window: Window, samples: int = 36) -> tuple[
     samples = integer(samples, "samples", 1)
     centred = x - x.mean(axis=0)
 
-    def about(axis: NDArray, angle: float) -> NDArray:
-        k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-        return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * k @ k
-
     a = window.narrowest[0]
     align = rotation_between(min_width_opening(centred)[0], a)
     angles = np.linspace(0, np.pi, samples, endpoint=False)
     candidates = np.array(
         [np.eye(3)]
-        + [about(a, t) @ align for t in angles]
-        + [about(window.normal, t) for t in angles + np.pi / samples]
+        + [rotation_about(a, t) @ align for t in angles]
+        + [rotation_about(window.normal, t) for t in angles + np.pi / samples]
     )
     shapes = np.einsum("cij,nj->cni", candidates, centred) + window.position
     excess, _ = window.excess(shapes)
