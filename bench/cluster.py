@@ -33,7 +33,7 @@ from pathlib import Path
 
 import tensegrity_rs as tr
 from tensegrity_rs import cluster
-from tensegrity_rs.datasets import write_folder
+from tensegrity_rs.datasets import local_shards, write_folder
 
 TINY = 64
 
@@ -50,7 +50,6 @@ def main() -> None:
     ray = cluster.require_ray()
     s = tr.six_bar()
     work = Path(tempfile.mkdtemp(prefix="bench-cluster-"))
-    spec = lambda i: f"{i}/{shards}"  # noqa: E731
     single = tr.generate_pool(s, count, seed=0, threads=2, progress=False)
 
     def run_single(k: int) -> None:
@@ -59,8 +58,7 @@ def main() -> None:
         )
 
     def run_local(k: int) -> None:
-        parts = ((i, tr.generate_pool(s, count, seed=0, shard=spec(i), threads=1, progress=False))
-                 for i in range(shards))  # fmt: skip
+        parts = local_shards(tr.generate_pool, s, count, shards=shards, threads=1, seed=0)
         write_folder(work / f"local-{k}", shards, parts, progress=False)
 
     def run_ray(tag: str, k: int) -> None:
@@ -68,8 +66,7 @@ def main() -> None:
         write_folder(work / f"{tag}-{k}", shards, parts, progress=False)
 
     def tiny_local(k: int) -> None:
-        parts = ((i, tr.generate_pool(s, TINY, shard=f"{i}/{TINY}", threads=1, progress=False))
-                 for i in range(TINY))  # fmt: skip
+        parts = local_shards(tr.generate_pool, s, TINY, shards=TINY, threads=1)
         write_folder(work / f"tiny-local-{k}", TINY, parts, progress=False)
 
     def tiny_ray(tag: str, k: int) -> None:

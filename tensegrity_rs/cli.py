@@ -193,7 +193,7 @@ def _sharded(
     """``--shards N`` (with ``--ray`` or not): the job's shards written as a dataset folder,
     then read back with ``read`` for the counts. Without Ray the shards run one after
     another in this process, with Ray as tasks; the folders are the same."""
-    from tensegrity_rs.datasets import _check_folder_destination, write_folder
+    from tensegrity_rs.datasets import _check_folder_destination, local_shards, write_folder
 
     if args.shard is not None:
         raise _core.TensegrityInputError("--shard: is one shard; --shards N makes all N")
@@ -206,10 +206,8 @@ def _sharded(
         args.out, args.shards, parts, overwrite=args.force, progress=not args.quiet
     )
     if args.ray is None:
-        n = args.shards
-        spec = lambda i: f"{i}/{n}"  # noqa: E731
-        kw = dict(kwargs, threads=args.threads, progress=False)
-        write((i, job(source, args.count, shard=spec(i), **kw)) for i in range(n))
+        write(local_shards(job, source, args.count, shards=args.shards, threads=args.threads,
+                           **kwargs))  # fmt: skip
     else:
         from tensegrity_rs import cluster
 

@@ -676,6 +676,29 @@ def _file_digest(path: Path) -> str:
     return "sha256:" + h.hexdigest()
 
 
+def local_shards(
+    job: Callable[..., Any],
+    source: Any,
+    count: int,
+    *,
+    shards: int,
+    threads: int | None = None,
+    **kwargs: Any,
+) -> Iterator[tuple[int, Any]]:
+    """The ``shards`` shards of a dataset job, one after another in this process: ``(I,
+    job(source, count, shard="I/N", threads=threads, progress=False, **kwargs))``, the
+    in-process twin of :func:`tensegrity_rs.cluster.map_shards`, for :func:`write_folder`.
+
+    Example:
+        >>> import tensegrity_rs as tr
+        >>> [(i, len(p)) for i, p in local_shards(tr.generate_pool, tr.six_bar(), 5, shards=2)]
+        [(0, 2), (1, 3)]
+    """
+    extra = dict(kwargs, threads=threads, progress=False)
+    for i in range(shards):
+        yield i, job(source, count, shard=f"{i}/{shards}", **extra)
+
+
 def write_folder(
     path: str | os.PathLike,
     shards: int,

@@ -13,7 +13,7 @@ import pytest
 
 import tensegrity_rs as tr
 from tensegrity_rs.cli import main
-from tensegrity_rs.datasets import MANIFEST, scan, shard_file, write_folder
+from tensegrity_rs.datasets import MANIFEST, local_shards, scan, shard_file, write_folder
 
 
 def without_shards(meta: dict) -> dict:
@@ -22,10 +22,7 @@ def without_shards(meta: dict) -> dict:
 
 def pool_folder(out: Path, count: int = 60, shards: int = 3, seed: int = 4) -> Path:
     s = tr.six_bar()
-    parts = (
-        (i, tr.generate_pool(s, count, seed=seed, shard=f"{i}/{shards}", progress=False))
-        for i in range(shards)
-    )
+    parts = local_shards(tr.generate_pool, s, count, shards=shards, seed=seed)
     return write_folder(out, shards, parts, progress=False)
 
 
