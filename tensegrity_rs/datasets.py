@@ -761,11 +761,12 @@ def write_folder(
         missing = sorted(set(range(shards)) - set(entries))
         if missing:
             raise _Error(f"shards: the job ended without shard(s) {missing} of {shards}")
+        assert job is not None  # shards >= 1 and none missing
         manifest = {
             "format": FOLDER_FORMAT,
             "version": 1,
-            "kind": job["kind"] if job else None,
-            "job_id": _job_id(job or {}),
+            "kind": job["kind"],
+            "job_id": _job_id(job),
             "job": job,
             "shards": [entries[i] for i in range(shards)],
         }
@@ -912,13 +913,9 @@ def _read_folder(
                 f"path: {file}: is shard {meta['sampling'].get('shard')!r}, the manifest "
                 f"lists it as {spec!r}"
             )
+        # The job id covers the kind too (checked against the manifest's by _manifest).
         if _job_id(_identity(meta, structure)) != manifest["job_id"]:
             raise _Error(f"path: {file}: is a shard of another job than the manifest's")
-        if meta.get("kind") != manifest["kind"]:
-            raise _Error(
-                f"path: {file}: kind is {meta.get('kind')!r}, the manifest's is "
-                f"{manifest['kind']!r}"
-            )
         entry = manifest["shards"][index]
         if len(frame) != entry["rows"]:
             raise _Error(
